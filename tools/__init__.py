@@ -1,0 +1,1 @@
+"""Command-line programs of exo-pin (``exo`` and its subcommands)."""

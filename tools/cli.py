@@ -1,0 +1,34 @@
+"""The ``exo`` command: one entry point, one subcommand per tool.
+
+Each subcommand lives in its own module under ``tools/`` with ``build_parser`` and ``run``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+#: subcommand -> (module, one-line help)
+SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    "urdf": ("tools.urdf", "regenerate urdf/exo_leg.urdf from a parameters file (--check)"),
+    "info": ("tools.info", "print the model summary and a dynamics self-check"),
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = argparse.ArgumentParser(prog="exo", description="exo-pin command-line tools")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, (module, help_text) in SUBCOMMANDS.items():
+        if argv and argv[0] != name:
+            sub.add_parser(name, help=help_text, add_help=False)
+            continue
+        sub_parser = sub.add_parser(name, help=help_text, description=help_text)
+        importlib.import_module(module).build_parser(sub_parser)
+    args = parser.parse_args(argv)
+    return int(importlib.import_module(SUBCOMMANDS[args.command][0]).run(args))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
