@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from .exceptions import ModelError, ShapeError
+from .exceptions import ModelError, ParameterError, ShapeError
 from .parameters import DeviceParameters, LegParameters, default_subject
-from .urdf_gen import ANKLE_FRAME, HIP_JOINT, KNEE_JOINT, generate_urdf
+from .urdf_gen import ANKLE_FRAME, HIP_AXIS, HIP_JOINT, KNEE_AXIS, KNEE_JOINT, generate_urdf
 
 #: The committed default URDF (regenerate with ``exo urdf``).
 DEFAULT_URDF = Path(__file__).resolve().parent.parent / "urdf" / "exo_leg.urdf"
@@ -29,16 +29,29 @@ JOINT_NAMES = (HIP_JOINT, KNEE_JOINT)
 
 
 def as_joint_vector(name: str, value: object) -> np.ndarray:
-    """Return ``value`` as a fresh float64 array of shape (2,), or raise :class:`ShapeError`."""
-    try:
-        arr = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ShapeError(f"{name}={value!r} must be numeric (hip, knee)") from exc
+    """Return ``value`` as a fresh float64 array of shape (2,), or raise :class:`ShapeError`.
+
+    Integers and floats are accepted; booleans, strings, complex numbers and objects are not
+    (``np.array(["1", "2"], float)`` would silently parse text, ``[None, 1]`` would become NaN).
+    """
+    raw = np.asarray(value)
+    if raw.dtype.kind not in "iuf":
+        raise ShapeError(
+            f"{name}={value!r} has dtype {raw.dtype}; expected real numbers (hip, knee)"
+        )
+    arr = np.array(raw, dtype=np.float64)
     if arr.shape != (2,):
         raise ShapeError(f"{name} has shape {arr.shape}; expected (2,) in joint order (hip, knee)")
     if not np.all(np.isfinite(arr)):
         raise ShapeError(f"{name}={arr.tolist()} contains non-finite values")
     return arr
+
+
+def _float(what: str, text: str | None, default: str) -> float:
+    try:
+        return float(text if text is not None else default)
+    except ValueError as exc:
+        raise ModelError(f"{what}={text!r} is not a number") from exc
 
 
 def _parse_urdf(text: str) -> tuple[ET.Element, DeviceParameters]:
@@ -67,34 +80,45 @@ def _parse_urdf(text: str) -> tuple[ET.Element, DeviceParameters]:
     for name in JOINT_NAMES:
         limit = joints[name].find("limit")
         if limit is None:
-            raise ModelError(f"joint {name!r} has no <limit>; expected lower, upper, effort, velocity")
-        try:
-            lower.append(float(limit.get("lower", "nan")))
-            upper.append(float(limit.get("upper", "nan")))
-            effort.append(float(limit.get("effort", "nan")))
-            velocity.append(float(limit.get("velocity", "nan")))
-        except ValueError as exc:
-            raise ModelError(f"joint {name!r}: non-numeric <limit>: {exc}") from exc
+            raise ModelError(
+                f"joint {name!r} has no <limit>; expected lower, upper, effort, velocity"
+            )
+        for key, out in (
+            ("lower", lower),
+            ("upper", upper),
+            ("effort", effort),
+            ("velocity", velocity),
+        ):
+            out.append(_float(f"joint {name!r} <limit {key}>", limit.get(key), "nan"))
         dyn = joints[name].find("dynamics")
-        damping.append(float(dyn.get("damping", "0")) if dyn is not None else 0.0)
+        damping.append(
+            _float(f"joint {name!r} <dynamics damping>", dyn.get("damping"), "0")
+            if dyn is not None
+            else 0.0
+        )
     ratios = [1.0, 1.0]
     for trans in root.findall("transmission"):
         joint = trans.find("joint")
         reduction = trans.find("actuator/mechanicalReduction")
         if joint is not None and reduction is not None and joint.get("name") in JOINT_NAMES:
-            ratios[JOINT_NAMES.index(str(joint.get("name")))] = float(str(reduction.text))
+            ratios[JOINT_NAMES.index(str(joint.get("name")))] = _float(
+                f"transmission of {joint.get('name')!r} <mechanicalReduction>", reduction.text, ""
+            )
     values = {"lower": lower, "upper": upper, "effort": effort, "velocity": velocity}
     for key, vals in values.items():
         if not all(math.isfinite(v) for v in vals):
             raise ModelError(f"<limit {key}> missing or non-finite in URDF: {vals}")
-    device = DeviceParameters(
-        transmission_ratio=(ratios[0], ratios[1]),
-        max_torque=(effort[0], effort[1]),
-        max_velocity=(velocity[0], velocity[1]),
-        rom_lower=(lower[0], lower[1]),
-        rom_upper=(upper[0], upper[1]),
-        damping=(damping[0], damping[1]),
-    )
+    try:
+        device = DeviceParameters(
+            transmission_ratio=(ratios[0], ratios[1]),
+            max_torque=(effort[0], effort[1]),
+            max_velocity=(velocity[0], velocity[1]),
+            rom_lower=(lower[0], lower[1]),
+            rom_upper=(upper[0], upper[1]),
+            damping=(damping[0], damping[1]),
+        )
+    except ParameterError as exc:
+        raise ModelError(f"URDF joint limits or transmissions are invalid: {exc}") from exc
     return root, device
 
 
@@ -138,23 +162,32 @@ class ExoLegModel:
         self.knee_id = model.getJointId(KNEE_JOINT)
         if model.parents[self.knee_id] != self.hip_id:
             raise ModelError(f"{source}: {KNEE_JOINT!r} must be the child of {HIP_JOINT!r}")
-        axes = []
-        for jid, name in ((self.hip_id, HIP_JOINT), (self.knee_id, KNEE_JOINT)):
+        for jid, name, expected in (
+            (self.hip_id, HIP_JOINT, HIP_AXIS),
+            (self.knee_id, KNEE_JOINT, KNEE_AXIS),
+        ):
             axis = self._joint_axis(model, jid)
-            if abs(abs(axis[1]) - 1.0) > 1e-9:
+            if not np.allclose(axis, expected, rtol=0.0, atol=1e-9):
                 raise ModelError(
-                    f"{source}: joint {name!r} axis {axis.tolist()} (in the base frame) must be "
-                    "+-y, the sagittal flexion axis"
+                    f"{source}: joint {name!r} axis {np.round(axis, 12).tolist()} (base frame, "
+                    f"q = 0) must be {list(expected)}: hip flexion is positive about -y, knee "
+                    "flexion about +y (x forward, y left, z up)"
                 )
-            axes.append(axis)
         if not model.existFrame(ANKLE_FRAME):
             raise ModelError(f"{source}: URDF lacks the {ANKLE_FRAME!r} link at the shank's end")
+        ankle_parent = model.frames[model.getFrameId(ANKLE_FRAME)].parentJoint
+        if ankle_parent != self.knee_id:
+            raise ModelError(
+                f"{source}: the {ANKLE_FRAME!r} frame must be fixed to the shank (child of "
+                f"{KNEE_JOINT!r}), not to joint {model.names[ankle_parent]!r}"
+            )
         self.model = model
         self.data = model.createData()
         self.urdf = urdf_text
         self.source = source
         self.device = device
-        self.axis_sign = np.array([-axes[0][1], axes[1][1]])
+        #: Sign of each joint's flexion relative to the URDF axis; always (1, 1) once validated.
+        self.axis_sign = np.ones(2)
         self.parameters = self._read_parameters()
 
     @staticmethod
@@ -164,20 +197,49 @@ class ExoLegModel:
         return np.asarray(data.oMi[jid].rotation @ data.v[jid].angular)
 
     def _read_parameters(self) -> LegParameters:
-        model = self.model
-        ankle = model.frames[model.getFrameId(ANKLE_FRAME)]
-        values = {}
-        for jid, (m, lc, inertia) in (
-            (self.hip_id, ("m_t", "l_ct", "I_t")),
-            (self.knee_id, ("m_s", "l_cs", "I_s")),
-        ):
+        """Read the paper's parameters from the model at ``q = 0``, in the base frame.
+
+        Raises:
+            ModelError: the leg does not hang along ``-z`` at ``q = 0`` (a joint, the ankle or a
+                centre of mass is off the segment's line in the sagittal plane by more than
+                1e-9 m), or the values read back are not a valid :class:`LegParameters`.
+        """
+        model, data = self.model, self.model.createData()
+        pin.forwardKinematics(model, data, pin.neutral(model))
+        hip, knee = data.oMi[self.hip_id], data.oMi[self.knee_id]
+        ankle = model.frames[model.getFrameId(ANKLE_FRAME)].placement.translation
+        values: dict[str, float] = {}
+        # Each segment's far end relative to its joint, in the base frame (no subtraction: exact).
+        segments = (
+            (
+                "thigh",
+                self.hip_id,
+                hip,
+                model.jointPlacements[self.knee_id].translation,
+                ("m_t", "l_t", "l_ct", "I_t"),
+            ),
+            ("shank", self.knee_id, knee, ankle, ("m_s", "l_s", "l_cs", "I_s")),
+        )
+        for segment, jid, origin, end, (m, length, lc, inertia) in segments:
             body = model.inertias[jid]
+            com, tip = origin.rotation @ body.lever, origin.rotation @ end
+            for what, vec in (("far end", tip), ("centre of mass", com)):
+                if abs(vec[0]) > 1e-9 or vec[2] >= 0.0:
+                    raise ModelError(
+                        f"{self.source}: the {segment}'s {what} lies at (x, z) = "
+                        f"({vec[0]:.6g}, {vec[2]:.6g}) m from its joint at q = 0; the leg model "
+                        "needs it on the segment, straight below the joint (x = 0, z < 0)"
+                    )
             values[m] = float(body.mass)
-            values[lc] = float(-body.lever[2])
-            values[inertia] = float(body.inertia[1, 1])
-        values["l_t"] = float(-model.jointPlacements[self.knee_id].translation[2])
-        values["l_s"] = float(-ankle.placement.translation[2])
-        return LegParameters(**values, name=f"read from {self.source}")
+            values[length] = float(-tip[2])
+            values[lc] = float(-com[2])
+            values[inertia] = float((origin.rotation @ body.inertia @ origin.rotation.T)[1, 1])
+        try:
+            return LegParameters(**values, name=f"read from {self.source}")
+        except ParameterError as exc:
+            raise ModelError(
+                f"{self.source}: the URDF's inertials are not a valid leg: {exc}"
+            ) from exc
 
     # --- limits -----------------------------------------------------------------------------
     @property
@@ -226,7 +288,7 @@ class ExoLegModel:
         return float(kinetic + potential)
 
     def torque_regressor(self, q: object, v: object, a: object) -> np.ndarray:
-        """Joint torque regressor ``Y(q, v, a)`` (2 x 20) with ``Y @ dynamic_parameters() = tau``."""
+        """Joint torque regressor ``Y(q, v, a)`` (2 x 20): ``Y @ dynamic_parameters() = tau``."""
         q, v, a = as_joint_vector("q", q), as_joint_vector("v", v), as_joint_vector("a", a)
         return np.array(pin.computeJointTorqueRegressor(self.model, self.data, q, v, a))
 
@@ -242,22 +304,31 @@ class ExoLegModel:
         pin.forwardKinematics(self.model, self.data, q)
         pin.updateFramePlacements(self.model, self.data)
         ankle = self.data.oMf[self.model.getFrameId(ANKLE_FRAME)].translation
-        pts = [self.data.oMi[self.hip_id].translation, self.data.oMi[self.knee_id].translation, ankle]
+        pts = [
+            self.data.oMi[self.hip_id].translation,
+            self.data.oMi[self.knee_id].translation,
+            ankle,
+        ]
         return np.array([[p[0], p[2]] for p in pts])
 
     def summary(self) -> str:
         """A human-readable summary of the model and its limits."""
         p, d = self.parameters, self.device
-        lines = [
-            f"exo leg model from {self.source}",
-            f"  thigh: m_t={p.m_t:.3f} kg  l_t={p.l_t:.3f} m  l_ct={p.l_ct:.3f} m  I_t={p.I_t:.4f} kg m^2",
-            f"  shank: m_s={p.m_s:.3f} kg  l_s={p.l_s:.3f} m  l_cs={p.l_cs:.3f} m  I_s={p.I_s:.4f} kg m^2",
-        ]
-        for i, joint in enumerate(("hip", "knee")):
+        lines = [f"exo leg model from {self.source}"]
+        for seg, m, ln, lc, inertia in (
+            ("thigh", p.m_t, p.l_t, p.l_ct, p.I_t),
+            ("shank", p.m_s, p.l_s, p.l_cs, p.I_s),
+        ):
+            s = seg[0]
             lines.append(
-                f"  {joint}: ROM [{math.degrees(d.rom_lower[i]):.0f}, {math.degrees(d.rom_upper[i]):.0f}]"
-                f" deg, max torque {d.max_torque[i]:.1f} N m, max velocity {d.max_velocity[i]:.2f}"
-                f" rad/s, ratio {d.transmission_ratio[i]:.2f}"
+                f"  {seg}: m_{s}={m:.3f} kg  l_{s}={ln:.3f} m  l_c{s}={lc:.3f} m  "
+                f"I_{s}={inertia:.4f} kg m^2"
+            )
+        for i, joint in enumerate(("hip", "knee")):
+            lo, hi = math.degrees(d.rom_lower[i]), math.degrees(d.rom_upper[i])
+            lines.append(
+                f"  {joint}: ROM [{lo:.0f}, {hi:.0f}] deg, max torque {d.max_torque[i]:.1f} N m, "
+                f"max velocity {d.max_velocity[i]:.2f} rad/s, ratio {d.transmission_ratio[i]:.2f}"
             )
         return "\n".join(lines)
 

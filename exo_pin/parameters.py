@@ -131,7 +131,7 @@ class LegParameters:
 
 @dataclass(frozen=True)
 class DeviceParameters:
-    """The exoskeleton's actuation and safety limits (Table 1 of the paper), joint order (hip, knee).
+    """The exoskeleton's actuation and safety limits (the paper's Table 1), joint order (hip, knee).
 
     Attributes:
         transmission_ratio: Gear ratio of each joint's transmission [-].
@@ -299,10 +299,11 @@ def subject_from_example_robot_data(
 
     The model's legs point along -y, flexion is about z, forward is +x. The thigh is the
     ``{side}_hip_Y`` body; the shank is the ``{side}_knee_Z`` body with the foot (``{side}_ankle_X``
-    body) lumped in by Pinocchio's spatial-inertia algebra. Each segment is projected on the sagittal
-    plane: the centre of mass's distance along the segment is ``-c_y``; its small forward offset
-    ``c_x`` is dropped from the lever and its ``m c_x^2`` moved into the inertia about the centre of
-    mass, so the inertia about the proximal joint is unchanged. Segment lengths are the knee and
+    body) lumped in by Pinocchio's spatial-inertia algebra. Each segment is projected on the
+    sagittal plane: the centre of mass's distance along the segment is ``-c_y``; its small forward
+    offset ``c_x`` is dropped from the lever and its ``m c_x^2`` moved into the inertia about the
+    centre of mass, so the inertia about the proximal joint is unchanged (the gravity torque's zero
+    shifts by ``atan(c_x / c_y)``, about 5 deg for the thigh). Segment lengths are the knee and
     ankle joint placements.
 
     Args:
@@ -316,7 +317,6 @@ def subject_from_example_robot_data(
     if side not in ("left", "right"):
         raise ParameterError(f"side={side!r} must be 'left' or 'right'")
     import example_robot_data
-    import pinocchio as pin
 
     model = example_robot_data.load("human").model
     knee = model.getJointId(f"{side}_knee_Z")
@@ -332,7 +332,6 @@ def subject_from_example_robot_data(
         (thigh_inertia, l_t, device.exo_thigh_mass),
         (shank_inertia, l_s, device.exo_shank_mass),
     ):
-        assert isinstance(inertia, pin.Inertia)
         mass = float(inertia.mass)
         com = float(-inertia.lever[1])
         i_c = float(inertia.inertia[2, 2]) + mass * float(inertia.lever[0]) ** 2
@@ -376,7 +375,9 @@ def _device_from_mapping(table: Mapping[str, Any]) -> DeviceParameters:
             try:
                 lo, hi = (float(v) for v in value)
             except (TypeError, ValueError) as exc:
-                raise ParameterError(f"device.{key}={value!r} must be [min, max] in degrees") from exc
+                raise ParameterError(
+                    f"device.{key}={value!r} must be [min, max] in degrees"
+                ) from exc
             kwargs[key] = (math.radians(lo), math.radians(hi))
         elif key in _DEVICE_KEYS:
             kwargs[key] = value
@@ -394,12 +395,14 @@ def parameters_from_mapping(data: Mapping[str, Any]) -> ParameterFile:
 
     The mapping has a ``[subject]`` table, either explicit (``m_t, m_s, l_t, l_s, l_ct, l_cs, I_t,
     I_s``, optional ``name``) or anthropometric (``body_mass`` [kg], ``height`` [m], optional
-    ``name``), and an optional ``[device]`` table (``DeviceParameters`` fields; the range of motion as
-    ``hip_rom_deg = [min, max]`` and ``knee_rom_deg`` in degrees).
+    ``name``), and an optional ``[device]`` table (``DeviceParameters`` fields; the range of motion
+    as ``hip_rom_deg = [min, max]`` and ``knee_rom_deg`` in degrees).
     """
     unknown = set(data) - {"subject", "device"}
     if unknown:
-        raise ParameterError(f"unknown top-level tables {sorted(unknown)}; expected 'subject', 'device'")
+        raise ParameterError(
+            f"unknown top-level tables {sorted(unknown)}; expected 'subject', 'device'"
+        )
     device = _device_from_mapping(data.get("device", {}))
     subject = dict(data.get("subject", {}))
     if not subject:
@@ -408,17 +411,22 @@ def parameters_from_mapping(data: Mapping[str, Any]) -> ParameterFile:
         extra = set(subject) - {"body_mass", "height", "name"}
         if extra:
             raise ParameterError(
-                f"an anthropometric subject takes body_mass, height and name; got also {sorted(extra)}"
+                "an anthropometric subject takes body_mass, height and name; "
+                f"got also {sorted(extra)}"
             )
         if "body_mass" not in subject or "height" not in subject:
-            raise ParameterError("an anthropometric subject needs both body_mass [kg] and height [m]")
+            raise ParameterError(
+                "an anthropometric subject needs both body_mass [kg] and height [m]"
+            )
         leg = subject_from_anthropometry(
             subject["body_mass"], subject["height"], device, name=subject.get("name")
         )
     else:
         extra = set(subject) - _SUBJECT_KEYS
         if extra:
-            raise ParameterError(f"unknown subject keys {sorted(extra)}; valid: {sorted(_SUBJECT_KEYS)}")
+            raise ParameterError(
+                f"unknown subject keys {sorted(extra)}; valid: {sorted(_SUBJECT_KEYS)}"
+            )
         missing = _SUBJECT_KEYS - {"name"} - set(subject)
         if missing:
             raise ParameterError(f"subject is missing {sorted(missing)}")
@@ -427,7 +435,7 @@ def parameters_from_mapping(data: Mapping[str, Any]) -> ParameterFile:
 
 
 def load_parameters(path: str | Path) -> ParameterFile:
-    """Read a parameters file (``.toml``, ``.yaml`` or ``.yml``); see :func:`parameters_from_mapping`."""
+    """Read a parameters file (``.toml``, ``.yaml``, ``.yml``); see ``parameters_from_mapping``."""
     path = Path(path)
     if not path.is_file():
         raise ParameterError(f"parameters file {str(path)!r} does not exist")
@@ -447,9 +455,13 @@ def load_parameters(path: str | Path) -> ParameterFile:
         except yaml.YAMLError as exc:
             raise ParameterError(f"{path}: invalid YAML: {exc}") from exc
     else:
-        raise ParameterError(f"{path}: unknown parameters format {path.suffix!r}; use .toml or .yaml")
+        raise ParameterError(
+            f"{path}: unknown parameters format {path.suffix!r}; use .toml or .yaml"
+        )
     if not isinstance(data, Mapping):
-        raise ParameterError(f"{path}: expected a mapping at the top level, got {type(data).__name__}")
+        raise ParameterError(
+            f"{path}: expected a mapping at the top level, got {type(data).__name__}"
+        )
     try:
         return parameters_from_mapping(data)
     except ParameterError as exc:

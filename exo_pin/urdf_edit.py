@@ -62,8 +62,10 @@ def edit_urdf(urdf: str | Path, **changes: float) -> str:
     for needed in (HIP_JOINT, KNEE_JOINT, f"{ANKLE_FRAME}_fixed"):
         if needed not in joints:
             raise ModelError(f"URDF lacks joint {needed!r}; joints present: {sorted(joints)}")
-    segments = {"t": (links[joints[HIP_JOINT].child], joints[KNEE_JOINT]),
-                "s": (links[joints[KNEE_JOINT].child], joints[f"{ANKLE_FRAME}_fixed"])}
+    segments = {
+        "t": (links[joints[HIP_JOINT].child], joints[KNEE_JOINT]),
+        "s": (links[joints[KNEE_JOINT].child], joints[f"{ANKLE_FRAME}_fixed"]),
+    }
     for tag, (link, child_joint) in segments.items():
         if link.inertial is None:
             raise ModelError(f"link {link.name!r} has no <inertial>")
@@ -87,4 +89,6 @@ def edit_urdf(urdf: str | Path, **changes: float) -> str:
         root = ET.fromstring(out)
         root.extend(transmissions)
         out = ET.tostring(root, encoding="unicode")
-    return '<?xml version="1.0"?>\n<!-- Edited with exo_pin.edit_urdf (yourdfpy). -->\n' + out + "\n"
+    return (
+        '<?xml version="1.0"?>\n<!-- Edited with exo_pin.edit_urdf (yourdfpy). -->\n' + out + "\n"
+    )

@@ -136,7 +136,8 @@ def generate_urdf(
         f"     Parameters: {source}\n"
         f"     Subject: {leg.name}\n"
         "     Frames: x forward, y left, z up; q = 0 is the leg hanging straight down.\n"
-        "     Hip flexion positive about -y, knee flexion positive about +y (SI units, radians). -->\n"
+        "     Hip flexion positive about -y, knee flexion positive about +y"
+        " (SI units, radians). -->\n"
         '<robot name="exo_leg">\n'
         f'  <link name="{BASE_LINK}">\n'
         "    <visual>\n"
