@@ -47,10 +47,12 @@ KNEE_FLIP.setflags(write=False)
 
 def _states(name: str, value: object) -> np.ndarray:
     """Return ``value`` as a float64 array of shape ``(..., 2)``, or raise :class:`ShapeError`."""
-    try:
-        arr = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ShapeError(f"{name}={value!r} must be numeric, shape (2,) or (..., 2)") from exc
+    raw = np.asarray(value)
+    if raw.dtype.kind not in "iuf":
+        raise ShapeError(
+            f"{name}={value!r} has dtype {raw.dtype}; expected real numbers (hip, knee)"
+        )
+    arr = np.array(raw, dtype=np.float64)
     if arr.ndim == 0 or arr.shape[-1] != 2:
         raise ShapeError(f"{name} has shape {arr.shape}; expected (2,) or (..., 2) (hip, knee)")
     if not np.all(np.isfinite(arr)):
