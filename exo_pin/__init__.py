@@ -1,5 +1,7 @@
 """exo-pin: a verified simulation and control stack for a single-side lower-limb exoskeleton."""
 
+from .env import ExoLeaderFollowerEnv
+from .env_config import EnvConfig, SubjectDistribution
 from .exceptions import (
     CheckpointError,
     ExoPinError,
@@ -21,19 +23,27 @@ from .parameters import (
     subject_from_anthropometry,
     subject_from_example_robot_data,
 )
+from .registration import ENV_ID, register
 from .urdf_gen import generate_urdf
+from .vector_env import ExoLeaderFollowerVectorEnv
+
+register()
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "DEFAULT_URDF",
-    "GRAVITY",
-    "JOINT_NAMES",
     "CheckpointError",
+    "DEFAULT_URDF",
     "DeviceParameters",
+    "ENV_ID",
+    "EnvConfig",
+    "ExoLeaderFollowerEnv",
+    "ExoLeaderFollowerVectorEnv",
     "ExoLegModel",
     "ExoPinError",
+    "GRAVITY",
     "IdentificationError",
+    "JOINT_NAMES",
     "JointLimits",
     "LeaderReferenceError",
     "LegParameters",
@@ -41,12 +51,14 @@ __all__ = [
     "ParameterError",
     "ParameterFile",
     "ShapeError",
+    "SubjectDistribution",
     "__version__",
     "default_subject",
     "generate_urdf",
     "load_model",
     "load_parameters",
     "parameters_from_mapping",
+    "register",
     "subject_from_anthropometry",
     "subject_from_example_robot_data",
 ]

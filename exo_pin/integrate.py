@@ -18,8 +18,9 @@ from .exceptions import ParameterError
 #: Names accepted by :func:`get_integrator`.
 INTEGRATORS = ("rk4", "semi_implicit_euler")
 
-Step = Callable[[pin.Model, pin.Data, np.ndarray, np.ndarray, np.ndarray, float],
-                tuple[np.ndarray, np.ndarray]]
+Step = Callable[
+    [pin.Model, pin.Data, np.ndarray, np.ndarray, np.ndarray, float], tuple[np.ndarray, np.ndarray]
+]
 
 
 def rk4_step(

@@ -13,6 +13,7 @@ import sys
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "urdf": ("tools.urdf", "regenerate urdf/exo_leg.urdf from a parameters file (--check)"),
     "info": ("tools.info", "print the model summary and a dynamics self-check"),
+    "reference": ("tools.reference", "peak torque the leader reference needs vs device limits"),
 }
 
 

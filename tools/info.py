@@ -33,7 +33,10 @@ def run(args: argparse.Namespace) -> int:
         q = rng.uniform(lim.lower, lim.upper)
         v = rng.uniform(-lim.velocity, lim.velocity)
         a = rng.normal(0, 20, 2)
-        worst = max(worst, float(np.abs(model.forward_dynamics(q, v, model.inverse_dynamics(q, v, a)) - a).max()))
+        worst = max(
+            worst,
+            float(np.abs(model.forward_dynamics(q, v, model.inverse_dynamics(q, v, a)) - a).max()),
+        )
     print(f"dynamics check: max |aba(rnea(a)) - a| over 1000 random states = {worst:.2e} rad/s^2")
     return 0 if worst < 1e-8 else 1
 

@@ -28,12 +28,24 @@ def _relative(path: Path) -> str:
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
     parser = parser or argparse.ArgumentParser(prog="exo urdf", description=__doc__.splitlines()[0])
-    parser.add_argument("--params", type=Path, default=DEFAULT_PARAMETERS,
-                        help="parameters file (.toml or .yaml); default urdf/default.toml")
-    parser.add_argument("-o", "--output", type=Path, default=DEFAULT_URDF,
-                        help="URDF to write; default urdf/exo_leg.urdf")
-    parser.add_argument("--check", action="store_true",
-                        help="do not write: exit 1 if the output differs from what would be generated")
+    parser.add_argument(
+        "--params",
+        type=Path,
+        default=DEFAULT_PARAMETERS,
+        help="parameters file (.toml or .yaml); default urdf/default.toml",
+    )
+    parser.add_argument(
+        "-o",
+        "--output",
+        type=Path,
+        default=DEFAULT_URDF,
+        help="URDF to write; default urdf/exo_leg.urdf",
+    )
+    parser.add_argument(
+        "--check",
+        action="store_true",
+        help="do not write: exit 1 if the output differs from what would be generated",
+    )
     return parser
 
 
@@ -54,7 +66,9 @@ def run(args: argparse.Namespace) -> int:
             print(f"stale: {args.output} does not exist; run `{command}`", file=sys.stderr)
             return 1
         if args.output.read_text() != text:
-            print(f"stale: {args.output} differs from {args.params}; run `{command}`", file=sys.stderr)
+            print(
+                f"stale: {args.output} differs from {args.params}; run `{command}`", file=sys.stderr
+            )
             return 1
         print(f"ok: {args.output} is up to date with {args.params}")
         return 0
