@@ -54,13 +54,19 @@ class LeaderMotion:
         return self._fn(np.asarray(t, dtype=np.float64), derivative)
 
 
-def _periodic_spline(knots: np.ndarray, values: np.ndarray, period: float) -> Callable:
-    """Periodic cubic spline through ``values`` at ``knots`` in [0, period) (closure removed)."""
-    # Measured cycles do not close exactly: extrapolate one step past the end and spread the gap to
-    # the first sample linearly over the cycle, so the periodic spline has no kink at the wrap.
-    step = period - knots[-1]
-    nxt = values[-1] + (values[-1] - values[-2]) * step / (knots[-1] - knots[-2])
-    gap = nxt - values[0]
+def _periodic_spline(
+    knots: np.ndarray, values: np.ndarray, period: float, closing: np.ndarray | None = None
+) -> Callable:
+    """Periodic cubic spline through ``values`` at ``knots`` in [0, period), closure removed.
+
+    Measured cycles do not close exactly: the value at ``t = period`` (``closing``; if ``None``,
+    extrapolated linearly from the last two samples) differs from the first sample. The gap is
+    spread linearly over the cycle, so the periodic spline has no kink at the wrap.
+    """
+    if closing is None:
+        step = period - knots[-1]
+        closing = values[-1] + (values[-1] - values[-2]) * step / (knots[-1] - knots[-2])
+    gap = closing - values[0]
     values = values - np.outer(knots / period, gap)
     spline = CubicSpline(
         np.append(knots, period), np.vstack([values, values[:1]]), bc_type="periodic"
@@ -127,19 +133,19 @@ def read_leader_csv(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
                 data[i, j] = float(text)
             except ValueError:
                 raise LeaderReferenceError(
-                    f"{path}: row {i + 1}, column {col!r}: {text!r} is not a number"
+                    f"{path}: line {i + 2}, column {col!r}: {text!r} is not a number"
                 ) from None
             if not math.isfinite(data[i, j]):
                 raise LeaderReferenceError(
-                    f"{path}: row {i + 1}, column {col!r}: value {text!r} is NaN or infinite"
+                    f"{path}: line {i + 2}, column {col!r}: value {text!r} is NaN or infinite"
                 )
     time = data[:, 0]
     bad = np.flatnonzero(np.diff(time) <= 0.0)
     if bad.size:
         i = int(bad[0])
         raise LeaderReferenceError(
-            f"{path}: time_s is not strictly increasing: row {i + 2} has time_s={time[i + 1]!r} "
-            f"after {time[i]!r} in row {i + 1}"
+            f"{path}: time_s is not strictly increasing: line {i + 3} has time_s="
+            f"{float(time[i + 1])!r} after {float(time[i])!r} on line {i + 2}"
         )
     return time, data[:, 1:]
 
@@ -200,7 +206,7 @@ def leader_motion(source: str, cycle_duration: float, harmonics: int | None) -> 
             f"cycle_duration={T!r} s (within 5 %); set cycle_duration to the file's cycle length"
         )
     # The last row closes the loop: it is the first sample of the next repetition.
-    fn = _periodic_spline(time[:-1] - time[0], angles[:-1], span)
+    fn = _periodic_spline(time[:-1] - time[0], angles[:-1], span, closing=angles[-1])
     if harmonics is not None:
         fn = _lowpass(fn, span, harmonics * cycles)
     return LeaderMotion(span, span / cycles, str(source), lambda t, d: fn(t + time[0], d))

@@ -29,7 +29,7 @@ import pinocchio as pin
 from scipy.special import expit
 
 from .exceptions import LeaderReferenceError, ParameterError
-from .leader import DENSE_SAMPLES, leader_motion
+from .leader import DENSE_SAMPLES, LeaderMotion, leader_motion
 from .parameters import DeviceParameters
 
 if TYPE_CHECKING:
@@ -197,10 +197,11 @@ def affine_rescale(
     """Map the cycle's range ``[cycle_min, cycle_max]`` onto its intersection with the band."""
     lo, hi = np.maximum(cycle_min, lower), np.minimum(cycle_max, upper)
     if np.any(hi <= lo):
+        j = int(np.flatnonzero(hi <= lo)[0])
         raise LeaderReferenceError(
-            f"the leader's range [{cycle_min.tolist()}, {cycle_max.tolist()}] rad does not overlap "
-            f"the feasible band [{lower.tolist()}, {upper.tolist()}] rad; an affine rescale is "
-            "meaningless (use feasibility='soft')"
+            f"the leader's {('hip', 'knee')[j]} range [{cycle_min[j]:.4g}, {cycle_max[j]:.4g}] rad "
+            f"does not overlap the feasible band [{lower[j]:.4g}, {upper[j]:.4g}] rad; an affine "
+            "rescale is meaningless (use feasibility='soft')"
         )
     gain = (hi - lo) / (cycle_max - cycle_min)
     return lo + (q - cycle_min) * gain, v * gain, a * gain
@@ -236,6 +237,8 @@ class ReferenceTrajectory:
         preview_steps: The preview this trajectory was built for [control steps].
         lower: Lower end of the feasible band (ROM + margin) [rad].
         upper: Upper end of the feasible band (ROM - margin) [rad].
+        leader_min: The leader's smallest angle over a cycle, before the map [rad].
+        leader_max: The leader's largest angle over a cycle, before the map [rad].
         source: Name of the leader source.
     """
 
@@ -256,10 +259,13 @@ class ReferenceTrajectory:
     preview_steps: int = 0
     lower: np.ndarray = field(default_factory=lambda: _frozen([-np.inf, -np.inf]))
     upper: np.ndarray = field(default_factory=lambda: _frozen([np.inf, np.inf]))
+    leader_min: np.ndarray = field(default_factory=lambda: _frozen([np.nan, np.nan]))
+    leader_max: np.ndarray = field(default_factory=lambda: _frozen([np.nan, np.nan]))
     source: str = ""
 
     def __post_init__(self) -> None:
-        for name in ("time", "q", "v", "a", "imu_time", "imu_q", "lower", "upper"):
+        arrays = ("time", "q", "v", "a", "imu_time", "imu_q", "lower", "upper")
+        for name in (*arrays, "leader_min", "leader_max"):
             object.__setattr__(self, name, _frozen(getattr(self, name)))
         for name in ("imu_steps", "imu_target_steps"):
             object.__setattr__(self, name, _frozen(getattr(self, name), np.int64))
@@ -296,6 +302,85 @@ class ReferenceTrajectory:
             self.imu_time, self.imu_q, self.imu_steps, self.cycle_duration, self.delay,
         )  # fmt: skip
         return np.abs(head.inverse_dynamics(model)).max(axis=0)
+
+
+def desired_from_samples(
+    config: ReferenceConfig,
+    imu_q: np.ndarray,
+    first_index: int,
+    n_steps: int,
+    delay_steps: int,
+    *,
+    device: DeviceParameters,
+    leader_range: tuple[np.ndarray, np.ndarray],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The desired (q, v, a) on the control grid from IMU samples (steps 3 to 5 of the pipeline).
+
+    Args:
+        config: Rates and feasibility map.
+        imu_q: IMU samples (M, 2) [rad], sample ``first_index + m`` measured at
+            ``(first_index + m) / imu_rate``.
+        first_index: Index of ``imu_q[0]``.
+        n_steps: Points of the control grid ``k / control_rate``, k = 0 .. n_steps - 1.
+        delay_steps: Delay of the desired behind the leader [control steps].
+        device: Range of motion.
+        leader_range: The leader's (min, max) angle over a cycle [rad] (for the affine map).
+
+    Returns:
+        Desired angle [rad], velocity [rad/s] and acceleration [rad/s^2], each (n_steps, 2).
+    """
+    dt, h = 1.0 / config.control_rate, 1.0 / config.imu_rate
+    s = (np.arange(n_steps) - delay_steps) * dt
+    q, v, a = quasi_interpolate(imu_q, first_index, h, s)
+    return _feasible(config, q, v, a, device, leader_range)
+
+
+def _feasible(
+    config: ReferenceConfig,
+    q: np.ndarray,
+    v: np.ndarray,
+    a: np.ndarray,
+    device: DeviceParameters,
+    leader_range: tuple[np.ndarray, np.ndarray],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    lower = device.lower + config.rom_margin
+    upper = device.upper - config.rom_margin
+    if np.any(upper <= lower):
+        raise ParameterError(
+            f"rom_margin={config.rom_margin!r} rad leaves no room in the range of motion "
+            f"[{device.lower.tolist()}, {device.upper.tolist()}] rad"
+        )
+    if config.feasibility == "soft":
+        q, v, a = soft_saturate(q, v, a, lower, upper, config.soft_width)
+    elif config.feasibility == "affine":
+        q, v, a = affine_rescale(q, v, a, leader_range[0], leader_range[1], lower, upper)
+        if config.rom_margin > 0.0:  # guard against IMU noise: identity to 1e-4 rad in the band
+            q, v, a = soft_saturate(q, v, a, device.lower, device.upper, config.rom_margin / 4.0)
+    return q, v, a
+
+
+def _dense_times(leader: LeaderMotion) -> np.ndarray:
+    cycles = max(1, round(leader.period / leader.cycle_duration))
+    return np.linspace(0.0, leader.period, DENSE_SAMPLES * cycles, endpoint=False)
+
+
+def _check_velocity(
+    config: ReferenceConfig,
+    leader: LeaderMotion,
+    leader_range: tuple[np.ndarray, np.ndarray],
+    device: DeviceParameters,
+) -> None:
+    t = _dense_times(leader)
+    _, v, _ = _feasible(config, leader(t), leader(t, 1), leader(t, 2), device, leader_range)
+    fast = np.abs(v) > device.velocity_limit
+    if np.any(fast):
+        k, joint = (int(x[0]) for x in np.nonzero(fast))
+        raise LeaderReferenceError(
+            f"the desired {('hip', 'knee')[joint]} velocity {v[k, joint]:.3f} rad/s (at "
+            f"t={t[k]:.4g} s of the leader's period) exceeds the device limit "
+            f"{float(device.velocity_limit[joint])!r} rad/s: cycle_duration="
+            f"{leader.cycle_duration!r} s is too fast (lengthen it, or set check_velocity=False)"
+        )
 
 
 def build_reference(
@@ -347,8 +432,7 @@ def build_reference(
         )
     n = math.ceil((duration + preview) / dt - 1e-9) + 1
     steps = np.arange(n)
-    # Leader time of each desired point, and the IMU samples that reconstruction reads.
-    s = (steps - delay_steps) * dt
+    # The IMU samples the reconstruction of leader times (k - delay_steps) dt reads.
     j0 = (-delay_steps) // ratio - 2
     j1 = (n - 1 - delay_steps) // ratio + LOOKAHEAD_SAMPLES
     j = np.arange(j0, j1 + 1)
@@ -358,22 +442,13 @@ def build_reference(
         if rng is None:  # checked above; repeated so the type checker sees it
             raise ParameterError("imu_noise_std > 0 needs a seeded rng, got rng=None")
         imu_q = imu_q + rng.normal(0.0, config.imu_noise_std, imu_q.shape)
-    q, v, a = quasi_interpolate(imu_q, j0, h, s)
-
-    lower = device.lower + config.rom_margin
-    upper = device.upper - config.rom_margin
-    if np.any(upper <= lower):
-        raise ParameterError(
-            f"rom_margin={config.rom_margin!r} rad leaves no room in the range of motion "
-            f"[{device.lower.tolist()}, {device.upper.tolist()}] rad"
-        )
-    if config.feasibility == "soft":
-        q, v, a = soft_saturate(q, v, a, lower, upper, config.soft_width)
-    elif config.feasibility == "affine":
-        dense = leader(np.linspace(0.0, leader.period, DENSE_SAMPLES, endpoint=False))
-        q, v, a = affine_rescale(q, v, a, dense.min(axis=0), dense.max(axis=0), lower, upper)
-        if config.rom_margin > 0.0:  # guard against IMU noise: identity to 1e-4 rad in the band
-            q, v, a = soft_saturate(q, v, a, device.lower, device.upper, config.rom_margin / 4.0)
+    dense = leader(_dense_times(leader))
+    leader_range = (dense.min(axis=0), dense.max(axis=0))
+    if config.check_velocity:  # on the noise-free leader: a property of source and cadence
+        _check_velocity(config, leader, leader_range, device)
+    q, v, a = desired_from_samples(
+        config, imu_q, j0, n, delay_steps, device=device, leader_range=leader_range
+    )
     outside = np.any((q < device.lower) | (q > device.upper), axis=1)
     if np.any(outside):
         k = int(np.flatnonzero(outside)[0])
@@ -381,15 +456,6 @@ def build_reference(
             f"the desired angle {q[k].tolist()} rad at t={k * dt:.4g} s leaves the range of motion "
             f"[{device.lower.tolist()}, {device.upper.tolist()}] rad "
             f"(feasibility={config.feasibility!r}, imu_noise_std={config.imu_noise_std!r})"
-        )
-    fast = np.abs(v) > device.velocity_limit
-    if config.check_velocity and np.any(fast):
-        k, joint = (int(x[0]) for x in np.nonzero(fast))
-        raise LeaderReferenceError(
-            f"the desired {('hip', 'knee')[joint]} velocity {v[k, joint]:.3f} rad/s at "
-            f"t={k * dt:.4g} s exceeds the device limit "
-            f"{float(device.velocity_limit[joint])!r} rad/s "
-            f"(cycle_duration={T!r} s is too fast: lengthen it, or set check_velocity=False)"
         )
     return ReferenceTrajectory(
         control_dt=dt,
@@ -407,7 +473,9 @@ def build_reference(
         lookahead=LOOKAHEAD_SAMPLES * h,
         max_preview_steps=max_preview_steps,
         preview_steps=preview_steps,
-        lower=lower,
-        upper=upper,
+        lower=device.lower + config.rom_margin,
+        upper=device.upper - config.rom_margin,
+        leader_min=leader_range[0],
+        leader_max=leader_range[1],
         source=leader.name,
     )

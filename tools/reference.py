@@ -1,0 +1,139 @@
+"""``exo reference``: the torque inverse dynamics needs to follow the leader reference.
+
+Prints, for a subject and cadence, the peak ``|RNEA|`` per joint over one gait cycle of the
+feasible desired trajectory, beside the device's torque limits, and the same figure for the
+naive alternative (clip the 500 Hz desired angles into the band, differentiate numerically).
+
+Examples::
+
+    exo reference                           # default subject, 1.1 s cycle, bundled gait cycle
+    exo reference --cycle 1.0 --json        # one JSON object
+    exo reference --feasibility soft --urdf my_leg.urdf
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from exo_pin.exceptions import ExoPinError
+from exo_pin.model import ExoLegModel, load_model
+from exo_pin.reference import (
+    FEASIBILITY_MODES,
+    ReferenceConfig,
+    ReferenceTrajectory,
+    build_reference,
+)
+
+
+def clipped_torque(config: ReferenceConfig, model: ExoLegModel) -> np.ndarray:
+    """Peak |RNEA| [N m] of the naive reference: clip the desired angles, finite differences.
+
+    This is the baseline the feasibility maps replace (never use it for control): the desired
+    angle is reconstructed without any map, clipped into ``[lower + margin, upper - margin]`` on
+    the 500 Hz grid, and differentiated with central differences.
+    """
+    device = model.device
+    wide = dataclasses.replace(device, rom_lower=(-10.0, -10.0), rom_upper=(10.0, 10.0))
+    unmapped = build_reference(
+        dataclasses.replace(config, feasibility="none", check_velocity=False),
+        3 * config.cycle_duration,
+        0.0,
+        None,
+        wide,
+    )
+    q = np.clip(unmapped.q, device.lower + config.rom_margin, device.upper - config.rom_margin)
+    dt = unmapped.control_dt
+    v = np.gradient(q, dt, axis=0)
+    a = np.gradient(v, dt, axis=0)
+    n = unmapped.cycle_steps
+    middle = slice(n, 2 * n)  # a full cycle away from the grid's ends
+    clipped = ReferenceTrajectory(
+        dt, unmapped.time[middle], q[middle], v[middle], a[middle],
+        unmapped.imu_time, unmapped.imu_q, unmapped.imu_steps, unmapped.cycle_duration,
+        unmapped.delay,
+    )  # fmt: skip
+    return np.abs(clipped.inverse_dynamics(model)).max(axis=0)
+
+
+def reference_info(config: ReferenceConfig, model: ExoLegModel) -> dict:
+    """Peak torques of the feasible and the naively clipped reference, and the device limits."""
+    ref = build_reference(config, config.cycle_duration, 0.0, None, model.device)
+    peak = ref.peak_torque(model)
+    return {
+        "source": ref.source,
+        "subject": model.source,
+        "cycle_duration_s": ref.cycle_duration,
+        "feasibility": config.feasibility,
+        "harmonics": config.harmonics,
+        "peak_torque_nm": {"hip": round(float(peak[0]), 2), "knee": round(float(peak[1]), 2)},
+        "device_max_torque_nm": {
+            "hip": float(model.device.max_torque[0]),
+            "knee": float(model.device.max_torque[1]),
+        },
+        "peak_velocity_rad_s": {
+            j: round(float(x), 3)
+            for j, x in zip(("hip", "knee"), np.abs(ref.v).max(axis=0), strict=True)
+        },
+        "range_deg": {
+            j: [round(math.degrees(lo), 2), round(math.degrees(hi), 2)]
+            for j, lo, hi in zip(("hip", "knee"), ref.q.min(axis=0), ref.q.max(axis=0), strict=True)
+        },
+        "naive_clip_peak_torque_nm": {
+            j: round(float(x), 1)
+            for j, x in zip(("hip", "knee"), clipped_torque(config, model), strict=True)
+        },
+    }
+
+
+def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
+    parser = parser or argparse.ArgumentParser(prog="exo reference", description=__doc__)
+    parser.add_argument("--urdf", type=Path, default=None, help="subject URDF (default: committed)")
+    parser.add_argument("--source", default="gait", help="'gait', 'eq8' or a CSV path")
+    parser.add_argument("--cycle", type=float, default=1.1, help="cycle duration [s]")
+    parser.add_argument("--feasibility", choices=FEASIBILITY_MODES, default="affine")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    return parser
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        model = load_model(args.urdf)
+        config = ReferenceConfig(
+            source=args.source, cycle_duration=args.cycle, feasibility=args.feasibility
+        )
+        info = reference_info(config, model)
+    except ExoPinError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(info))
+        return 0
+    peak, limit, naive = (
+        info["peak_torque_nm"], info["device_max_torque_nm"], info["naive_clip_peak_torque_nm"]
+    )  # fmt: skip
+    print(f"reference {info['source']!r}, cycle {info['cycle_duration_s']} s, "
+          f"feasibility {info['feasibility']!r}, subject {info['subject']}")  # fmt: skip
+    for joint in ("hip", "knee"):
+        lo, hi = info["range_deg"][joint]
+        print(
+            f"  {joint}: peak inverse-dynamics torque {peak[joint]:.1f} N m "
+            f"(device limit {limit[joint]:.1f} N m; naive clipping {naive[joint]:.0f} N m), "
+            f"range [{lo:.1f}, {hi:.1f}] deg, peak velocity "
+            f"{info['peak_velocity_rad_s'][joint]:.2f} rad/s"
+        )
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run(build_parser().parse_args(argv))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
