@@ -26,6 +26,7 @@ from .parameters import (
 from .registration import ENV_ID, register
 from .urdf_gen import generate_urdf
 from .vector_env import ExoLeaderFollowerVectorEnv
+from .wrappers import PDAdapterVectorWrapper, PDAdapterWrapper, pd_torque
 
 register()
 
@@ -48,6 +49,8 @@ __all__ = [
     "LeaderReferenceError",
     "LegParameters",
     "ModelError",
+    "PDAdapterVectorWrapper",
+    "PDAdapterWrapper",
     "ParameterError",
     "ParameterFile",
     "ShapeError",
@@ -58,6 +61,7 @@ __all__ = [
     "load_model",
     "load_parameters",
     "parameters_from_mapping",
+    "pd_torque",
     "register",
     "subject_from_anthropometry",
     "subject_from_example_robot_data",
