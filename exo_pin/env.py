@@ -380,6 +380,7 @@ class ExoLeaderFollowerEnv(gym.Env[np.ndarray, np.ndarray]):
             "a": np.array(self._a),
             "q_des": np.array(ep.reference.q[k]),
             "v_des": np.array(ep.reference.v[k]),
+            "a_des": np.array(ep.reference.a[k]),
             "preview_q_des": ep.reference.q[idx].copy(),
             "preview_v_des": ep.reference.v[idx].copy(),
             "error": ep.reference.q[k] - q,

@@ -145,6 +145,7 @@ def test_observation_components_match_info() -> None:
     np.testing.assert_allclose(obs[sl["q_des"]].reshape(4, 2), info["preview_q_des"], rtol=1e-6)
     np.testing.assert_allclose(obs[sl["v_des"]].reshape(4, 2), info["preview_v_des"], rtol=1e-6)
     np.testing.assert_allclose(info["preview_q_des"][0], info["q_des"])
+    np.testing.assert_allclose(info["a_des"], env.episode.reference.a[1])
     ref = env.episode.reference
     np.testing.assert_allclose(info["preview_q_des"][-1], ref.q[1 + 30])
     assert obs.dtype == np.float32 and env.observation_space.contains(obs)
