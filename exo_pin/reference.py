@@ -178,7 +178,10 @@ def soft_saturate(
     it flattens smoothly. Velocity and acceleration follow by the chain rule.
     """
     z_lo, z_hi = (q - lower) / width, (q - upper) / width
-    y = lower + width * (_softplus(z_lo) - _softplus(z_hi))
+    # Two equal forms (softplus(z) = z + softplus(-z)); each is free of cancellation on its side.
+    low_side = lower + width * (_softplus(z_lo) - _softplus(z_hi))
+    high_side = upper + width * (_softplus(-z_lo) - _softplus(-z_hi))
+    y = np.where(q < 0.5 * (lower + upper), low_side, high_side)
     s_lo, s_hi = expit(z_lo), expit(z_hi)
     d1 = s_lo - s_hi
     d2 = (s_lo * (1.0 - s_lo) - s_hi * (1.0 - s_hi)) / width
