@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from .exceptions import ModelError, ParameterError
+from .model import ExoLegModel
 from .urdf_gen import ANKLE_FRAME, HIP_JOINT, KNEE_JOINT, com_inertia_tensor
 
 #: Leg fields that :func:`edit_urdf` can change.
@@ -23,7 +24,12 @@ EDITABLE = ("m_t", "m_s", "l_t", "l_s", "l_ct", "l_cs", "I_t", "I_s")
 def _load(urdf: str | Path):  # type: ignore[no-untyped-def]
     import yourdfpy
 
-    text = Path(urdf).read_text() if not str(urdf).lstrip().startswith("<") else str(urdf)
+    if str(urdf).lstrip().startswith("<"):
+        text = str(urdf)
+    elif Path(urdf).is_file():
+        text = Path(urdf).read_text()
+    else:
+        raise ModelError(f"URDF file {str(urdf)!r} does not exist")
     with tempfile.NamedTemporaryFile("w", suffix=".urdf", delete=False) as handle:
         handle.write(text)
         tmp = handle.name
@@ -49,11 +55,18 @@ def edit_urdf(urdf: str | Path, **changes: float) -> str:
 
     Raises:
         ParameterError: an unknown field or a non-positive value.
+        ModelError: the URDF cannot be read, or the edited leg is not valid (e.g. a centre of mass
+            moved beyond its segment's end); the message names the value.
     """
     for key, value in changes.items():
         if key not in EDITABLE:
             raise ParameterError(f"cannot edit {key!r}; editable fields: {list(EDITABLE)}")
-        if not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, int | float)
+            or not math.isfinite(value)
+            or value <= 0
+        ):
             raise ParameterError(f"{key}={value!r} must be a finite number > 0")
     text, urdf_obj = _load(urdf)
     robot = urdf_obj.robot
@@ -89,6 +102,6 @@ def edit_urdf(urdf: str | Path, **changes: float) -> str:
         root = ET.fromstring(out)
         root.extend(transmissions)
         out = ET.tostring(root, encoding="unicode")
-    return (
-        '<?xml version="1.0"?>\n<!-- Edited with exo_pin.edit_urdf (yourdfpy). -->\n' + out + "\n"
-    )
+    edited = '<?xml version="1.0"?>\n<!-- Edited with exo_pin.edit_urdf (yourdfpy). -->\n' + out
+    ExoLegModel(edited, source="edited URDF")  # raises ModelError if the edit broke the leg
+    return edited + "\n"

@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from .exceptions import ParameterError
 from .parameters import DeviceParameters, LegParameters
 
 #: Names used in the generated URDF (and required by :func:`exo_pin.load_model`).
@@ -25,6 +26,13 @@ HIP_AXIS = (0.0, -1.0, 0.0)
 KNEE_AXIS = (0.0, 1.0, 0.0)
 #: Command recorded in the generated file's header.
 GENERATOR_COMMAND = "exo urdf"
+
+
+def _comment_text(text: str) -> str:
+    """``text`` made safe inside an XML comment, which may not contain ``--`` nor end in ``-``."""
+    while "--" in text:
+        text = text.replace("--", "- -")
+    return text + " " if text.endswith("-") else text
 
 
 def _f(x: float) -> str:
@@ -120,21 +128,35 @@ def generate_urdf(
         device: Joint limits (range of motion [rad], effort [N m], velocity [rad/s]), damping and
             transmission ratios; default ``DeviceParameters()``.
         source: What the parameters came from (recorded in the header).
-        command: The command that regenerates this file (recorded in the header).
+        command: The command that regenerates this file, recorded in the header comment or, when
+            it contains ``--`` (which XML comments cannot hold), in a processing instruction
+            ``<?exo-pin regenerate="..."?>`` right after the XML declaration.
 
     Returns:
         The URDF as a string. Deterministic: the same inputs give the same bytes.
+
+    Raises:
+        ParameterError: ``command`` contains ``?>``.
     """
     device = device if device is not None else DeviceParameters()
+    if "?>" in command:
+        raise ParameterError(f"command={command!r} cannot contain '?>' (it ends the header line)")
+    if "--" in command or command.endswith("-"):
+        # XML comments cannot contain "--": a processing instruction carries the exact command.
+        prolog = f'<?exo-pin regenerate="{command}"?>\n'
+        regenerate = "the command in the <?exo-pin regenerate ...?> line above"
+    else:
+        prolog, regenerate = "", command
     r = device.link_radius
     grey = '      <material name="frame"><color rgba="0.55 0.57 0.6 1"/></material>\n'
     blue = '      <material name="shell"><color rgba="0.2 0.45 0.8 1"/></material>\n'
     return (
         '<?xml version="1.0"?>\n'
+        f"{prolog}"
         "<!-- GENERATED FILE: do not edit by hand.\n"
-        f"     Regenerate with: {command}\n"
-        f"     Parameters: {source}\n"
-        f"     Subject: {leg.name}\n"
+        f"     Regenerate with: {regenerate}\n"
+        f"     Parameters: {_comment_text(source)}\n"
+        f"     Subject: {_comment_text(leg.name)}\n"
         "     Frames: x forward, y left, z up; q = 0 is the leg hanging straight down.\n"
         "     Hip flexion positive about -y, knee flexion positive about +y"
         " (SI units, radians). -->\n"

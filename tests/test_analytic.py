@@ -32,7 +32,7 @@ N_STATES = 1000
 TOL = 1e-9
 
 
-# --- helpers --------------------------------------------------------------------------------------
+# --- helpers -------------------------------------------------------------------------------------
 class PinLeg:
     """Bare Pinocchio calls on a model (no exo_pin validation, so any URDF works)."""
 
@@ -71,7 +71,7 @@ def mdot(mass_matrix, q: np.ndarray, v: np.ndarray, eps: float = 1e-6) -> np.nda
     return (mass_matrix(q + eps * v) - mass_matrix(q - eps * v)) / (2 * eps)
 
 
-# --- corrected == Pinocchio ---------------------------------------------------------------------
+# --- corrected == Pinocchio ----------------------------------------------------------------------
 def test_corrected_matrices_equal_pinocchio(subjects, rng, assert_close):
     """Corrected M, C, G equal CRBA, computeCoriolisMatrix, computeGeneralizedGravity to 1e-9."""
     for leg in subjects:
@@ -182,7 +182,7 @@ def test_gravity_constant_is_the_packages():
     assert AnalyticLeg(exo_pin.default_subject()).g == GRAVITY
 
 
-# --- errata ---------------------------------------------------------------------------------------
+# --- errata --------------------------------------------------------------------------------------
 def test_erratum_eq5_has_angles_where_velocities_are_meant(subjects, rng, assert_close):
     """Eq. (5) multiplies by theta, not theta-dot: as printed C ignores v, and is wrong at rest."""
     leg = subjects[0]
@@ -355,7 +355,7 @@ def test_printed_matrices_bundle(assert_close):
     assert_close(fixed, printed_coriolis_matrix(leg, q, v, use_velocities=True), atol=0.0)
 
 
-# --- eq. (8) -----------------------------------------------------------------------------------
+# --- eq. (8) -------------------------------------------------------------------------------------
 def test_eq8_leader_is_2pi_periodic_and_min_max_normalised(assert_close):
     """Over one 2 pi s period, eq. (8) spans exactly hip [2.6, 4.9] rad and knee [0, 1.6] rad."""
     t = np.linspace(0.0, 2 * math.pi, 200001)

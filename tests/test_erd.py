@@ -137,7 +137,7 @@ def test_double_pendulum_upright_is_our_hanging_pose(pendulum, assert_close):
     )
 
 
-# --- the human model ------------------------------------------------------------------------
+# --- the human model -----------------------------------------------------------------------------
 def test_subject_from_example_robot_data_is_plausible(assert_close):
     """The human's right leg: masses, lengths, COMs and gyration radii in anthropometric ranges."""
     human = example_robot_data.load("human").model
