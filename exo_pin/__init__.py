@@ -11,6 +11,7 @@ from .exceptions import (
     ParameterError,
     ShapeError,
 )
+from .human import DisturbanceConfig, HumanConfig, HumanTorque, disturbance_torques
 from .model import DEFAULT_URDF, JOINT_NAMES, ExoLegModel, JointLimits, load_model
 from .parameters import (
     GRAVITY,
@@ -23,6 +24,7 @@ from .parameters import (
     subject_from_anthropometry,
     subject_from_example_robot_data,
 )
+from .reference import ReferenceConfig, ReferenceTrajectory, build_reference
 from .registration import ENV_ID, register
 from .urdf_gen import generate_urdf
 from .vector_env import ExoLeaderFollowerVectorEnv
@@ -36,6 +38,7 @@ __all__ = [
     "CheckpointError",
     "DEFAULT_URDF",
     "DeviceParameters",
+    "DisturbanceConfig",
     "ENV_ID",
     "EnvConfig",
     "ExoLeaderFollowerEnv",
@@ -43,6 +46,8 @@ __all__ = [
     "ExoLegModel",
     "ExoPinError",
     "GRAVITY",
+    "HumanConfig",
+    "HumanTorque",
     "IdentificationError",
     "JOINT_NAMES",
     "JointLimits",
@@ -53,10 +58,14 @@ __all__ = [
     "PDAdapterWrapper",
     "ParameterError",
     "ParameterFile",
+    "ReferenceConfig",
+    "ReferenceTrajectory",
     "ShapeError",
     "SubjectDistribution",
     "__version__",
+    "build_reference",
     "default_subject",
+    "disturbance_torques",
     "generate_urdf",
     "load_model",
     "load_parameters",
