@@ -222,6 +222,10 @@ class ExoLegModel:
         )
         for segment, jid, origin, end, (m, length, lc, inertia) in segments:
             body = model.inertias[jid]
+            if not body.mass > 0.0:
+                raise ModelError(
+                    f"{self.source}: the {segment}'s {m}={body.mass!r} must be > 0 [kg]"
+                )
             com, tip = origin.rotation @ body.lever, origin.rotation @ end
             for what, vec in (("far end", tip), ("centre of mass", com)):
                 if abs(vec[0]) > 1e-9 or vec[2] >= 0.0:
