@@ -92,12 +92,19 @@ def reference_info(config: ReferenceConfig, model: ExoLegModel) -> dict:
     }
 
 
+def _harmonics(text: str) -> int | None:
+    return None if text.lower() == "none" else int(text)
+
+
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
     parser = parser or argparse.ArgumentParser(prog="exo reference", description=__doc__)
     parser.add_argument("--urdf", type=Path, default=None, help="subject URDF (default: committed)")
     parser.add_argument("--source", default="gait", help="'gait', 'eq8' or a CSV path")
     parser.add_argument("--cycle", type=float, default=1.1, help="cycle duration [s]")
     parser.add_argument("--feasibility", choices=FEASIBILITY_MODES, default="affine")
+    parser.add_argument(
+        "--harmonics", type=_harmonics, default=6, help="low-pass harmonics, or 'none' (default 6)"
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     return parser
 
@@ -106,7 +113,10 @@ def run(args: argparse.Namespace) -> int:
     try:
         model = load_model(args.urdf)
         config = ReferenceConfig(
-            source=args.source, cycle_duration=args.cycle, feasibility=args.feasibility
+            source=args.source,
+            cycle_duration=args.cycle,
+            feasibility=args.feasibility,
+            harmonics=args.harmonics,
         )
         info = reference_info(config, model)
     except ExoPinError as exc:
