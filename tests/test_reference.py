@@ -12,13 +12,8 @@ import pytest
 
 from exo_pin import DeviceParameters, LeaderReferenceError, ParameterError, load_model
 from exo_pin.leader import GAIT_CYCLE_CSV, leader_motion, load_gait_cycle, read_leader_csv
-from exo_pin.reference import (
-    ReferenceConfig,
-    build_reference,
-    desired_from_samples,
-    quasi_interpolate,
-    soft_saturate,
-)
+from exo_pin.reference import ReferenceConfig, build_reference, desired_from_samples
+from exo_pin.smoothing import quasi_interpolate, soft_saturate
 from tools.reference import clipped_torque
 from tools.reference import main as reference_main
 
