@@ -1,0 +1,425 @@
+"""Record rollouts to a Rerun ``.rrd`` file and read the time series back.
+
+Every signal of a :class:`~exo_pin.rollout.Rollout` goes onto one simulation-time timeline
+(:data:`TIMELINE`) with columnar ``rr.send_columns`` calls, one entity per signal. Several
+controllers sit side by side, each under ``/controllers/<name>``::
+
+    /controllers/<name>/<joint>/angle/desired     q_des [rad]     (<joint> is hip or knee)
+    /controllers/<name>/<joint>/angle/actual      q [rad]
+    /controllers/<name>/<joint>/angle/rom_exit    markers at q where the range of motion was left
+    /controllers/<name>/<joint>/velocity/desired  v_des [rad/s]
+    /controllers/<name>/<joint>/velocity/actual   v [rad/s]
+    /controllers/<name>/<joint>/velocity/clip     markers at v where the velocity limit was hit
+    /controllers/<name>/<joint>/torque/command    tau_cmd [N m]
+    /controllers/<name>/<joint>/torque/applied    tau_applied [N m] (after the device limits)
+    /controllers/<name>/<joint>/torque/human      tau_human [N m]
+    /controllers/<name>/<joint>/torque/disturbance  tau_dist [N m]
+    /controllers/<name>/<joint>/torque/limited    markers at tau_applied where it is not tau_cmd
+    /controllers/<name>/<joint>/error             q_des - q [rad]
+    /controllers/<name>/<joint>/scale             adapter scale a (finite samples only)
+    /controllers/<name>/reward                    reward
+    /controllers/<name>/events                    text log: ROM exits, velocity-clip onsets
+    /controllers/<name>/meta                      the rollout's meta (static JSON)
+    /controllers/<name>/leg/...                   the leg at q, one entity per link
+    /controllers/<name>/leg_desired/...           a translucent leg at q_des
+
+The 3D leg comes from the URDF: its visual geometry is read with Pinocchio
+(``pin.buildGeomFromUrdfString``) and logged once (static); each link's pose relative to its parent
+link is a ``Transform3D`` column on the timeline (joint placement times the joint rotation about
+its axis), so the leg is animated by the same ``send_columns`` calls as the plots. The legs of
+successive controllers stand :data:`LEG_SPACING` apart along x, each in its controller's colour.
+
+Times are stored as integer nanoseconds ``round(time * 1e9)`` (:func:`time_ns`).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import warnings
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import rerun as rr
+import rerun.blueprint as rrb
+from rerun.chunk import RrdReader
+
+from .exceptions import CheckpointError, ParameterError
+from .model import ExoLegModel, load_model
+from .recording_leg import RerunLeg
+from .rollout import Rollout
+
+#: The one timeline every series lives on (simulation time).
+TIMELINE = "sim_time"
+#: Root of every controller's entities.
+ROOT = "/controllers"
+#: Joint names used in entity paths, joint order (hip, knee).
+JOINTS = ("hip", "knee")
+#: Application id written into recordings.
+APPLICATION_ID = "exo_pin"
+#: Forward (x) spacing between the legs of successive controllers [m].
+LEG_SPACING = 1.2
+#: Scalars component name, as read back from a recording.
+SCALARS = "Scalars:scalars"
+
+_PALETTE = (
+    (31, 119, 180),
+    (255, 127, 14),
+    (44, 160, 44),
+    (214, 39, 40),
+    (148, 103, 189),
+    (140, 86, 75),
+    (227, 119, 194),
+    (127, 127, 127),
+    (188, 189, 34),
+    (23, 190, 207),
+)
+_EVENT = (220, 20, 20)
+_NAME_RE = re.compile(r"^[A-Za-z0-9_.\-]+$")
+_TORQUES = (
+    ("command", "tau_cmd"),
+    ("applied", "tau_applied"),
+    ("human", "tau_human"),
+    ("disturbance", "tau_dist"),
+)
+
+
+def time_ns(rollout: Rollout) -> np.ndarray:
+    """The rollout's times as the integer nanoseconds stored on :data:`TIMELINE`."""
+    return np.round(rollout.time * 1e9).astype(np.int64)
+
+
+def _names(rollouts: Mapping[str, Rollout] | Sequence[Rollout]) -> dict[str, Rollout]:
+    if isinstance(rollouts, Rollout):
+        rollouts = [rollouts]
+    if isinstance(rollouts, Mapping):
+        named = dict(rollouts)
+        for name in named:
+            if not isinstance(name, str) or not _NAME_RE.match(name):
+                raise ParameterError(
+                    f"controller name {name!r} must be letters, digits, '_', '-' or '.' "
+                    "(it becomes an entity path part)"
+                )
+    else:
+        named = {}
+        for i, rollout in enumerate(rollouts):
+            meta = rollout.meta if isinstance(rollout, Rollout) else {}
+            label = str(meta.get("controller", ""))
+            base = re.sub(r"[^A-Za-z0-9_.\-]+", "_", label).strip("_") or f"rollout_{i}"
+            name, k = base, 2
+            while name in named:
+                name, k = f"{base}_{k}", k + 1
+            named[name] = rollout
+    if not named:
+        raise ParameterError("rollouts is empty; expected at least one Rollout")
+    for name, rollout in named.items():
+        if not isinstance(rollout, Rollout):
+            kind = type(rollout).__name__
+            raise ParameterError(f"rollouts[{name!r}] is a {kind}; expected Rollout")
+        if len(rollout) == 0:
+            raise ParameterError(f"rollout {name!r} has no steps; nothing to record")
+    return named
+
+
+def build_blueprint(names: Sequence[str]) -> rrb.Blueprint:
+    """The default layout: the 3D leg and events on the left, time series on the right.
+
+    Args:
+        names: Controller names, as under ``/controllers``.
+    """
+
+    def series(title: str, suffix: str) -> rrb.TimeSeriesView:
+        return rrb.TimeSeriesView(
+            name=title, origin=ROOT, contents=[f"{ROOT}/{n}/{suffix}" for n in names]
+        )
+
+    angles = [series(f"{j.capitalize()} angle [rad]", f"{j}/angle/**") for j in JOINTS]
+    torques = [series(f"{j.capitalize()} torque [N m]", f"{j}/torque/**") for j in JOINTS]
+    velocities = [series(f"{j.capitalize()} velocity [rad/s]", f"{j}/velocity/**") for j in JOINTS]
+    error = rrb.TimeSeriesView(
+        name="Tracking error q_des - q [rad]",
+        origin=ROOT,
+        contents=[f"{ROOT}/{n}/{j}/error" for n in names for j in JOINTS],
+    )
+    centre = [0.5 * LEG_SPACING * (len(names) - 1), 0.0, -0.45]
+    leg = rrb.Spatial3DView(
+        name="Leg (side view; translucent: desired)",
+        origin=ROOT,
+        contents=[f"{ROOT}/{n}/{part}/**" for n in names for part in ("leg", "leg_desired")],
+        eye_controls=rrb.EyeControls3D(
+            kind=rrb.Eye3DKind.Orbital,
+            look_target=centre,
+            eye_up=[0.0, 0.0, 1.0],
+            position=[centre[0], -1.6 - 0.6 * LEG_SPACING * len(names), -0.3],
+        ),
+    )
+    events = rrb.TextLogView(
+        name="Limit events", origin=ROOT, contents=[f"{ROOT}/{n}/events" for n in names]
+    )
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(leg, events, row_shares=[3, 1]),
+            rrb.Vertical(
+                rrb.Horizontal(*angles),
+                rrb.Horizontal(*torques),
+                rrb.Tabs(
+                    error,
+                    *velocities,
+                    series("Reward", "reward"),
+                    series("Adapter scale a", "*/scale"),
+                ),
+            ),
+            column_shares=[1, 2],
+        ),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(timeline=TIMELINE, state="collapsed"),
+    )
+
+
+def _style(
+    rec: rr.RecordingStream, path: str, label: str, color: tuple[int, ...], width: float
+) -> None:
+    rec.log(path, rr.SeriesLines(colors=[color], widths=[width], names=[label]), static=True)
+
+
+def _scalars(rec: rr.RecordingStream, path: str, index: rr.TimeColumn, values: np.ndarray) -> None:
+    rec.send_columns(path, indexes=[index], columns=rr.Scalars.columns(scalars=values))
+
+
+def _markers(
+    rec: rr.RecordingStream,
+    path: str,
+    label: str,
+    ns: np.ndarray,
+    values: np.ndarray,
+    mask: np.ndarray,
+    marker: str,
+) -> None:
+    if not mask.any():
+        return
+    points = rr.SeriesPoints(colors=[_EVENT], markers=[marker], marker_sizes=[4.0], names=[label])
+    rec.log(path, points, static=True)
+    index = rr.TimeColumn(TIMELINE, duration=ns[mask].astype("timedelta64[ns]"))
+    _scalars(rec, path, index, values[mask])
+
+
+def _log_events(rec: rr.RecordingStream, path: str, rollout: Rollout, ns: np.ndarray) -> None:
+    rows: list[tuple[int, str]] = []
+    for k in np.flatnonzero(rollout.rom_exit):
+        q = rollout.q[k]
+        rows.append((k, f"range of motion left: q = ({q[0]:.4f}, {q[1]:.4f}) rad"))
+    clip = rollout.velocity_clip
+    onsets = clip & ~np.vstack([np.zeros((1, 2), dtype=bool), clip[:-1]])
+    for k, j in zip(*np.nonzero(onsets), strict=True):
+        rows.append((int(k), f"{JOINTS[j]} velocity clipped: v = {rollout.v[k, j]:.4f} rad/s"))
+    if not rows:
+        return
+    rows.sort()
+    steps = np.array([k for k, _ in rows])
+    index = rr.TimeColumn(TIMELINE, duration=ns[steps].astype("timedelta64[ns]"))
+    rec.send_columns(
+        path,
+        indexes=[index],
+        columns=rr.TextLog.columns(text=[text for _, text in rows], level=["WARN"] * len(rows)),
+    )
+
+
+def log_rollouts(
+    rec: rr.RecordingStream,
+    rollouts: Mapping[str, Rollout] | Sequence[Rollout],
+    *,
+    model: ExoLegModel | None = None,
+    urdf_text: str | None = None,
+    desired_leg: bool = True,
+) -> list[str]:
+    """Log rollouts into an open recording stream (a file, a spawned viewer, ...).
+
+    Args:
+        rec: The stream to log into.
+        rollouts: Rollouts by controller name, or a sequence (named from ``meta["controller"]``,
+            made unique with ``_2``, ``_3``...).
+        model: The leg drawn in 3D; default: built from ``urdf_text``, else the default URDF.
+        urdf_text: URDF of the leg (only when ``model`` is not given).
+        desired_leg: Also draw a translucent leg at ``q_des``.
+
+    Returns:
+        The controller names used under ``/controllers``.
+    """
+    named = _names(rollouts)
+    if model is not None and urdf_text is not None:
+        raise ParameterError("give model= or urdf_text=, not both")
+    if model is None:
+        model = load_model(urdf_text) if urdf_text is not None else load_model()
+    if not isinstance(model, ExoLegModel):
+        raise ParameterError(f"model is a {type(model).__name__}; expected ExoLegModel")
+    kin = RerunLeg(model)
+    rec.log(ROOT, rr.ViewCoordinates.FLU, static=True)
+    for i, (name, ro) in enumerate(named.items()):
+        base = f"{ROOT}/{name}"
+        color = _PALETTE[i % len(_PALETTE)]
+        faint = (*color, 140)
+        ns = time_ns(ro)
+        index = rr.TimeColumn(TIMELINE, duration=ns.astype("timedelta64[ns]"))
+        meta = json.dumps(ro.meta, indent=2, sort_keys=True, default=str)
+        rec.log(f"{base}/meta", rr.TextDocument(meta, media_type="text/plain"), static=True)
+        error = ro.error
+        limited = ~np.isclose(ro.tau_applied, ro.tau_cmd, rtol=0.0, atol=1e-9)
+        for j, joint in enumerate(JOINTS):
+            jp = f"{base}/{joint}"
+            for signal, desired, actual in (
+                ("angle", ro.q_des, ro.q),
+                ("velocity", ro.v_des, ro.v),
+            ):
+                _style(rec, f"{jp}/{signal}/desired", f"{name} desired", faint, 1.5)
+                _style(rec, f"{jp}/{signal}/actual", f"{name} actual", color, 2.5)
+                _scalars(rec, f"{jp}/{signal}/desired", index, desired[:, j])
+                _scalars(rec, f"{jp}/{signal}/actual", index, actual[:, j])
+            for k, (part, key) in enumerate(_TORQUES):
+                shade = tuple(int(c + (255 - c) * 0.22 * k) for c in color)
+                _style(rec, f"{jp}/torque/{part}", f"{name} {part}", shade, 2.0 if k < 2 else 1.2)
+                _scalars(rec, f"{jp}/torque/{part}", index, getattr(ro, key)[:, j])
+            shade = color if j == 0 else tuple(int(c + (255 - c) * 0.45) for c in color)
+            _style(rec, f"{jp}/error", f"{name} {joint}", shade, 2.0)
+            _scalars(rec, f"{jp}/error", index, error[:, j])
+            finite = np.isfinite(ro.scale[:, j])
+            if finite.any():
+                _style(rec, f"{jp}/scale", f"{name} {joint} a", color, 2.0)
+                sub = rr.TimeColumn(TIMELINE, duration=ns[finite].astype("timedelta64[ns]"))
+                _scalars(rec, f"{jp}/scale", sub, ro.scale[finite, j])
+            for suffix, label, values, mask, marker in (
+                ("angle/rom_exit", "ROM exit", ro.q, ro.rom_exit, "Cross"),
+                ("velocity/clip", "velocity clip", ro.v, ro.velocity_clip[:, j], "Diamond"),
+                ("torque/limited", "torque limited", ro.tau_applied, limited[:, j], "Circle"),
+            ):
+                _markers(rec, f"{jp}/{suffix}", f"{name} {label}", ns, values[:, j], mask, marker)
+        _style(rec, f"{base}/reward", f"{name} reward", color, 2.0)
+        _scalars(rec, f"{base}/reward", index, ro.reward)
+        _log_events(rec, f"{base}/events", ro, ns)
+        offset = [LEG_SPACING * i, 0.0, 0.0]
+        legs = (("leg", ro.q, color), ("leg_desired", ro.q_des, (200, 200, 200, 90)))
+        for part, q, tint in legs[: 2 if desired_leg else 1]:
+            rec.log(f"{base}/{part}", rr.Transform3D(translation=offset), static=True)
+            kin.log_geometry(rec, f"{base}/{part}", tint)
+            kin.send(rec, f"{base}/{part}", index, q)
+    return list(named)
+
+
+def record_rollouts(
+    rollouts: Mapping[str, Rollout] | Sequence[Rollout],
+    path: str | Path,
+    *,
+    model: ExoLegModel | None = None,
+    urdf_text: str | None = None,
+    desired_leg: bool = True,
+    application_id: str = APPLICATION_ID,
+    recording_id: str | None = None,
+) -> Path:
+    """Write rollouts to one ``.rrd`` file, with the default blueprint (:func:`build_blueprint`).
+
+    The file is written to ``<path>.tmp`` and renamed when complete, so a failure leaves no
+    partial recording. See :func:`log_rollouts` for the arguments and the module docstring for
+    the entity layout.
+
+    Returns:
+        The path written.
+    """
+    path = Path(path)
+    if not path.parent.is_dir():
+        raise CheckpointError(
+            f"cannot write {str(path)!r}: directory {str(path.parent)!r} does not exist"
+        )
+    tmp = path.with_name(path.name + ".tmp")
+    rec = rr.RecordingStream(application_id, recording_id=recording_id, send_properties=False)
+    try:
+        names = _names(rollouts)
+        rec.save(tmp, default_blueprint=build_blueprint(list(names)))
+        log_rollouts(rec, names, model=model, urdf_text=urdf_text, desired_leg=desired_leg)
+        rec.flush()
+        rec.disconnect()
+        tmp.replace(path)
+    finally:
+        if tmp.exists():
+            rec.disconnect()
+            tmp.unlink()
+    return path
+
+
+def read_time_series(
+    path: str | Path, component: str = SCALARS
+) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Read every entity's ``component`` on :data:`TIMELINE` back from a recording.
+
+    Args:
+        path: An ``.rrd`` file.
+        component: Component column, e.g. ``"Scalars:scalars"`` or ``"Transform3D:translation"``.
+
+    Returns:
+        ``{entity_path: (times [ns] int64, values (N, k))}`` sorted by time; values are float64
+        for numeric components and Python strings otherwise (e.g. ``"TextLog:text"``).
+
+    Raises:
+        CheckpointError: the file is missing, truncated or not a Rerun recording.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"recording {str(path)!r} does not exist")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            chunks = RrdReader(path).stream().to_chunks()
+    except (RuntimeError, ValueError, OSError) as exc:
+        raise CheckpointError(f"recording {str(path)!r} is truncated or not an .rrd: {exc}") from (
+            exc
+        )
+    parts: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+    for chunk in chunks:
+        if chunk.is_static or TIMELINE not in chunk.timeline_names:
+            continue
+        batch = chunk.to_record_batch()
+        if component not in batch.schema.names:
+            continue
+        times = batch.column(TIMELINE).cast("int64").to_numpy()
+        column = batch.column(component)
+        keep = ~np.asarray(column.is_null().to_numpy(zero_copy_only=False))
+        flat = column.filter(keep)
+        while pa.types.is_list(flat.type) or pa.types.is_fixed_size_list(flat.type):
+            flat = flat.flatten()
+        numeric = pa.types.is_floating(flat.type) or pa.types.is_integer(flat.type)
+        values = np.asarray(
+            flat.to_numpy(zero_copy_only=False), dtype=np.float64 if numeric else object
+        )
+        parts.setdefault(chunk.entity_path, []).append(
+            (times[keep], values.reshape(int(keep.sum()), -1))
+        )
+    series = {}
+    for entity, pieces in parts.items():
+        times = np.concatenate([t for t, _ in pieces])
+        values = np.concatenate([v for _, v in pieces])
+        order = np.argsort(times, kind="stable")
+        series[entity] = (times[order], values[order])
+    return series
+
+
+def recorded_rmse_deg(path: str | Path, controller: str) -> np.ndarray:
+    """RMS tracking error per joint [deg], recomputed from a recording's desired/actual angles."""
+    series = read_time_series(path)
+    rmse = []
+    for joint in JOINTS:
+        keys = [f"{ROOT}/{controller}/{joint}/angle/{s}" for s in ("desired", "actual")]
+        missing = [k for k in keys if k not in series]
+        if missing:
+            names = sorted({k.split("/")[2] for k in series if k.startswith(ROOT + "/")})
+            raise CheckpointError(
+                f"recording {str(path)!r} has no {missing[0]!r}; controllers in it: {names}"
+            )
+        (t_des, q_des), (t_act, q_act) = series[keys[0]], series[keys[1]]
+        if not np.array_equal(t_des, t_act):
+            raise CheckpointError(
+                f"recording {str(path)!r}: desired and actual {joint} angles "
+                "are not on the same times"
+            )
+        rmse.append(np.degrees(np.sqrt(np.mean((q_des[:, 0] - q_act[:, 0]) ** 2))))
+    return np.array(rmse)

@@ -1,0 +1,193 @@
+"""Benchmark: what recording a rollout to Rerun costs next to simulating it. Prints JSON.
+
+The rollouts are simulated with :func:`simulate_pd_rollout` (a PD controller with inverse-dynamics
+feedforward on the default leg, RK4 at 2 kHz, control at 500 Hz). The target is a recording time of
+at most 10% of the simulation's wall time (``ratio <= 0.1``).
+
+Usage::
+
+    python tools/bench_recording.py [--duration 10] [--controllers 2] [--repeat 5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from exo_pin.integrate import rk4_step
+from exo_pin.model import ExoLegModel, load_model
+from exo_pin.recording import record_rollouts
+from exo_pin.rollout import Rollout
+
+#: Gait-like desired trajectory: mean, amplitude [rad], phase [rad], period [s].
+_MEAN = np.array([0.30, 0.70])
+_AMPLITUDE = np.array([0.35, 0.50])
+_PHASE = np.array([0.0, -1.2])
+_PERIOD = 1.1
+
+
+def simulate_pd_rollout(
+    duration: float = 4.0,
+    *,
+    model: ExoLegModel | None = None,
+    seed: int = 0,
+    control_dt: float = 0.002,
+    substeps: int = 4,
+    kp: tuple[float, float] = (150.0, 100.0),
+    kd: tuple[float, float] = (8.0, 5.0),
+    adaptive: bool = False,
+    controller: str = "pd",
+) -> Rollout:
+    """Simulate the leg tracking a gait-like sinusoid with a PD controller (real physics).
+
+    Each control step applies ``tau_cmd = kp e + kd de + rnea(q, v, a_des)`` (PD plus inverse
+    dynamics feedforward) (times a varying scale ``a`` when
+    ``adaptive``), clipped to the device's torque limit, plus a wearer torque and a random
+    disturbance, for ``substeps`` RK4 steps; velocities beyond the device limit are clipped and
+    flagged; leaving the range of motion ends the episode.
+
+    Args:
+        duration: Simulated time [s].
+        model: The leg; default the committed URDF.
+        seed: Seed of the disturbance torques.
+        control_dt: Control period [s].
+        substeps: Physics steps per control step.
+        kp: Proportional gains [N m/rad].
+        kd: Derivative gains [N m s/rad].
+        adaptive: Scale the command by a slowly varying ``a`` (recorded in ``scale``).
+        controller: Name stored in ``meta["controller"]``.
+    """
+    leg = model or load_model()
+    rng = np.random.default_rng(seed)
+    n = int(round(duration / control_dt))
+    limits = leg.limits
+    omega = 2 * np.pi / _PERIOD
+    time_s = np.arange(n) * control_dt
+    phase = omega * time_s[:, None] + _PHASE
+    q_des = _MEAN + _AMPLITUDE * np.sin(phase)
+    v_des = _AMPLITUDE * omega * np.cos(phase)
+    a_des = -(omega**2) * (q_des - _MEAN)
+    tau_human = np.outer(np.sin(omega * time_s), [2.0, 1.0])
+    tau_dist = rng.normal(0.0, 0.5, size=(n, 2))
+    rec = {k: np.zeros((n, 2)) for k in ("q", "v", "a", "tau_cmd", "tau_applied")}
+    scale = np.full((n, 2), np.nan)
+    velocity_clip = np.zeros((n, 2), dtype=bool)
+    rom_exit = np.zeros(n, dtype=bool)
+    q, v = q_des[0].copy(), v_des[0].copy()
+    gains_p, gains_d = np.array(kp), np.array(kd)
+    steps = n
+    for k in range(n):
+        feedforward = pin.rnea(leg.model, leg.data, q, v, a_des[k])
+        cmd = gains_p * (q_des[k] - q) + gains_d * (v_des[k] - v) + feedforward
+        if adaptive:
+            scale[k] = 1.0 + 0.2 * np.sin(0.5 * time_s[k] + np.array([0.0, 1.0]))
+            cmd = cmd * scale[k]
+        applied = np.clip(cmd, -limits.effort, limits.effort)
+        tau = applied + tau_human[k] + tau_dist[k]
+        rec["q"][k], rec["v"][k] = q, v
+        rec["a"][k] = pin.aba(leg.model, leg.data, q, v, tau)
+        rec["tau_cmd"][k], rec["tau_applied"][k] = cmd, applied
+        for _ in range(substeps):
+            q, v = rk4_step(leg.model, leg.data, q, v, tau, control_dt / substeps)
+            over = np.abs(v) > limits.velocity
+            if over.any():
+                velocity_clip[k] |= over
+                v = np.clip(v, -limits.velocity, limits.velocity)
+        if np.any(q < limits.lower) or np.any(q > limits.upper):
+            rom_exit[k] = True
+            steps = k + 1
+            break
+    error = q_des - rec["q"]
+    s = slice(0, steps)
+    return Rollout(
+        time=time_s[s],
+        q_des=q_des[s],
+        v_des=v_des[s],
+        q=rec["q"][s],
+        v=rec["v"][s],
+        a=rec["a"][s],
+        tau_cmd=rec["tau_cmd"][s],
+        tau_applied=rec["tau_applied"][s],
+        tau_human=tau_human[s],
+        tau_dist=tau_dist[s],
+        scale=scale[s],
+        reward=-np.sum(error[s] ** 2, axis=1),
+        velocity_clip=velocity_clip[s],
+        rom_exit=rom_exit[s],
+        meta={
+            "controller": controller,
+            "subject": leg.parameters.name,
+            "control_dt": control_dt,
+            "seed": seed,
+        },
+    )
+
+
+def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
+    parser = parser or argparse.ArgumentParser(
+        prog="bench_recording", description=__doc__.splitlines()[0]
+    )
+    parser.add_argument("--duration", type=float, default=10.0, help="simulated time [s]")
+    parser.add_argument("--controllers", type=int, default=2, help="rollouts in one recording")
+    parser.add_argument("--repeat", type=int, default=5, help="recordings timed (median kept)")
+    return parser
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.duration <= 0 or args.controllers < 1 or args.repeat < 1:
+        print(
+            f"error: need duration > 0, controllers >= 1, repeat >= 1; got {vars(args)}",
+            file=sys.stderr,
+        )
+        return 2
+    model = load_model()
+    rollouts, sim_times = {}, []
+    for i in range(args.controllers):
+        start = time.perf_counter()
+        rollout = simulate_pd_rollout(
+            args.duration, model=model, seed=i, adaptive=i % 2 == 1, controller=f"pd{i}"
+        )
+        sim_times.append(time.perf_counter() - start)
+        rollouts[f"pd{i}"] = rollout
+    rec_times = []
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "bench.rrd"
+        for _ in range(args.repeat):
+            start = time.perf_counter()
+            record_rollouts(rollouts, path, model=model)
+            rec_times.append(time.perf_counter() - start)
+        size = path.stat().st_size
+    simulation = sum(sim_times)
+    recording = statistics.median(rec_times)
+    result = {
+        "benchmark": "recording",
+        "rollout_source": "rk4_step at 2 kHz + PD torque (tools/bench_recording.py)",
+        "simulated_s_per_rollout": args.duration,
+        "control_steps_per_rollout": len(next(iter(rollouts.values()))),
+        "controllers": args.controllers,
+        "simulation_wall_s": round(simulation, 4),
+        "recording_wall_s_median": round(recording, 4),
+        "recording_wall_s_all": [round(t, 4) for t in rec_times],
+        "ratio": round(recording / simulation, 4),
+        "target_ratio": 0.1,
+        "ok": recording / simulation <= 0.1,
+        "rrd_bytes": size,
+    }
+    print(json.dumps(result, indent=2))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run(build_parser().parse_args(argv))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
