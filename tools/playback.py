@@ -1,0 +1,143 @@
+"""``exo playback``: replay saved rollouts (``.npz``) in Rerun, or write them to an ``.rrd``.
+
+Each rollout becomes one controller under ``/controllers/<name>`` (named from its
+``meta["controller"]``, else the file name). Where there is a display (``--spawn``, or ``DISPLAY`` /
+``WAYLAND_DISPLAY`` set) the Rerun viewer opens; headless, the recording is written to ``--rrd``
+(default: the first rollout's path with ``.rrd``). Every file is checked before anything is
+written, and the ``.rrd`` is written to a temporary file then renamed.
+
+Examples::
+
+    exo playback runs/pd.npz runs/td3.npz --rrd runs/compare.rrd
+    exo playback runs/pd.npz --spawn
+    exo playback runs/pd.npz --urdf my_leg.urdf      # draw another leg
+
+Exit codes: 0 done, 2 bad input (missing, truncated or wrong-schema file), 1 the viewer failed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import sys
+from collections.abc import Mapping
+from pathlib import Path
+
+from exo_pin.exceptions import ExoPinError
+from exo_pin.model import ExoLegModel, load_model
+from exo_pin.recording import APPLICATION_ID, build_blueprint, log_rollouts, record_rollouts
+from exo_pin.rollout import Rollout
+
+
+def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
+    parser = parser or argparse.ArgumentParser(
+        prog="exo playback", description=__doc__.splitlines()[0]
+    )
+    parser.add_argument(
+        "rollouts",
+        nargs="+",
+        type=Path,
+        metavar="ROLLOUT.npz",
+        help="rollout files written by Rollout.save",
+    )
+    parser.add_argument(
+        "--rrd",
+        type=Path,
+        default=None,
+        help="write the recording here (default when headless: FIRST.rrd)",
+    )
+    parser.add_argument(
+        "--spawn", action="store_true", help="open the Rerun viewer even if no DISPLAY is set"
+    )
+    parser.add_argument(
+        "--no-spawn", action="store_true", help="never open the viewer (only write the .rrd)"
+    )
+    parser.add_argument(
+        "--urdf",
+        type=Path,
+        default=None,
+        help="URDF of the leg drawn in 3D (default urdf/exo_leg.urdf)",
+    )
+    parser.add_argument(
+        "--no-desired-leg",
+        action="store_true",
+        help="do not draw the translucent leg at the desired angles",
+    )
+    return parser
+
+
+def has_display(environ: Mapping[str, str] | None = None) -> bool:
+    """Whether a graphical display is available (``DISPLAY`` or ``WAYLAND_DISPLAY`` set)."""
+    env = os.environ if environ is None else environ
+    return bool(env.get("DISPLAY") or env.get("WAYLAND_DISPLAY"))
+
+
+def load_rollouts(paths: list[Path]) -> dict[str, Rollout]:
+    """Load rollout files, named from ``meta["controller"]`` (else the file stem), made unique.
+
+    Raises:
+        CheckpointError: a file is missing, truncated, or does not follow the schema.
+    """
+    named: dict[str, Rollout] = {}
+    for path in paths:
+        rollout = Rollout.load(path)
+        label = str(rollout.meta.get("controller") or path.stem)
+        base = re.sub(r"[^A-Za-z0-9_.\-]+", "_", label).strip("_") or "rollout"
+        name, k = base, 2
+        while name in named:
+            name, k = f"{base}_{k}", k + 1
+        named[name] = rollout
+    return named
+
+
+def _spawn(rollouts: dict[str, Rollout], model: ExoLegModel, desired_leg: bool) -> None:
+    import rerun as rr
+
+    rec = rr.RecordingStream(APPLICATION_ID)
+    rec.spawn(default_blueprint=build_blueprint(list(rollouts)))
+    log_rollouts(rec, rollouts, model=model, desired_leg=desired_leg)
+    rec.flush()
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.spawn and args.no_spawn:
+        print("error: --spawn and --no-spawn contradict each other", file=sys.stderr)
+        return 2
+    try:
+        rollouts = load_rollouts(args.rollouts)
+        model = load_model(args.urdf) if args.urdf is not None else load_model()
+    except ExoPinError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    spawn = args.spawn or (not args.no_spawn and has_display())
+    desired_leg = not args.no_desired_leg
+    target = args.rrd
+    if target is None and not spawn:
+        target = args.rollouts[0].with_suffix(".rrd")
+    if target is not None:
+        try:
+            record_rollouts(rollouts, target, model=model, desired_leg=desired_leg)
+        except ExoPinError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        names = ", ".join(rollouts)
+        print(
+            f"wrote {target} ({len(rollouts)} rollout(s): {names}); open it with `rerun {target}`"
+        )
+    if spawn:
+        try:
+            _spawn(rollouts, model, desired_leg)
+        except (RuntimeError, OSError) as exc:
+            print(f"error: could not open the Rerun viewer: {exc}", file=sys.stderr)
+            return 1
+        print(f"sent {len(rollouts)} rollout(s) to the Rerun viewer")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run(build_parser().parse_args(argv))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
