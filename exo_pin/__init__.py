@@ -1,5 +1,7 @@
 """exo-pin: a verified simulation and control stack for a single-side lower-limb exoskeleton."""
 
+from .base_parameters import JointFriction
+from .device_log import DeviceLog, SensorNoise
 from .env import ExoLeaderFollowerEnv
 from .env_config import EnvConfig, SubjectDistribution
 from .exceptions import (
@@ -11,7 +13,9 @@ from .exceptions import (
     ParameterError,
     ShapeError,
 )
+from .excitation import FourierTrajectory, design_excitation, simulate_excitation
 from .human import DisturbanceConfig, HumanConfig, HumanTorque, disturbance_torques
+from .identification import IdentificationResult, identify
 from .model import DEFAULT_URDF, JOINT_NAMES, ExoLegModel, JointLimits, load_model
 from .parameters import (
     GRAVITY,
@@ -37,6 +41,7 @@ __version__ = "0.1.0"
 __all__ = [
     "CheckpointError",
     "DEFAULT_URDF",
+    "DeviceLog",
     "DeviceParameters",
     "DisturbanceConfig",
     "ENV_ID",
@@ -45,11 +50,14 @@ __all__ = [
     "ExoLeaderFollowerVectorEnv",
     "ExoLegModel",
     "ExoPinError",
+    "FourierTrajectory",
     "GRAVITY",
     "HumanConfig",
     "HumanTorque",
     "IdentificationError",
+    "IdentificationResult",
     "JOINT_NAMES",
+    "JointFriction",
     "JointLimits",
     "LeaderReferenceError",
     "LegParameters",
@@ -60,18 +68,22 @@ __all__ = [
     "ParameterFile",
     "ReferenceConfig",
     "ReferenceTrajectory",
+    "SensorNoise",
     "ShapeError",
     "SubjectDistribution",
     "__version__",
     "build_reference",
     "default_subject",
+    "design_excitation",
     "disturbance_torques",
     "generate_urdf",
+    "identify",
     "load_model",
     "load_parameters",
     "parameters_from_mapping",
     "pd_torque",
     "register",
+    "simulate_excitation",
     "subject_from_anthropometry",
     "subject_from_example_robot_data",
 ]

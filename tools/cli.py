@@ -14,6 +14,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "urdf": ("tools.urdf", "regenerate urdf/exo_leg.urdf from a parameters file (--check)"),
     "info": ("tools.info", "print the model summary and a dynamics self-check"),
     "reference": ("tools.reference", "peak torque the leader reference needs vs device limits"),
+    "identify": ("tools.identify", "identify a subject from an excitation run, write its URDF"),
     "playback": ("tools.playback", "replay saved rollouts (.npz) in Rerun or write an .rrd"),
     "view": ("tools.view", "show the leg / animate a rollout in the browser (Meshcat, --html)"),
 }

@@ -1,0 +1,204 @@
+"""``exo identify``: identify a subject's leg from an excitation run and write it as a URDF.
+
+On the simulated subject (default): design an exciting trajectory for the nominal model, run it on
+the subject (2 kHz physics, 500 Hz computed-torque tracking, encoder quantisation and noise), fit,
+and validate on a second, different trajectory. With ``--log`` a real device log (CSV, see
+``docs/identification.md``) is fitted instead, and validated on ``--validation-log`` or, without
+one, on the log's last 30 % (the fit then uses the first 70 %).
+
+Examples::
+
+    exo identify --output out/identified.urdf                 # perturbed default subject, seed 0
+    exo identify --subject my_subject.toml --seed 3 --duration 30 --encoder-noise 3e-4
+    exo identify --log run.csv --validation-log run2.csv --output out/subject.urdf
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from exo_pin.base_parameters import AXIAL_NAMES, JointFriction, base_parameters, with_lengths
+from exo_pin.device_log import DeviceLog, SensorNoise
+from exo_pin.exceptions import ExoPinError
+from exo_pin.excitation import design_excitation, perturbed_subject, simulate_excitation
+from exo_pin.identification import FilterSettings, identify, validate
+from exo_pin.model import ExoLegModel, load_model
+from exo_pin.parameters import DeviceParameters, LegParameters, default_subject, load_parameters
+
+
+def _leg_and_device(path: Path) -> tuple[LegParameters, DeviceParameters]:
+    """Leg and device of a parameters file (.toml/.yaml) or a URDF."""
+    if path.suffix == ".urdf":
+        model = load_model(path)
+        return model.parameters, model.device
+    params = load_parameters(path)
+    return params.leg, params.device
+
+
+def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
+    parser = parser or argparse.ArgumentParser(
+        prog="exo identify", description=__doc__.splitlines()[0]
+    )
+    add = parser.add_argument
+    add(
+        "--subject",
+        type=Path,
+        default=None,
+        help="simulated subject: parameters file or URDF (default: the default subject perturbed "
+        "by --perturb, parameters the identification never sees)",
+    )
+    add(
+        "--perturb",
+        type=float,
+        default=0.15,
+        help="relative perturbation of the default subject (default 0.15)",
+    )
+    add("--log", type=Path, default=None, help="real device log CSV to identify instead")
+    add("--validation-log", type=Path, default=None, help="device log CSV to validate on")
+    add(
+        "--prior",
+        type=Path,
+        default=None,
+        help="nominal subject (parameters file or URDF) giving the device, the mass split and "
+        "the controller's model; default: the default subject (with --log: the committed URDF)",
+    )
+    add("--output", "-o", type=Path, default=None, help="URDF to write")
+    add("--save-log", type=Path, default=None, help="write the simulated excitation log (CSV)")
+    add("--seed", type=int, default=0, help="seed of subject, design and noise (default 0)")
+    add("--duration", type=float, default=20.0, help="simulated run length [s] (default 20)")
+    add("--base-frequency", type=float, default=0.2, help="excitation base frequency [Hz]")
+    add("--harmonics", type=int, default=5, help="excitation harmonics (default 5)")
+    add("--encoder-counts", type=int, default=2**14, help="encoder counts/rev (default 2^14)")
+    add("--encoder-noise", type=float, default=1e-4, help="encoder noise std [rad]")
+    add("--torque-noise", type=float, default=0.05, help="torque noise std [N m]")
+    add(
+        "--viscous",
+        type=float,
+        nargs=2,
+        default=(0.3, 0.2),
+        metavar=("HIP", "KNEE"),
+        help="simulated viscous friction [N m s/rad]",
+    )
+    add(
+        "--coulomb",
+        type=float,
+        nargs=2,
+        default=(0.4, 0.3),
+        metavar=("HIP", "KNEE"),
+        help="simulated Coulomb friction [N m]",
+    )
+    add("--cutoff", type=float, default=3.0, help="low-pass cut-off [Hz] (default 3)")
+    add("--lateral", action="store_true", help="also fit the lateral first moments")
+    add("--json", action="store_true", help="print a JSON report instead of text")
+    return parser
+
+
+def _simulated(args: argparse.Namespace) -> tuple[DeviceLog, DeviceLog, ExoLegModel, dict]:
+    """Excitation and validation logs of the simulated subject, the nominal model, the truth."""
+    if args.subject is not None:
+        true_leg, device = _leg_and_device(args.subject)
+    else:
+        true_leg = perturbed_subject(default_subject(), args.perturb, args.seed)
+        device = DeviceParameters()
+    prior_leg = _leg_and_device(args.prior)[0] if args.prior else default_subject()
+    subject = load_model(true_leg, device)
+    nominal = load_model(with_lengths(prior_leg, true_leg.l_t, true_leg.l_s), subject.device)
+    friction = JointFriction(tuple(args.viscous), tuple(args.coulomb))
+    noise = SensorNoise(args.encoder_counts, args.encoder_noise, args.torque_noise)
+    runs = []
+    for k, frequency in enumerate((args.base_frequency, 0.75 * args.base_frequency)):
+        design = design_excitation(
+            nominal, base_frequency=frequency, harmonics=args.harmonics, seed=args.seed + k
+        )
+        run = simulate_excitation(
+            design.trajectory,
+            subject,
+            nominal=nominal,
+            friction=friction,
+            duration=args.duration,
+            noise=noise,
+            seed=args.seed + 100 + k,
+        )
+        runs.append((design, run))
+    truth = {
+        "leg": true_leg.as_dict(),
+        "base": dict(zip(AXIAL_NAMES, base_parameters(true_leg).tolist(), strict=True)),
+        "friction": {"viscous": list(friction.viscous), "coulomb": list(friction.coulomb)},
+        "design_condition_number": runs[0][0].condition_number,
+        "tracking_rmse_rad": runs[0][1].tracking_rmse.tolist(),
+    }
+    return runs[0][1].log, runs[1][1].log, nominal, truth
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        truth: dict = {}
+        if args.log is not None:
+            log = DeviceLog.from_csv(args.log)
+            if args.prior:
+                leg, device = _leg_and_device(args.prior)
+                nominal = load_model(leg, device)
+            else:
+                nominal = load_model()
+            if args.validation_log is not None:
+                check = DeviceLog.from_csv(args.validation_log)
+            else:
+                split = int(0.7 * len(log))
+                log, check = log.slice(0, split), log.slice(split, len(log))
+        else:
+            log, check, nominal, truth = _simulated(args)
+            if args.save_log is not None:
+                log.to_csv(args.save_log)
+        settings = FilterSettings(cutoff=args.cutoff)
+        result = identify(log, nominal, settings=settings, lateral=args.lateral)
+        validation = validate(result, check, settings)
+        text = result.urdf(nominal.device, command="exo identify", source=str(log.source))
+        if args.output is not None:
+            args.output.parent.mkdir(parents=True, exist_ok=True)
+            args.output.write_text(text)
+            load_model(args.output)
+    except ExoPinError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    report = {
+        "parameters": dict(zip(result.names, result.estimate.tolist(), strict=True)),
+        "std_error": dict(zip(result.names, result.std_error.tolist(), strict=True)),
+        "condition_number": result.condition_number,
+        "constrained": result.constrained,
+        "leg": result.leg.as_dict(),
+        "validation_rel_rms": validation.rel_rms.tolist(),
+        "validation_rel_rms_total": validation.rel_rms_total,
+        "validation_source": check.source,
+        "output": str(args.output) if args.output else None,
+        "truth": truth or None,
+    }
+    if args.json:
+        print(json.dumps(report, indent=2))
+        return 0
+    print(result.summary())
+    if truth:
+        print("  truth (simulated subject):")
+        for name, value in truth["base"].items():
+            err = 100 * (result.base[name] - value) / value
+            print(
+                f"    {name:9s} = {value:+.5f}  (identified {result.base[name]:+.5f}, {err:+.2f} %)"
+            )
+    print(
+        f"validation on {check.source}: relative RMS torque error hip "
+        f"{100 * validation.rel_rms[0]:.2f} %, knee {100 * validation.rel_rms[1]:.2f} %, "
+        f"both {100 * validation.rel_rms_total:.2f} %"
+    )
+    if args.output is not None:
+        print(f"wrote {args.output}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run(build_parser().parse_args(argv))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
