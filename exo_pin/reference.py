@@ -31,13 +31,13 @@ import pinocchio as pin
 from .exceptions import LeaderReferenceError, ParameterError
 from .leader import DENSE_SAMPLES, LeaderMotion, leader_motion
 from .parameters import DeviceParameters
-from .smoothing import affine_rescale, quasi_interpolate, soft_saturate
+from .smoothing import affine_rescale, fit_rescale, quasi_interpolate, soft_saturate
 
 if TYPE_CHECKING:
     from .model import ExoLegModel
 
 #: Feasibility maps (see :func:`build_reference`).
-FEASIBILITY_MODES = ("soft", "affine", "none")
+FEASIBILITY_MODES = ("soft", "affine", "fit", "none")
 #: Look-ahead of the quasi-interpolant, in IMU periods.
 LOOKAHEAD_SAMPLES = 3
 
@@ -70,7 +70,9 @@ class ReferenceConfig:
             (6: about 5.5 Hz at 1.1 s, the customary ~6 Hz filter of gait kinematics); ``None``
             keeps the periodic cubic spline through the samples unfiltered. Ignored for ``"eq8"``.
         feasibility: ``"affine"`` (rescale the cycle's range into the band, then a soft guard
-            into the ROM against noise), ``"soft"`` (smooth saturation into the band) or
+            into the ROM against noise), ``"fit"`` (rescale the cycle's whole range onto the whole
+            band, the only map that makes the paper's eq. 8 feasible: its hip lies entirely above
+            the range of motion), ``"soft"`` (smooth saturation into the band) or
             ``"none"`` (raise if the reference leaves the range of motion).
         rom_margin: Distance kept from each end of the range of motion [rad].
         soft_width: Width of the soft saturation's knee [rad] (larger: smoother, less exact).
@@ -273,8 +275,11 @@ def _feasible(
         )
     if config.feasibility == "soft":
         q, v, a = soft_saturate(q, v, a, lower, upper, config.soft_width)
-    elif config.feasibility == "affine":
-        q, v, a = affine_rescale(q, v, a, leader_range[0], leader_range[1], lower, upper)
+    elif config.feasibility in ("affine", "fit"):
+        if config.feasibility == "affine":
+            q, v, a = affine_rescale(q, v, a, leader_range[0], leader_range[1], lower, upper)
+        else:
+            q, v, a = fit_rescale(q, v, a, leader_range[0], leader_range[1], lower, upper)
         if config.rom_margin > 0.0:  # guard against IMU noise: identity to 1e-4 rad in the band
             q, v, a = soft_saturate(q, v, a, device.lower, device.upper, config.rom_margin / 4.0)
     return q, v, a

@@ -93,3 +93,29 @@ def affine_rescale(
         )
     gain = (hi - lo) / (cycle_max - cycle_min)
     return lo + (q - cycle_min) * gain, v * gain, a * gain
+
+
+def fit_rescale(
+    q: np.ndarray,
+    v: np.ndarray,
+    a: np.ndarray,
+    cycle_min: np.ndarray,
+    cycle_max: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`affine_rescale` per joint, except that a joint whose cycle lies wholly outside the
+    band has its whole range mapped onto the whole band (the paper's eq. 8 hip: see errata).
+    """
+    span = cycle_max - cycle_min
+    if np.any(span <= 0):
+        j = int(np.flatnonzero(span <= 0)[0])
+        raise LeaderReferenceError(
+            f"the leader's {('hip', 'knee')[j]} does not move (range [{cycle_min[j]:.4g}, "
+            f"{cycle_max[j]:.4g}] rad); nothing to rescale"
+        )
+    lo, hi = np.maximum(cycle_min, lower), np.minimum(cycle_max, upper)
+    outside = hi <= lo
+    lo, hi = np.where(outside, lower, lo), np.where(outside, upper, hi)
+    gain = (hi - lo) / span
+    return lo + (q - cycle_min) * gain, v * gain, a * gain

@@ -409,3 +409,23 @@ def test_cli_prints_the_peak_torque(capsys):
     assert '"peak_torque_nm": {"hip": ' in out and '"device_max_torque_nm": {"hip": 33.8' in out
     assert reference_main(["--source", "eq8"]) == 2
     assert "does not overlap" in capsys.readouterr().err
+
+
+def test_fit_map_makes_eq8_feasible_where_affine_refuses() -> None:
+    """eq. (8)'s hip lies wholly above the ROM (docs/errata.md): 'affine' refuses it, 'fit' maps
+    the hip's whole range onto the band and keeps the knee's affine map."""
+    T = 2 * math.pi
+    with pytest.raises(LeaderReferenceError, match="does not overlap"):
+        build_reference(ReferenceConfig(source="eq8", cycle_duration=T), 7.0, 0.1, None)
+    cfg = ReferenceConfig(source="eq8", feasibility="fit", cycle_duration=T)
+    ref = build_reference(cfg, 7.0, 0.1, None)
+    device = DeviceParameters()
+    lo, hi = device.lower + cfg.rom_margin, device.upper - cfg.rom_margin
+    assert np.all(ref.q >= device.lower) and np.all(ref.q <= device.upper)
+    np.testing.assert_allclose(ref.q[:, 0].min(), lo[0], atol=2e-3)
+    np.testing.assert_allclose(ref.q[:, 0].max(), hi[0], atol=2e-3)
+    # the knee (printed range [0, 91.7] deg) only loses the part below the band
+    np.testing.assert_allclose(np.degrees(ref.q[:, 1].max()), 91.67, atol=0.05)
+    gait_fit = build_reference(ReferenceConfig(feasibility="fit"), 2.0, 0.1, None)
+    gait_affine = build_reference(ReferenceConfig(), 2.0, 0.1, None)
+    np.testing.assert_array_equal(gait_fit.q, gait_affine.q)
