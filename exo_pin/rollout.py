@@ -16,9 +16,15 @@ Schema (version 1). ``T`` is the number of control steps; joint arrays are ``(T,
 | ``reward`` | (T,) | float64 | reward returned for the step |
 | ``velocity_clip`` | (T, 2) | bool | velocity limit hit during the step |
 | ``rom_exit`` | (T,) | bool | range of motion left during the step (ends the episode) |
-| ``meta`` | () | str | JSON: ``schema_version``, ``controller``, ``subject``, ``control_dt`` and free keys |
+| ``meta`` | () | str | JSON object (``schema_version``, ``controller``, ``subject``, ...) |
 
-The tracking error is ``q_des - q`` (:attr:`Rollout.error`).
+``meta`` holds ``schema_version``, ``controller``, ``subject``, ``control_dt`` and free keys.
+
+The tracking error is ``q_des - q`` (:attr:`Rollout.error`). :meth:`Rollout.load` ignores arrays it
+does not know, so files with extra arrays still load; a file that lacks an array, has another
+``schema_version``, a wrong shape or an unreadable (truncated) body raises
+:class:`~exo_pin.exceptions.CheckpointError` naming the file. ``exo playback`` turns these files
+into a Rerun recording (``docs/recording.md``).
 """
 
 from __future__ import annotations
@@ -34,8 +40,18 @@ import numpy as np
 from .exceptions import CheckpointError
 
 SCHEMA_VERSION = 1
-JOINT_ARRAYS = ("q_des", "v_des", "q", "v", "a", "tau_cmd", "tau_applied", "tau_human", "tau_dist",
-                "scale")
+JOINT_ARRAYS = (
+    "q_des",
+    "v_des",
+    "q",
+    "v",
+    "a",
+    "tau_cmd",
+    "tau_applied",
+    "tau_human",
+    "tau_dist",
+    "scale",
+)
 SCALAR_ARRAYS = ("time", "reward")
 FLAG_ARRAYS = ("velocity_clip", "rom_exit")
 
@@ -97,9 +113,12 @@ class Rollout:
         meta = {"schema_version": SCHEMA_VERSION, **self.meta}
         arrays = {k: getattr(self, k) for k in (*SCALAR_ARRAYS, *JOINT_ARRAYS, *FLAG_ARRAYS)}
         tmp = path.with_name(path.name + ".tmp")
-        with tmp.open("wb") as handle:
-            np.savez_compressed(handle, meta=np.array(json.dumps(meta)), **arrays)
-        tmp.replace(path)
+        try:
+            with tmp.open("wb") as handle:
+                np.savez_compressed(handle, meta=np.array(json.dumps(meta)), **arrays)
+            tmp.replace(path)
+        finally:
+            tmp.unlink(missing_ok=True)
         return path
 
     @classmethod
@@ -116,7 +135,9 @@ class Rollout:
             with np.load(path, allow_pickle=False) as npz:
                 contents = {k: npz[k] for k in npz.files}
         except (zipfile.BadZipFile, EOFError, OSError, ValueError) as exc:
-            raise CheckpointError(f"rollout file {str(path)!r} is truncated or not an NPZ: {exc}") from exc
+            raise CheckpointError(
+                f"rollout file {str(path)!r} is truncated or not an NPZ: {exc}"
+            ) from exc
         required = {"meta", *SCALAR_ARRAYS, *JOINT_ARRAYS, *FLAG_ARRAYS}
         missing = sorted(required - set(contents))
         if missing:
@@ -125,9 +146,18 @@ class Rollout:
             meta = json.loads(str(contents.pop("meta")))
         except json.JSONDecodeError as exc:
             raise CheckpointError(f"rollout file {str(path)!r}: 'meta' is not JSON: {exc}") from exc
+        if not isinstance(meta, dict):
+            raise CheckpointError(
+                f"rollout file {str(path)!r}: 'meta' is a JSON {type(meta).__name__}; "
+                "expected an object"
+            )
         version = meta.get("schema_version")
         if version != SCHEMA_VERSION:
             raise CheckpointError(
-                f"rollout file {str(path)!r} has schema_version={version!r}; expected {SCHEMA_VERSION}"
+                f"rollout file {str(path)!r} has schema_version={version!r}; "
+                f"expected {SCHEMA_VERSION}"
             )
-        return cls(**{k: contents[k] for k in required - {"meta"}}, meta=meta)
+        try:
+            return cls(**{k: contents[k] for k in required - {"meta"}}, meta=meta)
+        except (CheckpointError, TypeError, ValueError) as exc:
+            raise CheckpointError(f"rollout file {str(path)!r}: {exc}") from exc

@@ -116,6 +116,17 @@ def test_wrong_schema_fails_with_exit_2(tmp_path, saved, headless, capsys) -> No
         for name, blob in contents.items():
             zf.writestr(name, blob)
     _assert_fails([str(future)], capsys, "schema_version=99", "expected 1")
+    full = {k: getattr(rollout, k) for k in ("time", "q_des", "v_des", "q", "v", "a", "tau_cmd")}
+    full.update({k: getattr(rollout, k) for k in ("tau_applied", "tau_human", "tau_dist")})
+    full.update(scale=rollout.scale, reward=rollout.reward, rom_exit=rollout.rom_exit)
+    full.update(velocity_clip=rollout.velocity_clip, meta=np.array(json.dumps(["x"])))
+    listed = tmp_path / "listed.npz"
+    np.savez(listed, **full)
+    _assert_fails([str(listed)], capsys, "listed.npz", "'meta' is a JSON list")
+    full.update(q=np.zeros((len(rollout), 3)), meta=np.array(json.dumps({"schema_version": 1})))
+    shaped = tmp_path / "shaped.npz"
+    np.savez(shaped, **full)
+    _assert_fails([str(shaped)], capsys, "shaped.npz", "'q' has shape", "expected")
     assert not (tmp_path / "future.rrd").exists() and not (tmp_path / "lacking.rrd").exists()
 
 
