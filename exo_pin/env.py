@@ -189,8 +189,8 @@ class ExoLeaderFollowerEnv(gym.Env[np.ndarray, np.ndarray]):
             float(dev.damping[1]),
         )
         h = ep.human
-        self._human = (
-            h.residual,
+        self._residual: np.ndarray = h.residual
+        self._human: tuple[float, ...] = (
             *(float(x) for x in h.config.stiffness),
             *(float(x) for x in h.config.rest_angle),
             *(float(x) for x in h.config.damping),
@@ -233,7 +233,8 @@ class ExoLeaderFollowerEnv(gym.Env[np.ndarray, np.ndarray]):
         u1 = min(max(c1, -l1), l1)
         q0, q1 = self._q
         v0, v1 = self._v
-        residual, k0, k1, r0, r1, hd0, hd1 = self._human
+        residual = self._residual
+        k0, k1, r0, r1, hd0, hd1 = self._human
         hum0 = float(residual[k, 0]) - k0 * (q0 - r0) - hd0 * v0
         hum1 = float(residual[k, 1]) - k1 * (q1 - r1) - hd1 * v1
         dist0 = float(ep.tau_dist[k, 0])

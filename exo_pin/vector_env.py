@@ -140,7 +140,7 @@ class ExoLeaderFollowerVectorEnv(VectorEnv):
         if cfg.action_mode == "normalized":
             act = act * self._tau_lim
         resetting = self._done.copy()
-        for i in np.flatnonzero(resetting):
+        for i in np.flatnonzero(resetting).tolist():
             self._install(i, self._factory.sample(self._rngs[i]))
         active = ~resetting
         rows = np.arange(self.num_envs)

@@ -109,7 +109,7 @@ class PDAdapterWrapper(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarra
         info["scale"] = scale
         info["tau_pd"] = tau_pd
         self._tau_pd = pd_torque(obs.astype(np.float64), self._preview_points, self.kp, self.kd)
-        return obs, reward, terminated, truncated, info
+        return obs, float(reward), terminated, truncated, info
 
 
 class PDAdapterVectorWrapper(VectorWrapper):
@@ -142,7 +142,7 @@ class PDAdapterVectorWrapper(VectorWrapper):
     def reset(
         self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        obs, info = self.env.reset(seed=seed, options=options)
+        obs, info = self.env.reset(seed=seed, options=options)  # type: ignore[arg-type]
         self._tau_pd = pd_torque(obs.astype(np.float64), self._preview_points, self.kp, self.kd)
         return obs, info
 
