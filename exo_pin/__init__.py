@@ -1,5 +1,6 @@
 """exo-pin: a verified simulation and control stack for a single-side lower-limb exoskeleton."""
 
+from .analytic import AnalyticLeg
 from .base_parameters import JointFriction
 from .device_log import DeviceLog, SensorNoise
 from .env import ExoLeaderFollowerEnv
@@ -39,6 +40,7 @@ register()
 __version__ = "0.1.0"
 
 __all__ = [
+    "AnalyticLeg",
     "CheckpointError",
     "DEFAULT_URDF",
     "DeviceLog",

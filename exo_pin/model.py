@@ -76,7 +76,11 @@ def _parse_urdf(text: str) -> tuple[ET.Element, DeviceParameters]:
             f"URDF has extra actuated joints {extra}; only {list(JOINT_NAMES)} may move "
             "(make the others 'fixed')"
         )
-    lower, upper, effort, velocity, damping = [], [], [], [], []
+    lower: list[float] = []
+    upper: list[float] = []
+    effort: list[float] = []
+    velocity: list[float] = []
+    damping: list[float] = []
     for name in JOINT_NAMES:
         limit = joints[name].find("limit")
         if limit is None:

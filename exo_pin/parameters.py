@@ -45,7 +45,7 @@ def _check_pair(name: str, value: Any, positive: bool = True) -> tuple[float, fl
         if not math.isfinite(v) or (positive and v <= 0.0):
             need = "finite and > 0" if positive else "finite"
             raise ParameterError(f"{name}[{joint}]={v!r} must be {need}")
-    return pair  # type: ignore[return-value]
+    return (pair[0], pair[1])
 
 
 @dataclass(frozen=True)

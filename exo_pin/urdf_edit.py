@@ -10,6 +10,7 @@ import math
 import tempfile
 import xml.etree.ElementTree as ET
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -21,7 +22,7 @@ from .urdf_gen import ANKLE_FRAME, HIP_JOINT, KNEE_JOINT, com_inertia_tensor
 EDITABLE = ("m_t", "m_s", "l_t", "l_s", "l_ct", "l_cs", "I_t", "I_s")
 
 
-def _load(urdf: str | Path):  # type: ignore[no-untyped-def]
+def _load(urdf: str | Path) -> tuple[str, Any]:
     import yourdfpy
 
     if str(urdf).lstrip().startswith("<"):
