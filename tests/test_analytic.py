@@ -132,21 +132,17 @@ def test_pinocchio_coriolis_is_the_christoffel_form(subjects, rng, assert_close)
         model = exo_pin.load_model(leg)
         q, v = states(rng, 50)
         for qi, vi in zip(q, v, strict=True):
-            dM = [
-                (model.mass_matrix(qi + eps * e) - model.mass_matrix(qi - eps * e)) / (2 * eps)
-                for e in np.eye(2)
-            ]  # dM[i][k, j] = dM_kj / dq_i
-            christoffel = np.array(
+            # d[i, k, j] = dM_kj / dq_i
+            d = np.array(
                 [
-                    [
-                        sum(
-                            0.5 * (dM[i][k, j] + dM[j][k, i] - dM[k][i, j]) * vi[i]
-                            for i in range(2)
-                        )
-                        for j in range(2)
-                    ]
-                    for k in range(2)
+                    (model.mass_matrix(qi + eps * e) - model.mass_matrix(qi - eps * e)) / (2 * eps)
+                    for e in np.eye(2)
                 ]
+            )
+            christoffel = 0.5 * (
+                np.einsum("ikj,i->kj", d, vi)
+                + np.einsum("jki,i->kj", d, vi)
+                - np.einsum("kij,i->kj", d, vi)
             )
             assert_close(model.coriolis_matrix(qi, vi), christoffel, atol=1e-7, context=str(qi))
 
