@@ -282,8 +282,13 @@ def _constrained_fit(
         return values, x[6:]
 
     def residual(x: np.ndarray) -> np.ndarray:
-        values, phi = unpack(x)
-        beta = base_parameters(LegParameters(l_t=l_t, l_s=l_s, **values))
+        v, phi = unpack(x)
+        beta = [
+            v["I_t"] + v["m_t"] * v["l_ct"] ** 2 + v["m_s"] * l_t**2,
+            v["m_t"] * v["l_ct"] + v["m_s"] * l_t,
+            v["I_s"] + v["m_s"] * v["l_cs"] ** 2,
+            v["m_s"] * v["l_cs"],
+        ]
         prior_pull = 1e-3 * (x[:2] - np.log([prior.m_t, prior.m_s]))
         return np.concatenate([A[:, :4] @ beta + A[:, 4:] @ phi - y, prior_pull])
 
@@ -346,8 +351,9 @@ def identify(
     states = estimate_states(log, settings, trim=False)
     keep = slice(n_trim, len(log) - n_trim)
     regressor = Regressor(nominal, lateral=lateral, friction=friction)
-    Y = regressor(states.q, states.v, states.a).reshape(len(log), 2, -1)
-    Y = lowpass(Y, rate, settings)[keep].reshape(-1, len(regressor.names))  # parallel filtering
+    per_sample = regressor(states.q, states.v, states.a).reshape(len(log), 2, -1)
+    # Parallel filtering: the regressor's columns go through the torques' low-pass.
+    Y = lowpass(per_sample, rate, settings)[keep].reshape(-1, len(regressor.names))
     states = States(*(getattr(states, k)[keep] for k in ("time", "q", "v", "a", "tau")))
     check_excitation(states)
     y = states.tau.reshape(-1)

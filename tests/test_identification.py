@@ -396,3 +396,31 @@ def test_identify_is_a_registered_subcommand():
 def test_pinocchio_reads_the_coulomb_friction(result):
     model = pin.buildModelFromXML(result.urdf())
     assert_close(model.friction, result.friction.coulomb, rtol=1e-9)
+
+
+# --- the identified model in the computed-torque controller -----------------------------------
+
+
+@pytest.mark.parametrize("clean", [True, False], ids=["clean", "default-scenario"])
+def test_computed_torque_with_the_identified_model_tracks_like_the_true_model(
+    result, true_leg, clean
+):
+    from exo_pin.parameters import DeviceParameters
+    from tools.bench_identification import tracking_rmse
+
+    device = DeviceParameters(damping=FRICTION.viscous)
+    rmse_true = tracking_rmse(load_model(true_leg, device), true_leg, device, clean=clean)
+    rmse_identified = tracking_rmse(result.model(device), true_leg, device, clean=clean)
+    assert np.all(rmse_identified <= 1.10 * rmse_true), (rmse_identified, rmse_true)
+    # and the criterion can fail: a model 30 % too heavy misses it
+    heavy = load_model(
+        true_leg.replace(
+            m_t=1.3 * true_leg.m_t,
+            m_s=1.3 * true_leg.m_s,
+            I_t=1.3 * true_leg.I_t,
+            I_s=1.3 * true_leg.I_s,
+        ),
+        device,
+    )
+    rmse_heavy = tracking_rmse(heavy, true_leg, device, clean=clean)
+    assert np.any(rmse_heavy > 1.10 * rmse_true), (rmse_heavy, rmse_true)
