@@ -1,19 +1,16 @@
 """Record rollouts to a Rerun ``.rrd`` file and read the time series back.
 
 Every signal of a :class:`~exo_pin.rollout.Rollout` goes onto one simulation-time timeline
-(:data:`TIMELINE`) with columnar ``rr.send_columns`` calls, one entity per signal. Several
-controllers sit side by side, each under ``/controllers/<name>``::
+(:data:`TIMELINE`) with columnar ``rr.send_columns`` calls; signals plotted together share an
+entity with one scalar column each (named series, :data:`PAIR_SERIES`, :data:`TORQUE_SERIES`),
+which keeps the cost of a recording low. Several controllers sit side by side, each under
+``/controllers/<name>``::
 
-    /controllers/<name>/<joint>/angle/desired     q_des [rad]     (<joint> is hip or knee)
-    /controllers/<name>/<joint>/angle/actual      q [rad]
+    /controllers/<name>/<joint>/angle             [q_des, q] [rad]     (<joint> is hip or knee)
     /controllers/<name>/<joint>/angle/rom_exit    markers at q where the range of motion was left
-    /controllers/<name>/<joint>/velocity/desired  v_des [rad/s]
-    /controllers/<name>/<joint>/velocity/actual   v [rad/s]
+    /controllers/<name>/<joint>/velocity          [v_des, v] [rad/s]
     /controllers/<name>/<joint>/velocity/clip     markers at v where the velocity limit was hit
-    /controllers/<name>/<joint>/torque/command    tau_cmd [N m]
-    /controllers/<name>/<joint>/torque/applied    tau_applied [N m] (after the device limits)
-    /controllers/<name>/<joint>/torque/human      tau_human [N m]
-    /controllers/<name>/<joint>/torque/disturbance  tau_dist [N m]
+    /controllers/<name>/<joint>/torque            [tau_cmd, tau_applied, tau_human, tau_dist] [N m]
     /controllers/<name>/<joint>/torque/limited    markers at tau_applied where it is not tau_cmd
     /controllers/<name>/<joint>/error             q_des - q [rad]
     /controllers/<name>/<joint>/scale             adapter scale a (finite samples only)
@@ -23,12 +20,9 @@ controllers sit side by side, each under ``/controllers/<name>``::
     /controllers/<name>/leg/...                   the leg at q, one entity per link
     /controllers/<name>/leg_desired/...           a translucent leg at q_des
 
-The 3D leg comes from the URDF: its visual geometry is read with Pinocchio
-(``pin.buildGeomFromUrdfString``) and logged once (static); each link's pose relative to its parent
-link is a ``Transform3D`` column on the timeline (joint placement times the joint rotation about
-its axis), so the leg is animated by the same ``send_columns`` calls as the plots. The legs of
-successive controllers stand :data:`LEG_SPACING` apart along x, each in its controller's colour.
-
+The 3D leg (URDF geometry, link poses as ``Transform3D`` columns: :mod:`exo_pin.recording_leg`)
+is posed at :data:`LEG_RATE` (100 Hz: plenty for the eye, a fifth of the cost); successive
+controllers' legs stand :data:`LEG_SPACING` apart along x, each in its controller's colour.
 Times are stored as integer nanoseconds ``round(time * 1e9)`` (:func:`time_ns`).
 """
 
@@ -39,6 +33,7 @@ import re
 import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import pyarrow as pa
@@ -61,29 +56,24 @@ JOINTS = ("hip", "knee")
 APPLICATION_ID = "exo_pin"
 #: Forward (x) spacing between the legs of successive controllers [m].
 LEG_SPACING = 1.2
+#: Default rate at which the 3D leg is posed [Hz] (plots keep every sample).
+LEG_RATE = 100.0
 #: Scalars component name, as read back from a recording.
 SCALARS = "Scalars:scalars"
+#: Columns of the ``angle`` and ``velocity`` entities.
+PAIR_SERIES = ("desired", "actual")
+#: Columns of the ``torque`` entities (``tau_cmd``, ``tau_applied``, ``tau_human``, ``tau_dist``).
+TORQUE_SERIES = ("command", "applied", "human", "disturbance")
 
-_PALETTE = (
-    (31, 119, 180),
-    (255, 127, 14),
-    (44, 160, 44),
-    (214, 39, 40),
-    (148, 103, 189),
-    (140, 86, 75),
-    (227, 119, 194),
-    (127, 127, 127),
-    (188, 189, 34),
-    (23, 190, 207),
+_PALETTE_HEX = "1f77b4ff7f0e2ca02cd627289467bd8c564be377c27f7f7fbcbd2217becf"  # matplotlib's tab10
+_PALETTE = tuple(
+    tuple(int(_PALETTE_HEX[k + i : k + i + 2], 16) for i in (0, 2, 4))
+    for k in range(0, len(_PALETTE_HEX), 6)
 )
 _EVENT = (220, 20, 20)
+_Marker = Literal["Cross", "Diamond", "Circle"]
 _NAME_RE = re.compile(r"^[A-Za-z0-9_.\-]+$")
-_TORQUES = (
-    ("command", "tau_cmd"),
-    ("applied", "tau_applied"),
-    ("human", "tau_human"),
-    ("disturbance", "tau_dist"),
-)
+_TORQUE_KEYS = ("tau_cmd", "tau_applied", "tau_human", "tau_dist")
 
 
 def time_ns(rollout: Rollout) -> np.ndarray:
@@ -121,6 +111,17 @@ def _names(rollouts: Mapping[str, Rollout] | Sequence[Rollout]) -> dict[str, Rol
         if len(rollout) == 0:
             raise ParameterError(f"rollout {name!r} has no steps; nothing to record")
     return named
+
+
+def leg_steps(rollout: Rollout, leg_rate: float | None = None) -> np.ndarray:
+    """Indices of the samples at which the 3D leg is posed (see :func:`log_rollouts`)."""
+    n = len(rollout)
+    if leg_rate is None or n < 2:
+        return np.arange(n)
+    dt = float(np.median(np.diff(rollout.time)))
+    stride = max(1, int(round(1.0 / (leg_rate * dt)))) if dt > 0 else 1
+    steps = np.arange(0, n, stride)
+    return steps if steps[-1] == n - 1 else np.append(steps, n - 1)
 
 
 def build_blueprint(names: Sequence[str]) -> rrb.Blueprint:
@@ -179,10 +180,22 @@ def build_blueprint(names: Sequence[str]) -> rrb.Blueprint:
     )
 
 
+def _rgba(color: tuple[int, ...]) -> int:
+    """``(r, g, b[, a])`` 0-255 packed as Rerun's 0xRRGGBBAA (much cheaper to log than tuples)."""
+    r, g, b, a = (*color, 255)[:4]
+    return (r << 24) | (g << 16) | (b << 8) | a
+
+
 def _style(
-    rec: rr.RecordingStream, path: str, label: str, color: tuple[int, ...], width: float
+    rec: rr.RecordingStream,
+    path: str,
+    labels: list[str],
+    colors: list[tuple[int, ...]],
+    widths: list[float],
 ) -> None:
-    rec.log(path, rr.SeriesLines(colors=[color], widths=[width], names=[label]), static=True)
+    packed = np.array([_rgba(c) for c in colors], dtype=np.uint32)
+    lines = rr.SeriesLines(colors=packed, widths=widths, names=labels)
+    rec.log(path, lines, static=True)
 
 
 def _scalars(rec: rr.RecordingStream, path: str, index: rr.TimeColumn, values: np.ndarray) -> None:
@@ -196,11 +209,11 @@ def _markers(
     ns: np.ndarray,
     values: np.ndarray,
     mask: np.ndarray,
-    marker: str,
+    marker: _Marker,
 ) -> None:
     if not mask.any():
         return
-    points = rr.SeriesPoints(colors=[_EVENT], markers=[marker], marker_sizes=[4.0], names=[label])
+    points = rr.SeriesPoints(colors=_rgba(_EVENT), markers=marker, marker_sizes=4.0, names=label)
     rec.log(path, points, static=True)
     index = rr.TimeColumn(TIMELINE, duration=ns[mask].astype("timedelta64[ns]"))
     _scalars(rec, path, index, values[mask])
@@ -210,7 +223,7 @@ def _log_events(rec: rr.RecordingStream, path: str, rollout: Rollout, ns: np.nda
     rows: list[tuple[int, str]] = []
     for k in np.flatnonzero(rollout.rom_exit):
         q = rollout.q[k]
-        rows.append((k, f"range of motion left: q = ({q[0]:.4f}, {q[1]:.4f}) rad"))
+        rows.append((int(k), f"range of motion left: q = ({q[0]:.4f}, {q[1]:.4f}) rad"))
     clip = rollout.velocity_clip
     onsets = clip & ~np.vstack([np.zeros((1, 2), dtype=bool), clip[:-1]])
     for k, j in zip(*np.nonzero(onsets), strict=True):
@@ -234,6 +247,7 @@ def log_rollouts(
     model: ExoLegModel | None = None,
     urdf_text: str | None = None,
     desired_leg: bool = True,
+    leg_rate: float | None = LEG_RATE,
 ) -> list[str]:
     """Log rollouts into an open recording stream (a file, a spawned viewer, ...).
 
@@ -244,10 +258,15 @@ def log_rollouts(
         model: The leg drawn in 3D; default: built from ``urdf_text``, else the default URDF.
         urdf_text: URDF of the leg (only when ``model`` is not given).
         desired_leg: Also draw a translucent leg at ``q_des``.
+        leg_rate: Rate at which the 3D leg is posed [Hz]: every ``round(1 / (leg_rate dt))``-th
+            sample and the last one; ``None`` poses it at every sample. The plots always get
+            every sample.
 
     Returns:
         The controller names used under ``/controllers``.
     """
+    if leg_rate is not None and not (isinstance(leg_rate, int | float) and leg_rate > 0):
+        raise ParameterError(f"leg_rate={leg_rate!r} must be > 0 Hz or None (every sample)")
     named = _names(rollouts)
     if model is not None and urdf_text is not None:
         raise ParameterError("give model= or urdf_text=, not both")
@@ -273,37 +292,45 @@ def log_rollouts(
                 ("angle", ro.q_des, ro.q),
                 ("velocity", ro.v_des, ro.v),
             ):
-                _style(rec, f"{jp}/{signal}/desired", f"{name} desired", faint, 1.5)
-                _style(rec, f"{jp}/{signal}/actual", f"{name} actual", color, 2.5)
-                _scalars(rec, f"{jp}/{signal}/desired", index, desired[:, j])
-                _scalars(rec, f"{jp}/{signal}/actual", index, actual[:, j])
-            for k, (part, key) in enumerate(_TORQUES):
-                shade = tuple(int(c + (255 - c) * 0.22 * k) for c in color)
-                _style(rec, f"{jp}/torque/{part}", f"{name} {part}", shade, 2.0 if k < 2 else 1.2)
-                _scalars(rec, f"{jp}/torque/{part}", index, getattr(ro, key)[:, j])
+                labels = [f"{name} {s}" for s in PAIR_SERIES]
+                _style(rec, f"{jp}/{signal}", labels, [faint, color], [1.5, 2.5])
+                _scalars(rec, f"{jp}/{signal}", index, np.stack([desired[:, j], actual[:, j]], 1))
+            shades = [tuple(int(c + (255 - c) * 0.22 * k) for c in color) for k in range(4)]
+            _style(
+                rec,
+                f"{jp}/torque",
+                [f"{name} {s}" for s in TORQUE_SERIES],
+                shades,
+                [2.0, 2.0, 1.2, 1.2],
+            )
+            torques = np.stack([getattr(ro, key)[:, j] for key in _TORQUE_KEYS], axis=1)
+            _scalars(rec, f"{jp}/torque", index, torques)
             shade = color if j == 0 else tuple(int(c + (255 - c) * 0.45) for c in color)
-            _style(rec, f"{jp}/error", f"{name} {joint}", shade, 2.0)
+            _style(rec, f"{jp}/error", [f"{name} {joint}"], [shade], [2.0])
             _scalars(rec, f"{jp}/error", index, error[:, j])
             finite = np.isfinite(ro.scale[:, j])
             if finite.any():
-                _style(rec, f"{jp}/scale", f"{name} {joint} a", color, 2.0)
+                _style(rec, f"{jp}/scale", [f"{name} {joint} a"], [color], [2.0])
                 sub = rr.TimeColumn(TIMELINE, duration=ns[finite].astype("timedelta64[ns]"))
                 _scalars(rec, f"{jp}/scale", sub, ro.scale[finite, j])
-            for suffix, label, values, mask, marker in (
+            events: tuple[tuple[str, str, np.ndarray, np.ndarray, _Marker], ...] = (
                 ("angle/rom_exit", "ROM exit", ro.q, ro.rom_exit, "Cross"),
                 ("velocity/clip", "velocity clip", ro.v, ro.velocity_clip[:, j], "Diamond"),
                 ("torque/limited", "torque limited", ro.tau_applied, limited[:, j], "Circle"),
-            ):
+            )
+            for suffix, label, values, mask, marker in events:
                 _markers(rec, f"{jp}/{suffix}", f"{name} {label}", ns, values[:, j], mask, marker)
-        _style(rec, f"{base}/reward", f"{name} reward", color, 2.0)
+        _style(rec, f"{base}/reward", [f"{name} reward"], [color], [2.0])
         _scalars(rec, f"{base}/reward", index, ro.reward)
         _log_events(rec, f"{base}/events", ro, ns)
         offset = [LEG_SPACING * i, 0.0, 0.0]
         legs = (("leg", ro.q, color), ("leg_desired", ro.q_des, (200, 200, 200, 90)))
+        steps = leg_steps(ro, leg_rate)
+        leg_index = rr.TimeColumn(TIMELINE, duration=ns[steps].astype("timedelta64[ns]"))
         for part, q, tint in legs[: 2 if desired_leg else 1]:
             rec.log(f"{base}/{part}", rr.Transform3D(translation=offset), static=True)
             kin.log_geometry(rec, f"{base}/{part}", tint)
-            kin.send(rec, f"{base}/{part}", index, q)
+            kin.send(rec, f"{base}/{part}", leg_index, q[steps])
     return list(named)
 
 
@@ -314,6 +341,7 @@ def record_rollouts(
     model: ExoLegModel | None = None,
     urdf_text: str | None = None,
     desired_leg: bool = True,
+    leg_rate: float | None = LEG_RATE,
     application_id: str = APPLICATION_ID,
     recording_id: str | None = None,
 ) -> Path:
@@ -336,7 +364,9 @@ def record_rollouts(
     try:
         names = _names(rollouts)
         rec.save(tmp, default_blueprint=build_blueprint(list(names)))
-        log_rollouts(rec, names, model=model, urdf_text=urdf_text, desired_leg=desired_leg)
+        log_rollouts(
+            rec, names, model=model, urdf_text=urdf_text, desired_leg=desired_leg, leg_rate=leg_rate
+        )
         rec.flush()
         rec.disconnect()
         tmp.replace(path)
@@ -408,18 +438,12 @@ def recorded_rmse_deg(path: str | Path, controller: str) -> np.ndarray:
     series = read_time_series(path)
     rmse = []
     for joint in JOINTS:
-        keys = [f"{ROOT}/{controller}/{joint}/angle/{s}" for s in ("desired", "actual")]
-        missing = [k for k in keys if k not in series]
-        if missing:
+        key = f"{ROOT}/{controller}/{joint}/angle"
+        if key not in series:
             names = sorted({k.split("/")[2] for k in series if k.startswith(ROOT + "/")})
             raise CheckpointError(
-                f"recording {str(path)!r} has no {missing[0]!r}; controllers in it: {names}"
+                f"recording {str(path)!r} has no {key!r}; controllers in it: {names}"
             )
-        (t_des, q_des), (t_act, q_act) = series[keys[0]], series[keys[1]]
-        if not np.array_equal(t_des, t_act):
-            raise CheckpointError(
-                f"recording {str(path)!r}: desired and actual {joint} angles "
-                "are not on the same times"
-            )
-        rmse.append(np.degrees(np.sqrt(np.mean((q_des[:, 0] - q_act[:, 0]) ** 2))))
+        angles = series[key][1]
+        rmse.append(np.degrees(np.sqrt(np.mean((angles[:, 0] - angles[:, 1]) ** 2))))
     return np.array(rmse)

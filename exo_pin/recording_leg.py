@@ -112,19 +112,25 @@ class RerunLeg:
             path = "/".join(p for p in (root, self.paths[obj.parentJoint], obj.name) if p)
             rgba = np.clip(np.asarray(obj.meshColor, dtype=float), 0.0, 1.0)
             color = (rgba * 255).round().astype(np.uint8) if tint is None else np.array(tint)
-            style = {
-                "centers": [obj.placement.translation],
-                "quaternions": [pin.Quaternion(obj.placement.rotation).coeffs()],
-                "colors": [color],
-                "fill_mode": "solid",
-            }
+            centers = [obj.placement.translation]
+            quaternions = [pin.Quaternion(obj.placement.rotation).coeffs()]
             geom = obj.geometry
+            shape: rr.Cylinders3D | rr.Ellipsoids3D | rr.Boxes3D
             if isinstance(geom, coal.Cylinder):
-                shape = rr.Cylinders3D(lengths=[2 * geom.halfLength], radii=[geom.radius], **style)
+                shape = rr.Cylinders3D(
+                    lengths=[2 * geom.halfLength], radii=[geom.radius], centers=centers,
+                    quaternions=quaternions, colors=[color], fill_mode="solid",
+                )  # fmt: skip
             elif isinstance(geom, coal.Sphere):
-                shape = rr.Ellipsoids3D(half_sizes=[[geom.radius] * 3], **style)
+                shape = rr.Ellipsoids3D(
+                    half_sizes=[[geom.radius] * 3], centers=centers, quaternions=quaternions,
+                    colors=[color], fill_mode="solid",
+                )  # fmt: skip
             elif isinstance(geom, coal.Box):
-                shape = rr.Boxes3D(half_sizes=[geom.halfSide], **style)
+                shape = rr.Boxes3D(
+                    half_sizes=[geom.halfSide], centers=centers, quaternions=quaternions,
+                    colors=[color], fill_mode="solid",
+                )  # fmt: skip
             else:
                 warnings.warn(
                     f"geometry {obj.name!r} ({type(geom).__name__}) is not drawn in Rerun "

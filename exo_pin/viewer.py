@@ -156,19 +156,21 @@ class _TimeoutWindow(ViewerWindow):
         self.server_proc = None
         self.zmq_url = zmq_url
         self.timeout_ms = int(timeout * 1000)
-        self.context = zmq.Context.instance()
+        self.context: zmq.Context = zmq.Context.instance()
+        self.zmq_socket: zmq.Socket | None = None
         self.connect_zmq()
         self.web_url = self._request([b"url"]).decode("utf-8")
         self.connect_zmq()  # as meshcat does: reconnect after asking for the URL
 
     def connect_zmq(self) -> None:
-        if getattr(self, "zmq_socket", None) is not None:
+        if self.zmq_socket is not None:
             self.zmq_socket.close(linger=0)
-        self.zmq_socket = self.context.socket(zmq.REQ)
+        socket = self.context.socket(zmq.REQ)
         for option in (zmq.RCVTIMEO, zmq.SNDTIMEO):
-            self.zmq_socket.setsockopt(option, self.timeout_ms)
-        self.zmq_socket.setsockopt(zmq.LINGER, 0)
-        self.zmq_socket.connect(self.zmq_url)
+            socket.setsockopt(option, self.timeout_ms)
+        socket.setsockopt(zmq.LINGER, 0)
+        socket.connect(self.zmq_url)
+        self.zmq_socket = socket
 
     def _request(self, frames: list[bytes]) -> bytes:
         if self.zmq_socket is None:

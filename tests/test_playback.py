@@ -39,9 +39,9 @@ def test_playback_turns_saved_rollouts_into_one_recording(tmp_path, saved, headl
     assert "wrote" in capsys.readouterr().out
     series = read_time_series(out)
     for name, (rollout, _) in saved.items():
-        times, values = series[f"{ROOT}/{name}/knee/angle/actual"]
+        times, values = series[f"{ROOT}/{name}/knee/angle"]
         assert np.array_equal(times, time_ns(rollout))
-        np.testing.assert_array_equal(values[:, 0], rollout.q[:, 1])
+        np.testing.assert_array_equal(values, np.stack([rollout.q_des[:, 1], rollout.q[:, 1]], 1))
         np.testing.assert_allclose(recorded_rmse_deg(out, name), rollout.rmse_deg(), rtol=1e-12)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["compare.rrd"]
 
@@ -51,7 +51,7 @@ def test_headless_without_rrd_writes_next_to_the_first_rollout(saved, headless) 
     target = path.with_suffix(".rrd")
     assert playback.main([str(path)]) == 0
     assert target.is_file()
-    assert f"{ROOT}/pd/hip/angle/desired" in read_time_series(target)
+    assert f"{ROOT}/pd/hip/torque" in read_time_series(target)
 
 
 def test_names_fall_back_to_the_file_name_and_are_unique(tmp_path, saved, headless) -> None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import warnings
 
 import numpy as np
 import pytest
@@ -14,9 +15,13 @@ from exo_pin.model import load_model
 from exo_pin.parameters import default_subject, subject_from_anthropometry
 from exo_pin.recording import (
     JOINTS,
+    LEG_RATE,
     LEG_SPACING,
+    PAIR_SERIES,
     ROOT,
     TIMELINE,
+    TORQUE_SERIES,
+    leg_steps,
     read_time_series,
     record_rollouts,
     recorded_rmse_deg,
@@ -51,7 +56,9 @@ def rollouts(model) -> dict[str, Rollout]:
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory, rollouts, model):
     path = tmp_path_factory.mktemp("rec") / "two.rrd"
-    record_rollouts(rollouts, path, model=model)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # Rerun warns (RerunWarning) about ambiguous input
+        record_rollouts(rollouts, path, model=model)
     return path
 
 
@@ -61,33 +68,31 @@ def series(recording):
 
 
 def test_every_signal_is_read_back_unchanged_on_the_same_times(series, rollouts) -> None:
-    signals = {
-        "angle/desired": "q_des",
-        "angle/actual": "q",
-        "velocity/desired": "v_des",
-        "velocity/actual": "v",
-        "torque/command": "tau_cmd",
-        "torque/applied": "tau_applied",
-        "torque/human": "tau_human",
-        "torque/disturbance": "tau_dist",
+    groups = {
+        "angle": ("q_des", "q"),
+        "velocity": ("v_des", "v"),
+        "torque": ("tau_cmd", "tau_applied", "tau_human", "tau_dist"),
     }
+    assert groups["angle"] == tuple({"desired": "q_des", "actual": "q"}[s] for s in PAIR_SERIES)
+    assert len(TORQUE_SERIES) == len(groups["torque"])
     for name, rollout in rollouts.items():
         ns = time_ns(rollout)
         assert np.array_equal(ns, np.round(rollout.time * 1e9).astype(np.int64))
         for j, joint in enumerate(JOINTS):
-            for suffix, key in signals.items():
-                times, values = series[f"{ROOT}/{name}/{joint}/{suffix}"]
-                assert np.array_equal(times, ns), (name, joint, suffix)
-                np.testing.assert_array_equal(values[:, 0], getattr(rollout, key)[:, j])
+            for group, keys in groups.items():
+                times, values = series[f"{ROOT}/{name}/{joint}/{group}"]
+                assert np.array_equal(times, ns), (name, joint, group)
+                assert values.shape == (len(rollout), len(keys))
+                for column, key in enumerate(keys):
+                    np.testing.assert_array_equal(values[:, column], getattr(rollout, key)[:, j])
             times, values = series[f"{ROOT}/{name}/{joint}/error"]
             assert np.array_equal(times, ns)
             np.testing.assert_array_equal(values[:, 0], rollout.q_des[:, j] - rollout.q[:, j])
         times, values = series[f"{ROOT}/{name}/reward"]
         assert np.array_equal(times, ns)
         np.testing.assert_array_equal(values[:, 0], rollout.reward)
-    assert np.allclose(
-        series[f"{ROOT}/pd/hip/angle/actual"][0] / 1e9, rollouts["pd"].time, rtol=0, atol=1e-12
-    )
+    seconds = series[f"{ROOT}/pd/hip/angle"][0] / 1e9
+    assert np.allclose(seconds, rollouts["pd"].time, rtol=0, atol=1e-12)
 
 
 def test_scale_is_recorded_only_where_finite(series, rollouts) -> None:
@@ -150,23 +155,34 @@ def test_leg_link_poses_give_pinocchio_forward_kinematics(recording, rollouts, m
     quaternions = read_time_series(recording, "Transform3D:quaternion")
     ankle_in_shank = np.array([0.0, 0.0, -model.parameters.l_s])
     for name, rollout in rollouts.items():
+        steps = leg_steps(rollout, LEG_RATE)
+        assert steps[1] == 5 and steps[-1] == len(rollout) - 1  # 100 Hz of a 500 Hz rollout
         for part, q in (("leg", rollout.q), ("leg_desired", rollout.q_des)):
             thigh, shank = f"{ROOT}/{name}/{part}/thigh", f"{ROOT}/{name}/{part}/thigh/shank"
-            assert np.array_equal(translations[thigh][0], time_ns(rollout))
+            assert np.array_equal(translations[thigh][0], time_ns(rollout)[steps])
             q_thigh, q_shank = quaternions[thigh][1], quaternions[shank][1]
             knee = translations[thigh][1] + _rotate(q_thigh, translations[shank][1])
             ankle_local = _rotate(q_shank, np.broadcast_to(ankle_in_shank, knee.shape))
             ankle = knee + _rotate(q_thigh, ankle_local)
-            expected = np.array([model.points(qk) for qk in q])  # (T, 3 points, (x, z))
+            expected = np.array([model.points(qk) for qk in q[steps]])  # (T, 3 points, (x, z))
             np.testing.assert_allclose(knee[:, [0, 2]], expected[:, 1], atol=2e-6)
             np.testing.assert_allclose(ankle[:, [0, 2]], expected[:, 2], atol=2e-6)
             np.testing.assert_allclose(ankle[:, 1], 0.0, atol=1e-6)
-        offset = translations.get(f"{ROOT}/{name}/leg")
-        assert offset is None  # the side-by-side offset is static, not on the timeline
+        assert f"{ROOT}/{name}/leg" not in translations  # the side-by-side offset is static
     static = {c.entity_path: c for c in RrdReader(recording).stream().to_chunks() if c.is_static}
     legs = [static[f"{ROOT}/{n}/leg"].to_record_batch() for n in rollouts]
     xs = [b.column("Transform3D:translation").to_pylist()[0][0][0] for b in legs]
     assert xs == pytest.approx([0.0, LEG_SPACING])
+
+
+def test_the_leg_can_be_posed_at_every_sample(tmp_path, rollouts) -> None:
+    pd = rollouts["pd"]
+    path = record_rollouts({"pd": pd}, tmp_path / "all.rrd", leg_rate=None, desired_leg=False)
+    times = read_time_series(path, "Transform3D:quaternion")[f"{ROOT}/pd/leg/thigh/shank"][0]
+    assert np.array_equal(times, time_ns(pd))
+    with pytest.raises(ParameterError, match="leg_rate=0"):
+        record_rollouts({"pd": pd}, tmp_path / "bad.rrd", leg_rate=0)
+    assert not (tmp_path / "bad.rrd").exists()
 
 
 def test_styling_is_static_and_the_blueprint_is_stored(recording) -> None:
@@ -179,8 +195,8 @@ def test_styling_is_static_and_the_blueprint_is_stored(recording) -> None:
         for c in chunks
         if c.is_static and "SeriesLines:names" in c.to_record_batch().schema.names
     }
-    assert styled[f"{ROOT}/pd/hip/angle/desired"] == ["pd desired"]
-    assert styled[f"{ROOT}/adaptive/knee/torque/applied"] == ["adaptive applied"]
+    assert styled[f"{ROOT}/pd/hip/angle"] == ["pd desired", "pd actual"]
+    assert styled[f"{ROOT}/adaptive/knee/torque"] == [f"adaptive {s}" for s in TORQUE_SERIES]
     timed = [c for c in chunks if not c.is_static]
     assert all(c.timeline_names == [TIMELINE] for c in timed)
     meta = next(c for c in chunks if c.entity_path == f"{ROOT}/pd/meta").to_record_batch()

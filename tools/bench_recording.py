@@ -1,12 +1,14 @@
 """Benchmark: what recording a rollout to Rerun costs next to simulating it. Prints JSON.
 
-The rollouts are simulated with :func:`simulate_pd_rollout` (a PD controller with inverse-dynamics
-feedforward on the default leg, RK4 at 2 kHz, control at 500 Hz). The target is a recording time of
-at most 10% of the simulation's wall time (``ratio <= 0.1``).
+The rollouts are episodes of the Gymnasium environment under the paper's PD controller
+(``--source env``, the default) or, with ``--source rk4``, :func:`simulate_pd_rollout` (RK4 at
+2 kHz, control at 500 Hz, PD with inverse-dynamics feedforward; also used by the tests). The target
+is a recording time of at most 10% of the simulation's wall time, on the best and on the median
+of repeated timings (``ratio_best``, ``ratio_median``).
 
 Usage::
 
-    python tools/bench_recording.py [--duration 10] [--controllers 2] [--repeat 5]
+    python tools/bench_recording.py [--duration 10] [--controllers 2] [--source rk4]
 """
 
 from __future__ import annotations
@@ -26,6 +28,12 @@ from exo_pin.integrate import rk4_step
 from exo_pin.model import ExoLegModel, load_model
 from exo_pin.recording import record_rollouts
 from exo_pin.rollout import Rollout
+
+_HAS_ENV = (Path(__file__).resolve().parent.parent / "exo_pin" / "env.py").is_file()
+_SOURCES = {
+    "env": "ExoLeaderFollowerEnv episode (RK4 at 2 kHz) under the paper's PD, eq. 7",
+    "rk4": "simulate_pd_rollout: rk4_step at 2 kHz + PD with inverse-dynamics feedforward",
+}
 
 #: Gait-like desired trajectory: mean, amplitude [rad], phase [rad], period [s].
 _MEAN = np.array([0.30, 0.70])
@@ -131,32 +139,93 @@ def simulate_pd_rollout(
     )
 
 
+def env_rollout(duration: float = 4.4, *, seed: int = 0, controller: str = "pd") -> Rollout:
+    """One episode of :class:`~exo_pin.env.ExoLeaderFollowerEnv` under the paper's PD (eq. 7).
+
+    Row ``k`` holds the state and desired sample at the start of control step ``k`` and what the
+    step applied and returned (torques, reward, limit flags).
+
+    Args:
+        duration: Episode length [s] (``EnvConfig.episode_duration``).
+        seed: Seed of ``env.reset``.
+        controller: Name stored in ``meta["controller"]``.
+    """
+    from exo_pin.env import ExoLeaderFollowerEnv
+    from exo_pin.env_config import EnvConfig
+    from exo_pin.wrappers import PAPER_KD, PAPER_KP
+
+    env = ExoLeaderFollowerEnv(EnvConfig(episode_duration=duration))
+    _, info = env.reset(seed=seed)
+    kp, kd = np.array(PAPER_KP), np.array(PAPER_KD)
+    keys = ("q_des", "v_des", "q", "v", "a", "tau_cmd", "tau_applied", "tau_human", "tau_dist")
+    rows: dict[str, list[np.ndarray]] = {k: [] for k in (*keys, "velocity_clip")}
+    time_s, rewards, rom = [], [], []
+    for _ in range(env.config.max_episode_steps):
+        before = {k: info[k] for k in ("q_des", "v_des", "q", "v", "a")}
+        action = kp * (before["q_des"] - before["q"]) + kd * (before["v_des"] - before["v"])
+        time_s.append(info["time"])
+        _, reward, terminated, truncated, info = env.step(action)
+        for key in keys:
+            rows[key].append(before[key] if key in before else info[key])
+        rows["velocity_clip"].append(info["velocity_clip"])
+        rewards.append(reward)
+        rom.append(info["rom_exit"])
+        if terminated or truncated:
+            break
+    n = len(time_s)
+    return Rollout(
+        time=np.array(time_s),
+        **{k: np.array(v) for k, v in rows.items()},
+        scale=np.full((n, 2), np.nan),
+        reward=np.array(rewards),
+        rom_exit=np.array(rom),
+        meta={"controller": controller, "control_dt": env.config.control_dt, "seed": seed},
+    )
+
+
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
     parser = parser or argparse.ArgumentParser(
         prog="bench_recording", description=__doc__.splitlines()[0]
     )
     parser.add_argument("--duration", type=float, default=10.0, help="simulated time [s]")
     parser.add_argument("--controllers", type=int, default=2, help="rollouts in one recording")
-    parser.add_argument("--repeat", type=int, default=5, help="recordings timed (median kept)")
+    parser.add_argument("--repeat", type=int, default=7, help="recordings timed")
+    parser.add_argument("--sim-repeat", type=int, default=3, help="simulations timed")
+    parser.add_argument(
+        "--source",
+        choices=("env", "rk4"),
+        default="env" if _HAS_ENV else "rk4",
+        help="rollouts from the Gymnasium env (PD, eq. 7) or from simulate_pd_rollout",
+    )
     return parser
 
 
+def _simulate(args: argparse.Namespace, model: ExoLegModel) -> dict[str, Rollout]:
+    rollouts = {}
+    for i in range(args.controllers):
+        if args.source == "env":
+            rollouts[f"pd{i}"] = env_rollout(args.duration, seed=i, controller=f"pd{i}")
+        else:
+            rollouts[f"pd{i}"] = simulate_pd_rollout(
+                args.duration, model=model, seed=i, adaptive=i % 2 == 1, controller=f"pd{i}"
+            )
+    return rollouts
+
+
 def run(args: argparse.Namespace) -> int:
-    if args.duration <= 0 or args.controllers < 1 or args.repeat < 1:
+    if args.duration <= 0 or args.controllers < 1 or args.repeat < 1 or args.sim_repeat < 1:
         print(
-            f"error: need duration > 0, controllers >= 1, repeat >= 1; got {vars(args)}",
+            "error: need duration > 0, controllers >= 1, repeat >= 1, sim-repeat >= 1; got "
+            f"{vars(args)}",
             file=sys.stderr,
         )
         return 2
     model = load_model()
-    rollouts, sim_times = {}, []
-    for i in range(args.controllers):
+    sim_times = []
+    for _ in range(args.sim_repeat):
         start = time.perf_counter()
-        rollout = simulate_pd_rollout(
-            args.duration, model=model, seed=i, adaptive=i % 2 == 1, controller=f"pd{i}"
-        )
+        rollouts = _simulate(args, model)
         sim_times.append(time.perf_counter() - start)
-        rollouts[f"pd{i}"] = rollout
     rec_times = []
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench.rrd"
@@ -165,20 +234,23 @@ def run(args: argparse.Namespace) -> int:
             record_rollouts(rollouts, path, model=model)
             rec_times.append(time.perf_counter() - start)
         size = path.stat().st_size
-    simulation = sum(sim_times)
-    recording = statistics.median(rec_times)
+    # Other processes slow both parts alike; the best times are the least disturbed.
+    ratio_best = min(rec_times) / min(sim_times)
+    ratio_median = statistics.median(rec_times) / statistics.median(sim_times)
     result = {
         "benchmark": "recording",
-        "rollout_source": "rk4_step at 2 kHz + PD torque (tools/bench_recording.py)",
+        "rollout_source": _SOURCES[args.source],
         "simulated_s_per_rollout": args.duration,
         "control_steps_per_rollout": len(next(iter(rollouts.values()))),
         "controllers": args.controllers,
-        "simulation_wall_s": round(simulation, 4),
-        "recording_wall_s_median": round(recording, 4),
+        "simulation_wall_s_all": [round(t, 4) for t in sim_times],
         "recording_wall_s_all": [round(t, 4) for t in rec_times],
-        "ratio": round(recording / simulation, 4),
+        "simulation_wall_s_best": round(min(sim_times), 4),
+        "recording_wall_s_best": round(min(rec_times), 4),
+        "ratio_best": round(ratio_best, 4),
+        "ratio_median": round(ratio_median, 4),
         "target_ratio": 0.1,
-        "ok": recording / simulation <= 0.1,
+        "ok": ratio_best <= 0.1 and ratio_median <= 0.1,
         "rrd_bytes": size,
     }
     print(json.dumps(result, indent=2))

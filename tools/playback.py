@@ -129,7 +129,8 @@ def run(args: argparse.Namespace) -> int:
         try:
             _spawn(rollouts, model, desired_leg)
         except (RuntimeError, OSError) as exc:
-            print(f"error: could not open the Rerun viewer: {exc}", file=sys.stderr)
+            hint = "" if target is not None else "; without a display, use --rrd OUT.rrd"
+            print(f"error: could not open the Rerun viewer: {exc}{hint}", file=sys.stderr)
             return 1
         print(f"sent {len(rollouts)} rollout(s) to the Rerun viewer")
     return 0
