@@ -1,4 +1,4 @@
-"""Record rollouts to a Rerun ``.rrd`` file and read the time series back.
+"""Record rollouts to a Rerun ``.rrd`` file (read them back with :mod:`exo_pin.recording_read`).
 
 Every signal of a :class:`~exo_pin.rollout.Rollout` goes onto one simulation-time timeline
 (:data:`TIMELINE`) with columnar ``rr.send_columns`` calls; signals plotted together share an
@@ -30,16 +30,13 @@ from __future__ import annotations
 
 import json
 import re
-import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
-import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
-from rerun.chunk import RrdReader
 
 from .exceptions import CheckpointError, ParameterError
 from .model import ExoLegModel, load_model
@@ -111,6 +108,36 @@ def _names(rollouts: Mapping[str, Rollout] | Sequence[Rollout]) -> dict[str, Rol
         if len(rollout) == 0:
             raise ParameterError(f"rollout {name!r} has no steps; nothing to record")
     return named
+
+
+def _legs(
+    named: dict[str, Rollout],
+    model: ExoLegModel | Mapping[str, ExoLegModel] | Sequence[ExoLegModel] | None,
+    urdf_text: str | None,
+) -> dict[str, RerunLeg]:
+    """One :class:`RerunLeg` per controller name (shared when the model is)."""
+    if model is not None and urdf_text is not None:
+        raise ParameterError("give model= or urdf_text=, not both")
+    if model is None:
+        model = load_model(urdf_text) if urdf_text is not None else load_model()
+    if isinstance(model, Mapping):
+        missing = [n for n in named if n not in model]
+        if missing:
+            raise ParameterError(f"model has no leg for {missing}; keys: {sorted(model)}")
+        models = [model[n] for n in named]
+    elif isinstance(model, Sequence):
+        if len(model) != len(named):
+            raise ParameterError(f"model has {len(model)} legs for {len(named)} rollouts")
+        models = list(model)
+    else:
+        models = [model] * len(named)
+    built: dict[int, RerunLeg] = {}
+    for m in models:
+        if not isinstance(m, ExoLegModel):
+            raise ParameterError(f"model is a {type(m).__name__}; expected ExoLegModel")
+        if id(m) not in built:
+            built[id(m)] = RerunLeg(m)
+    return {n: built[id(m)] for n, m in zip(named, models, strict=True)}
 
 
 def leg_steps(rollout: Rollout, leg_rate: float | None = None) -> np.ndarray:
@@ -244,7 +271,7 @@ def log_rollouts(
     rec: rr.RecordingStream,
     rollouts: Mapping[str, Rollout] | Sequence[Rollout],
     *,
-    model: ExoLegModel | None = None,
+    model: ExoLegModel | Mapping[str, ExoLegModel] | Sequence[ExoLegModel] | None = None,
     urdf_text: str | None = None,
     desired_leg: bool = True,
     leg_rate: float | None = LEG_RATE,
@@ -255,7 +282,9 @@ def log_rollouts(
         rec: The stream to log into.
         rollouts: Rollouts by controller name, or a sequence (named from ``meta["controller"]``,
             made unique with ``_2``, ``_3``...).
-        model: The leg drawn in 3D; default: built from ``urdf_text``, else the default URDF.
+        model: The leg drawn in 3D: one model for all, or one per rollout (a mapping by name, or
+            a sequence in the rollouts' order, e.g. each evaluation episode's subject); default:
+            built from ``urdf_text``, else the default URDF.
         urdf_text: URDF of the leg (only when ``model`` is not given).
         desired_leg: Also draw a translucent leg at ``q_des``.
         leg_rate: Rate at which the 3D leg is posed [Hz]: every ``round(1 / (leg_rate dt))``-th
@@ -268,13 +297,7 @@ def log_rollouts(
     if leg_rate is not None and not (isinstance(leg_rate, int | float) and leg_rate > 0):
         raise ParameterError(f"leg_rate={leg_rate!r} must be > 0 Hz or None (every sample)")
     named = _names(rollouts)
-    if model is not None and urdf_text is not None:
-        raise ParameterError("give model= or urdf_text=, not both")
-    if model is None:
-        model = load_model(urdf_text) if urdf_text is not None else load_model()
-    if not isinstance(model, ExoLegModel):
-        raise ParameterError(f"model is a {type(model).__name__}; expected ExoLegModel")
-    kin = RerunLeg(model)
+    kins = _legs(named, model, urdf_text)
     rec.log(ROOT, rr.ViewCoordinates.FLU, static=True)
     for i, (name, ro) in enumerate(named.items()):
         base = f"{ROOT}/{name}"
@@ -325,6 +348,7 @@ def log_rollouts(
         _log_events(rec, f"{base}/events", ro, ns)
         offset = [LEG_SPACING * i, 0.0, 0.0]
         legs = (("leg", ro.q, color), ("leg_desired", ro.q_des, (200, 200, 200, 90)))
+        kin = kins[name]
         steps = leg_steps(ro, leg_rate)
         leg_index = rr.TimeColumn(TIMELINE, duration=ns[steps].astype("timedelta64[ns]"))
         for part, q, tint in legs[: 2 if desired_leg else 1]:
@@ -338,7 +362,7 @@ def record_rollouts(
     rollouts: Mapping[str, Rollout] | Sequence[Rollout],
     path: str | Path,
     *,
-    model: ExoLegModel | None = None,
+    model: ExoLegModel | Mapping[str, ExoLegModel] | Sequence[ExoLegModel] | None = None,
     urdf_text: str | None = None,
     desired_leg: bool = True,
     leg_rate: float | None = LEG_RATE,
@@ -375,75 +399,3 @@ def record_rollouts(
             rec.disconnect()
             tmp.unlink()
     return path
-
-
-def read_time_series(
-    path: str | Path, component: str = SCALARS
-) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """Read every entity's ``component`` on :data:`TIMELINE` back from a recording.
-
-    Args:
-        path: An ``.rrd`` file.
-        component: Component column, e.g. ``"Scalars:scalars"`` or ``"Transform3D:translation"``.
-
-    Returns:
-        ``{entity_path: (times [ns] int64, values (N, k))}`` sorted by time; values are float64
-        for numeric components and Python strings otherwise (e.g. ``"TextLog:text"``).
-
-    Raises:
-        CheckpointError: the file is missing, truncated or not a Rerun recording.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"recording {str(path)!r} does not exist")
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            chunks = RrdReader(path).stream().to_chunks()
-    except (RuntimeError, ValueError, OSError) as exc:
-        raise CheckpointError(f"recording {str(path)!r} is truncated or not an .rrd: {exc}") from (
-            exc
-        )
-    parts: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
-    for chunk in chunks:
-        if chunk.is_static or TIMELINE not in chunk.timeline_names:
-            continue
-        batch = chunk.to_record_batch()
-        if component not in batch.schema.names:
-            continue
-        times = batch.column(TIMELINE).cast("int64").to_numpy()
-        column = batch.column(component)
-        keep = ~np.asarray(column.is_null().to_numpy(zero_copy_only=False))
-        flat = column.filter(keep)
-        while pa.types.is_list(flat.type) or pa.types.is_fixed_size_list(flat.type):
-            flat = flat.flatten()
-        numeric = pa.types.is_floating(flat.type) or pa.types.is_integer(flat.type)
-        values = np.asarray(
-            flat.to_numpy(zero_copy_only=False), dtype=np.float64 if numeric else object
-        )
-        parts.setdefault(chunk.entity_path, []).append(
-            (times[keep], values.reshape(int(keep.sum()), -1))
-        )
-    series = {}
-    for entity, pieces in parts.items():
-        times = np.concatenate([t for t, _ in pieces])
-        values = np.concatenate([v for _, v in pieces])
-        order = np.argsort(times, kind="stable")
-        series[entity] = (times[order], values[order])
-    return series
-
-
-def recorded_rmse_deg(path: str | Path, controller: str) -> np.ndarray:
-    """RMS tracking error per joint [deg], recomputed from a recording's desired/actual angles."""
-    series = read_time_series(path)
-    rmse = []
-    for joint in JOINTS:
-        key = f"{ROOT}/{controller}/{joint}/angle"
-        if key not in series:
-            names = sorted({k.split("/")[2] for k in series if k.startswith(ROOT + "/")})
-            raise CheckpointError(
-                f"recording {str(path)!r} has no {key!r}; controllers in it: {names}"
-            )
-        angles = series[key][1]
-        rmse.append(np.degrees(np.sqrt(np.mean((angles[:, 0] - angles[:, 1]) ** 2))))
-    return np.array(rmse)

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from exo_pin.model import load_model
-from exo_pin.recording import ROOT, read_time_series, recorded_rmse_deg, time_ns
+from exo_pin.recording import ROOT, time_ns
+from exo_pin.recording_read import read_time_series, recorded_rmse_deg
 from exo_pin.rollout import Rollout
 from tools import cli, playback
 from tools.bench_recording import simulate_pd_rollout

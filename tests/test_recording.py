@@ -22,11 +22,10 @@ from exo_pin.recording import (
     TIMELINE,
     TORQUE_SERIES,
     leg_steps,
-    read_time_series,
     record_rollouts,
-    recorded_rmse_deg,
     time_ns,
 )
+from exo_pin.recording_read import read_time_series, recorded_rmse_deg
 from exo_pin.rollout import Rollout
 from exo_pin.urdf_gen import generate_urdf
 from tools.bench_recording import simulate_pd_rollout
@@ -237,6 +236,27 @@ def test_another_urdf_draws_another_leg(tmp_path, rollouts) -> None:
     )
     knee = read_time_series(path, "Transform3D:translation")[f"{ROOT}/pd/leg/thigh/shank"][1]
     np.testing.assert_allclose(knee[0], [0.0, 0.0, -tall.l_t], atol=1e-6)
+
+
+def test_each_rollout_can_have_its_own_leg(tmp_path, rollouts, model) -> None:
+    tall = load_model(subject_from_anthropometry(90.0, 1.95))
+    path = record_rollouts(
+        rollouts, tmp_path / "two_legs.rrd", model={"pd": model, "adaptive": tall}
+    )
+    knees = read_time_series(path, "Transform3D:translation")
+    for name, leg in (("pd", model), ("adaptive", tall)):
+        knee = knees[f"{ROOT}/{name}/leg/thigh/shank"][1][0]
+        np.testing.assert_allclose(knee, [0.0, 0.0, -leg.parameters.l_t], atol=1e-6)
+    path = record_rollouts(list(rollouts.values()), tmp_path / "seq.rrd", model=[tall, model])
+    knee = read_time_series(path, "Transform3D:translation")[f"{ROOT}/pd/leg/thigh/shank"][1][0]
+    np.testing.assert_allclose(knee, [0.0, 0.0, -tall.parameters.l_t], atol=1e-6)
+    with pytest.raises(ParameterError, match=r"model has no leg for \['adaptive'\]"):
+        record_rollouts(rollouts, tmp_path / "x.rrd", model={"pd": model})
+    with pytest.raises(ParameterError, match="model has 1 legs for 2 rollouts"):
+        record_rollouts(rollouts, tmp_path / "x.rrd", model=[model])
+    with pytest.raises(ParameterError, match="model is a str; expected ExoLegModel"):
+        record_rollouts(rollouts, tmp_path / "x.rrd", model={"pd": model, "adaptive": "tall"})
+    assert not (tmp_path / "x.rrd").exists()
 
 
 def test_truncated_or_foreign_rrd_gives_a_clear_error(tmp_path, recording) -> None:
