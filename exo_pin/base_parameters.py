@@ -53,6 +53,8 @@ _COLUMNS = {
     "MX_thigh": (1, 1.0),
     "MX_shank": (11, 1.0),
 }
+#: Lateral moment that matters, relative to the axial one (a centre of mass ~6 deg off the axis).
+LATERAL_SCALE = 0.1
 #: Friction sizes that matter: viscous [N m s/rad] and Coulomb [N m] (columns' scale).
 FRICTION_SCALE = (1.0, 1.0)
 
@@ -86,10 +88,11 @@ def parameter_scale(
     The regressor's columns are multiplied by these before its condition number is taken, so the
     number measures how well the parameters are determined *relative to their size* (a column of
     near-zero excitation then shows up, which normalising columns by their norm would hide). The
-    lateral moments take the scale of the axial moment of the same segment.
+    lateral moments, zero for a centre of mass on the segment, take ``LATERAL_SCALE`` times the
+    axial moment of the same segment.
     """
     beta = base_parameters(prior)
-    scale = list(beta) + ([beta[1], beta[3]] if lateral else [])
+    scale = list(beta) + ([LATERAL_SCALE * beta[1], LATERAL_SCALE * beta[3]] if lateral else [])
     if friction:
         scale += [FRICTION_SCALE[0]] * 2 + [FRICTION_SCALE[1]] * 2
     return np.array(scale)

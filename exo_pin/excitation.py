@@ -37,6 +37,9 @@ from .integrate import rk4_step
 from .model import ExoLegModel
 from .parameters import LegParameters
 
+#: Sharpness of the soft minimum that aggregates each limit's margins over the samples (the soft
+#: minimum lies at most log(n_points) / KS_RHO, ~2 % of the limit, below the true one).
+KS_RHO = 200.0
 #: Control (logging) rate [Hz] and physics substeps per control step (2 kHz physics).
 CONTROL_RATE = 500.0
 PHYSICS_SUBSTEPS = 4
@@ -169,8 +172,20 @@ def design_excitation(
     torque_fraction: float = 0.7,
     n_points: int = 80,
     maxiter: int = 60,
+    starts: int = 2,
+    amplitude_weight: float = 0.5,
 ) -> ExcitationDesign:
     """Optimise a rest-to-rest Fourier trajectory for the identification's condition number.
+
+    The regressor ``W`` (base parameters and friction, :class:`~exo_pin.base_parameters.Regressor`)
+    is stacked over ``n_points`` samples of one period, its columns scaled by the nominal
+    parameters' sizes (:func:`~exo_pin.base_parameters.parameter_scale`), and SLSQP minimises
+    ``log cond(W) - w log sigma_min(W)``: the condition number (the relative precision of the
+    parameters) plus a little of the smallest singular value (the information in the worst
+    direction), since the condition number alone is nearly blind to the motion's amplitude and is
+    happy with tiny, noise-dominated motions. The limits are imposed on a soft minimum of the
+    margins over the samples, then checked on 1000 samples per period; a design that oversteps
+    them between samples is scaled towards its static posture until it fits.
 
     Args:
         nominal: Model of the device and a nominal subject: its limits bound the trajectory and its
@@ -182,11 +197,13 @@ def design_excitation(
         velocity_fraction: Fraction of the velocity limit the trajectory may use, in (0, 1].
         torque_fraction: Fraction of the torque limit the nominal torques may use, in (0, 1].
         n_points: Samples per period at which cost and constraints are evaluated.
-        maxiter: SLSQP iterations.
+        maxiter: SLSQP iterations per start.
+        starts: Random starts; the best design over them is returned.
+        amplitude_weight: Weight ``w`` of the smallest singular value in the cost (see below).
 
     Returns:
-        The design. Its ``success`` is False if SLSQP did not converge; the limits are then still
-        checked on the returned trajectory (``peak_velocity``, ``peak_torque``, ``angle_range``).
+        The best design over the starts; it meets the limits on 1000 samples per period. Its
+        ``success`` is False if SLSQP did not converge for it.
 
     Raises:
         ParameterError: an argument is out of range, or no trajectory meeting the limits was found.
@@ -199,6 +216,10 @@ def design_excitation(
             raise ParameterError(f"{name}={value!r} must be in (0, 1]")
     if n_points < 20:
         raise ParameterError(f"n_points={n_points!r} must be >= 20")
+    if starts < 1 or maxiter < 1:
+        raise ParameterError(f"starts={starts!r} and maxiter={maxiter!r} must be >= 1")
+    if not 0.0 <= amplitude_weight < math.inf:
+        raise ParameterError(f"amplitude_weight={amplitude_weight!r} must be a finite number >= 0")
     lim = nominal.limits
     lo, hi = lim.lower + rom_margin, lim.upper - rom_margin
     if np.any(lo >= hi):
@@ -218,72 +239,99 @@ def design_excitation(
 
     def cost(x: np.ndarray) -> float:
         q, v, a = unpack(x)
-        return float(np.log(np.linalg.cond(regressor(q, v, a) * scale)))
+        singular = np.linalg.svd(regressor(q, v, a) * scale, compute_uv=False)
+        return float(np.log(singular[0] / singular[-1]) - amplitude_weight * np.log(singular[-1]))
 
-    def constraints(x: np.ndarray, times: np.ndarray = t) -> np.ndarray:
+    def margins(x: np.ndarray, times: np.ndarray) -> np.ndarray:
+        """Margins to every limit at every sample, relative to the limit, shape (N, 8)."""
         q, v, a = FourierTrajectory.from_free(base_frequency, x, harmonics).evaluate(times)
         tau = _nominal_torque(nominal, q, v, a)
-        return np.concatenate(
-            [
-                (q - lo).ravel(),
-                (hi - q).ravel(),
-                (vmax - np.abs(v)).ravel(),
-                (tmax - np.abs(tau)).ravel(),
-            ]
+        span = hi - lo
+        return np.hstack(
+            [(q - lo) / span, (hi - q) / span, 1.0 - np.abs(v) / vmax, 1.0 - np.abs(tau) / tmax]
         )
+
+    def constraints(x: np.ndarray, times: np.ndarray = t) -> np.ndarray:
+        return margins(x, times).ravel()
+
+    def smooth_constraints(x: np.ndarray) -> np.ndarray:
+        # Kreisselmeier-Steinhauser soft minimum of each limit's margins over the samples: smooth,
+        # never above the true minimum, and 8 constraints instead of 8 N for SLSQP's QP.
+        m = margins(x, t)
+        low = m.min(axis=0)
+        return low - np.log(np.exp(-KS_RHO * (m - low)).sum(axis=0)) / KS_RHO
 
     rng = np.random.default_rng(seed)
     # Start small, at ~ a twentieth of the velocity limit, around the posture of the (margin-)
     # range of motion that best trades gravity torque against distance from the range's centre.
-    grid = np.stack(np.meshgrid(*(np.linspace(lo[j], hi[j], 9) for j in (0, 1))), -1).reshape(-1, 2)
+    axes = [np.linspace(lo[j], hi[j], 11)[1:-1] for j in (0, 1)]  # interior postures
+    grid = np.stack(np.meshgrid(*axes), -1).reshape(-1, 2)
     gravity = np.array([nominal.gravity(g) for g in grid])
     centre = np.abs(2.0 * (grid - 0.5 * (lo + hi)) / (hi - lo))
-    score = np.max(np.abs(gravity) / tmax, axis=1) + 0.5 * np.max(centre, axis=1)
-    spread = 0.05 * np.repeat(lim.velocity, n)
-    x0 = np.concatenate(
-        [
-            grid[np.argmin(score)],
-            rng.normal(0.0, 1.0, 2 * n) * spread,
-            rng.normal(0.0, 1.0, 2 * n) * spread,
-        ]
-    )
-    for _ in range(20):  # shrink the motion towards the (feasible) static posture until it fits
-        if np.min(constraints(x0)) >= 0.0:
-            break
-        x0[2:] *= 0.5
-    else:
-        worst = int(np.argmin(constraints(x0[:2].tolist() + [0.0] * 4 * n)))
+    posture = grid[np.argmin(np.max(np.abs(gravity) / tmax, axis=1) + 0.5 * np.max(centre, axis=1))]
+    if np.min(constraints(np.concatenate([posture, np.zeros(4 * n)]))) < 0.0:
         raise ParameterError(
-            f"no posture within the limits was found: the nominal model's gravity torque at "
-            f"q={grid[np.argmin(score)].tolist()} rad exceeds torque_fraction={torque_fraction} of "
-            f"the torque limit {lim.effort.tolist()} N m (constraint {worst})"
+            f"no posture within the limits was found: the nominal model's gravity torque "
+            f"{nominal.gravity(posture).round(2).tolist()} N m at q={posture.round(3).tolist()} "
+            f"rad exceeds torque_fraction={torque_fraction} of the torque limit "
+            f"{lim.effort.tolist()} N m"
         )
-    result = minimize(
-        cost,
-        x0,
-        method="SLSQP",
-        constraints=[{"type": "ineq", "fun": constraints}],
-        options={"maxiter": maxiter, "ftol": 1e-4},
-    )
-    feasible = np.min(constraints(result.x)) >= -1e-6
-    x = result.x if feasible else x0  # the optimiser left the limits: keep the feasible start
-    # The limits were imposed at n_points samples; between them the trajectory may overshoot a
-    # little. Check 1000 samples and shrink the motion towards its static posture until it fits.
+    # The limits are imposed at n_points samples; between them the trajectory may overshoot a
+    # little, so feasibility is checked on 1000 samples of the period.
     dense = np.linspace(0.0, 1.0 / base_frequency, 1000, endpoint=False)
-    for _ in range(50):
-        if np.min(constraints(x, dense)) >= 0.0:
-            break
-        x = np.concatenate([x[:2], 0.99 * x[2:]])
+
+    def shrink_to_fit(x: np.ndarray, times: np.ndarray) -> np.ndarray | None:
+        """Scale the motion towards its static posture until it meets the limits (or None)."""
+
+        def scaled(factor: float) -> np.ndarray:
+            return np.concatenate([x[:2], factor * x[2:]])
+
+        if np.min(constraints(x, times)) >= 0.0:
+            return x
+        if np.min(constraints(scaled(0.0), times)) < 0.0:
+            return None
+        low, high = 0.0, 1.0  # feasible, infeasible
+        for _ in range(12):
+            mid = 0.5 * (low + high)
+            low, high = (
+                (mid, high) if np.min(constraints(scaled(mid), times)) >= 0.0 else (low, mid)
+            )
+        return scaled(low)
+
+    spread = 0.05 * np.repeat(lim.velocity, n)
+    best: tuple[float, np.ndarray, bool] | None = None
+    for _ in range(starts):
+        start = np.concatenate([posture, rng.normal(0.0, 1.0, 4 * n) * np.tile(spread, 2)])
+        x0 = shrink_to_fit(start, t)
+        if x0 is None:  # cannot happen: the static posture meets the limits (checked above)
+            raise ParameterError(f"the start posture {posture.tolist()} rad violates the limits")
+        result = minimize(
+            cost,
+            x0,
+            method="SLSQP",
+            constraints=[{"type": "ineq", "fun": smooth_constraints}],
+            options={"maxiter": maxiter, "ftol": 1e-4},
+        )
+        fitted = shrink_to_fit(result.x, dense)
+        x = fitted if fitted is not None else shrink_to_fit(x0, dense)
+        if x is None:
+            continue
+        value = cost(x)
+        if best is None or value < best[0]:
+            best = (value, x, bool(result.success) and fitted is not None)
+    if best is None:
+        raise ParameterError(f"no start of the design met the limits (seed={seed})")
+    _, x, success = best
     trajectory = FourierTrajectory.from_free(base_frequency, x, harmonics)
     q, v, a = trajectory.evaluate(dense)
     tau = _nominal_torque(nominal, q, v, a)
     return ExcitationDesign(
         trajectory=trajectory,
-        condition_number=float(np.exp(cost(x))),
+        condition_number=float(np.linalg.cond(regressor(*unpack(x)) * scale)),
         peak_velocity=np.abs(v).max(axis=0),
         peak_torque=np.abs(tau).max(axis=0),
         angle_range=np.stack([q.min(axis=0), q.max(axis=0)], axis=1),
-        success=bool(result.success) and feasible,
+        success=success,
     )
 
 

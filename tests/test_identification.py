@@ -28,7 +28,7 @@ from exo_pin.excitation import (
     perturbed_subject,
     simulate_excitation,
 )
-from exo_pin.identification import identify, relative_rms, validate
+from exo_pin.identification import FilterSettings, identify, relative_rms, validate
 
 FRICTION = JointFriction((0.3, 0.2), (0.4, 0.3))
 
@@ -219,7 +219,7 @@ def test_simulated_log_is_what_the_device_records(runs, subject):
         ]
     )
     assert_close(a, run.a[::500], atol=1e-9, what="recorded true accelerations")
-    assert run.saturated == 0.0
+    assert run.saturated < 0.01  # brief saturation is physical; the log holds the applied torque
     assert np.all(run.tracking_rmse < 0.02)
 
 
@@ -271,6 +271,24 @@ def test_regenerated_urdf_loads_with_the_identified_dynamics(result, nominal, tm
     q, v, a = random_states(5, seed=8)
     rnea = np.array([model.inverse_dynamics(q[i], v[i], a[i]) for i in range(5)])
     assert_close(rnea + result.friction.torque(v), result.predict_torque(q, v, a), atol=1e-9)
+
+
+def test_lateral_moments_are_fitted_near_zero_and_reported(runs, nominal, true_leg):
+    res = identify(runs[0].log, nominal, lateral=True)
+    assert res.names[4:6] == ("MX_thigh", "MX_shank")
+    mx, mz = res.estimate[4:6], res.estimate[[1, 3]]
+    assert np.all(np.abs(mx) < 0.01 * mz), mx  # the subject's centres of mass are on the axes
+    assert "lateral moments" in res.notes[-1] and "dropped" in res.notes[-1]
+    assert_close(list(res.base.values()), base_parameters(true_leg), rtol=0.01)
+
+
+def test_filter_settings_are_validated(runs, nominal):
+    with pytest.raises(ValueError, match="polyorder=2"):
+        FilterSettings(polyorder=2)
+    with pytest.raises(ValueError, match="cutoff=-1"):
+        FilterSettings(cutoff=-1.0)
+    with pytest.raises(IdentificationError, match=r"cutoff=300.0 Hz must be in \(0, 250\) Hz"):
+        identify(runs[0].log, nominal, settings=FilterSettings(cutoff=300.0))
 
 
 def test_negative_friction_estimate_gives_a_constrained_physical_fit(runs, nominal):
