@@ -12,8 +12,8 @@ which keeps the cost of a recording low. Several controllers sit side by side, e
     /controllers/<name>/<joint>/velocity/clip     markers at v where the velocity limit was hit
     /controllers/<name>/<joint>/torque            [tau_cmd, tau_applied, tau_human, tau_dist] [N m]
     /controllers/<name>/<joint>/torque/limited    markers at tau_applied where it is not tau_cmd
-    /controllers/<name>/<joint>/error             q_des - q [rad]
     /controllers/<name>/<joint>/scale             adapter scale a (finite samples only)
+    /controllers/<name>/error                     q_des - q, [hip, knee] [rad]
     /controllers/<name>/reward                    reward
     /controllers/<name>/events                    text log: ROM exits, velocity-clip onsets
     /controllers/<name>/meta                      the rollout's meta (static JSON)
@@ -169,7 +169,7 @@ def build_blueprint(names: Sequence[str]) -> rrb.Blueprint:
     error = rrb.TimeSeriesView(
         name="Tracking error q_des - q [rad]",
         origin=ROOT,
-        contents=[f"{ROOT}/{n}/{j}/error" for n in names for j in JOINTS],
+        contents=[f"{ROOT}/{n}/error" for n in names],
     )
     centre = [0.5 * LEG_SPACING * (len(names) - 1), 0.0, -0.45]
     leg = rrb.Spatial3DView(
@@ -307,7 +307,6 @@ def log_rollouts(
         index = rr.TimeColumn(TIMELINE, duration=ns.astype("timedelta64[ns]"))
         meta = json.dumps(ro.meta, indent=2, sort_keys=True, default=str)
         rec.log(f"{base}/meta", rr.TextDocument(meta, media_type="text/plain"), static=True)
-        error = ro.error
         limited = ~np.isclose(ro.tau_applied, ro.tau_cmd, rtol=0.0, atol=1e-9)
         for j, joint in enumerate(JOINTS):
             jp = f"{base}/{joint}"
@@ -328,9 +327,6 @@ def log_rollouts(
             )
             torques = np.stack([getattr(ro, key)[:, j] for key in _TORQUE_KEYS], axis=1)
             _scalars(rec, f"{jp}/torque", index, torques)
-            shade = color if j == 0 else tuple(int(c + (255 - c) * 0.45) for c in color)
-            _style(rec, f"{jp}/error", [f"{name} {joint}"], [shade], [2.0])
-            _scalars(rec, f"{jp}/error", index, error[:, j])
             finite = np.isfinite(ro.scale[:, j])
             if finite.any():
                 _style(rec, f"{jp}/scale", [f"{name} {joint} a"], [color], [2.0])
@@ -343,6 +339,9 @@ def log_rollouts(
             )
             for suffix, label, values, mask, marker in events:
                 _markers(rec, f"{jp}/{suffix}", f"{name} {label}", ns, values[:, j], mask, marker)
+        light = tuple(int(c + (255 - c) * 0.45) for c in color)
+        _style(rec, f"{base}/error", [f"{name} {j}" for j in JOINTS], [color, light], [2.0, 2.0])
+        _scalars(rec, f"{base}/error", index, ro.error)
         _style(rec, f"{base}/reward", [f"{name} reward"], [color], [2.0])
         _scalars(rec, f"{base}/reward", index, ro.reward)
         _log_events(rec, f"{base}/events", ro, ns)
@@ -352,8 +351,7 @@ def log_rollouts(
         steps = leg_steps(ro, leg_rate)
         leg_index = rr.TimeColumn(TIMELINE, duration=ns[steps].astype("timedelta64[ns]"))
         for part, q, tint in legs[: 2 if desired_leg else 1]:
-            rec.log(f"{base}/{part}", rr.Transform3D(translation=offset), static=True)
-            kin.log_geometry(rec, f"{base}/{part}", tint)
+            kin.log_geometry(rec, f"{base}/{part}", tint, rr.Transform3D(translation=offset))
             kin.send(rec, f"{base}/{part}", leg_index, q[steps])
     return list(named)
 

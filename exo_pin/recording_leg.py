@@ -2,7 +2,7 @@
 
 The visual geometry is read from the URDF with Pinocchio (``pin.buildGeomFromUrdfString``):
 cylinders, spheres and boxes become ``rr.Cylinders3D`` / ``rr.Ellipsoids3D`` / ``rr.Boxes3D``,
-logged once (static) under the entity of the link they belong to. Links form an entity tree
+logged once (static) on the entity of the link they belong to. Links form an entity tree
 following the kinematic tree (``leg/thigh/shank``); each link's pose relative to its parent is a
 ``Transform3D`` column: the joint placement times the rotation ``exp(axis q)``, evaluated for all
 samples at once (no per-step forward kinematics), so animating the leg costs one
@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass
+from typing import Any
 
 import coal
 import numpy as np
@@ -54,6 +55,47 @@ class LinkJoint:
                 aw * c - ax * bx - ay * by - az * bz,
             ],
             axis=1,
+        )
+
+
+_KINDS = {coal.Cylinder: "cylinder", coal.Sphere: "sphere", coal.Box: "box"}
+
+
+class _Shapes:
+    """Shapes of one kind on one link, gathered into one archetype (one instance each)."""
+
+    def __init__(self) -> None:
+        self.sizes: list[Any] = []
+        self.centers: list[np.ndarray] = []
+        self.quaternions: list[np.ndarray] = []
+        self.colors: list[np.ndarray] = []
+
+    def add(self, obj: pin.GeometryObject, color: np.ndarray) -> None:
+        geom = obj.geometry
+        if isinstance(geom, coal.Cylinder):
+            self.sizes.append((2 * geom.halfLength, geom.radius))
+        elif isinstance(geom, coal.Sphere):
+            self.sizes.append([geom.radius] * 3)
+        else:
+            self.sizes.append(geom.halfSide)
+        self.centers.append(obj.placement.translation)
+        self.quaternions.append(pin.Quaternion(obj.placement.rotation).coeffs())
+        self.colors.append(color)
+
+    def archetype(self, kind: str) -> rr.Cylinders3D | rr.Ellipsoids3D | rr.Boxes3D:
+        c, q, col = self.centers, self.quaternions, self.colors
+        if kind == "cylinder":
+            lengths, radii = zip(*self.sizes, strict=True)
+            return rr.Cylinders3D(
+                lengths=lengths, radii=radii, centers=c, quaternions=q, colors=col,
+                fill_mode="solid",
+            )  # fmt: skip
+        if kind == "sphere":
+            return rr.Ellipsoids3D(
+                half_sizes=self.sizes, centers=c, quaternions=q, colors=col, fill_mode="solid"
+            )
+        return rr.Boxes3D(
+            half_sizes=self.sizes, centers=c, quaternions=q, colors=col, fill_mode="solid"
         )
 
 
@@ -99,46 +141,41 @@ class RerunLeg:
         self.geometry = pin.buildGeomFromUrdfString(model, leg.urdf, pin.GeometryType.VISUAL)
 
     def log_geometry(
-        self, rec: rr.RecordingStream, root: str, tint: tuple[int, ...] | None = None
+        self,
+        rec: rr.RecordingStream,
+        root: str,
+        tint: tuple[int, ...] | None = None,
+        root_transform: rr.Transform3D | None = None,
     ) -> None:
-        """Log the visual geometry once (static) under ``root``.
+        """Log the visual geometry once (static) on the link entities under ``root``.
+
+        Each link's shapes go on the link's own entity (the one its ``Transform3D`` moves), one
+        ``rec.log`` call per link, placed by their URDF origins (``centers``, ``quaternions``).
 
         Args:
             rec: The stream.
             root: Entity path of the leg, e.g. ``/controllers/pd/leg``.
             tint: RGB(A) 0-255 colour for every part; default the URDF's material colours.
+            root_transform: Static pose of the leg's root, logged with the root link's shapes.
         """
+        shapes: dict[int, dict[str, _Shapes]] = {j: {} for j in self.paths}
         for obj in self.geometry.geometryObjects:
-            path = "/".join(p for p in (root, self.paths[obj.parentJoint], obj.name) if p)
-            rgba = np.clip(np.asarray(obj.meshColor, dtype=float), 0.0, 1.0)
-            color = (rgba * 255).round().astype(np.uint8) if tint is None else np.array(tint)
-            centers = [obj.placement.translation]
-            quaternions = [pin.Quaternion(obj.placement.rotation).coeffs()]
-            geom = obj.geometry
-            shape: rr.Cylinders3D | rr.Ellipsoids3D | rr.Boxes3D
-            if isinstance(geom, coal.Cylinder):
-                shape = rr.Cylinders3D(
-                    lengths=[2 * geom.halfLength], radii=[geom.radius], centers=centers,
-                    quaternions=quaternions, colors=[color], fill_mode="solid",
-                )  # fmt: skip
-            elif isinstance(geom, coal.Sphere):
-                shape = rr.Ellipsoids3D(
-                    half_sizes=[[geom.radius] * 3], centers=centers, quaternions=quaternions,
-                    colors=[color], fill_mode="solid",
-                )  # fmt: skip
-            elif isinstance(geom, coal.Box):
-                shape = rr.Boxes3D(
-                    half_sizes=[geom.halfSide], centers=centers, quaternions=quaternions,
-                    colors=[color], fill_mode="solid",
-                )  # fmt: skip
-            else:
+            kind = _KINDS.get(type(obj.geometry))
+            if kind is None:
                 warnings.warn(
-                    f"geometry {obj.name!r} ({type(geom).__name__}) is not drawn in Rerun "
-                    "(cylinders, spheres and boxes are)",
+                    f"geometry {obj.name!r} ({type(obj.geometry).__name__}) is not drawn in "
+                    "Rerun (cylinders, spheres and boxes are)",
                     stacklevel=2,
                 )
                 continue
-            rec.log(path, shape, static=True)
+            rgba = np.clip(np.asarray(obj.meshColor, dtype=float), 0.0, 1.0)
+            color = (rgba * 255).round().astype(np.uint8) if tint is None else np.array(tint)
+            shapes[obj.parentJoint].setdefault(kind, _Shapes()).add(obj, color)
+        for j, kinds in shapes.items():
+            parts: list[Any] = [root_transform] if j == 0 and root_transform is not None else []
+            parts += [group.archetype(kind) for kind, group in kinds.items()]
+            if parts:
+                rec.log("/".join(p for p in (root, self.paths[j]) if p), *parts, static=True)
 
     def send(self, rec: rr.RecordingStream, root: str, index: rr.TimeColumn, q: np.ndarray) -> None:
         """Send every link's pose for all samples of ``q`` (T, nq) [rad] on ``index``."""

@@ -84,9 +84,9 @@ def test_every_signal_is_read_back_unchanged_on_the_same_times(series, rollouts)
                 assert values.shape == (len(rollout), len(keys))
                 for column, key in enumerate(keys):
                     np.testing.assert_array_equal(values[:, column], getattr(rollout, key)[:, j])
-            times, values = series[f"{ROOT}/{name}/{joint}/error"]
-            assert np.array_equal(times, ns)
-            np.testing.assert_array_equal(values[:, 0], rollout.q_des[:, j] - rollout.q[:, j])
+        times, values = series[f"{ROOT}/{name}/error"]  # columns hip, knee
+        assert np.array_equal(times, ns)
+        np.testing.assert_array_equal(values, rollout.q_des - rollout.q)
         times, values = series[f"{ROOT}/{name}/reward"]
         assert np.array_equal(times, ns)
         np.testing.assert_array_equal(values[:, 0], rollout.reward)
@@ -109,7 +109,7 @@ def test_rmse_recomputed_from_the_recording_equals_the_rollouts(recording, serie
             recorded_rmse_deg(recording, name), rollout.rmse_deg(), rtol=1e-12, atol=0
         )
         # Independently, from the recorded error series.
-        errors = np.hstack([series[f"{ROOT}/{name}/{j}/error"][1] for j in JOINTS])
+        errors = series[f"{ROOT}/{name}/error"][1]
         np.testing.assert_allclose(
             np.degrees(np.sqrt(np.mean(errors**2, axis=0))), rollout.rmse_deg(), rtol=1e-12
         )
@@ -172,6 +172,13 @@ def test_leg_link_poses_give_pinocchio_forward_kinematics(recording, rollouts, m
     legs = [static[f"{ROOT}/{n}/leg"].to_record_batch() for n in rollouts]
     xs = [b.column("Transform3D:translation").to_pylist()[0][0][0] for b in legs]
     assert xs == pytest.approx([0.0, LEG_SPACING])
+    # The URDF's shapes sit on the link entities: the hip sphere on the root, cylinders below.
+    assert legs[0].column("Ellipsoids3D:half_sizes").to_pylist()[0] == [pytest.approx([0.07] * 3)]
+    for link, length in (("thigh", model.parameters.l_t), ("thigh/shank", model.parameters.l_s)):
+        cylinder = static[f"{ROOT}/pd/leg/{link}"].to_record_batch()
+        assert cylinder.column("Cylinders3D:lengths").to_pylist()[0] == [pytest.approx(length)]
+        centre = cylinder.column("Cylinders3D:centers").to_pylist()[0][0]
+        assert centre == pytest.approx([0.0, 0.0, -length / 2])
 
 
 def test_the_leg_can_be_posed_at_every_sample(tmp_path, rollouts) -> None:
