@@ -1,0 +1,167 @@
+"""The learned PD adapter: ``tau = a * tau_PD`` per joint, ``a = policy(obs)`` (paper, sec. 3.2).
+
+``policy`` is any callable mapping a flat observation to the scale ``a`` (hip, knee): a torch
+module (run on the CPU in inference mode, float32, no gradients) or a plain function. A scale
+outside the bounds is an error, never clipped: a policy must respect the bounds it was trained
+with (:class:`~controllers.networks.ScalePolicy` does by construction).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import torch
+
+from exo_pin.exceptions import CheckpointError, ParameterError, ShapeError
+from exo_pin.wrappers import PAPER_KD, PAPER_KP, TD3_BOUNDS, pd_torque
+
+from .base import Controller, gain_pair
+from .checkpoint import load_checkpoint
+from .networks import ScalePolicy
+
+if TYPE_CHECKING:
+    from exo_pin.env import ExoLeaderFollowerEnv
+
+#: Margin allowed on the bounds for float32 rounding.
+BOUND_TOLERANCE = 1e-5
+
+
+class PDAdapter(Controller):
+    """PD torque (eq. 7) scaled per joint by a policy's output.
+
+    Args:
+        policy: Observation (float32 array or tensor of shape (n,)) -> scale (2,).
+        bounds: ``(low, high)`` of the scale the policy was trained with.
+        kp: PD proportional gains (hip, knee) [N m/rad].
+        kd: PD derivative gains (hip, knee) [N m s/rad].
+        name: Label for reports.
+        hold_steps: Query the policy every this many control steps (from the episode's first)
+            and hold its scale in between, as the policy was trained
+            (:attr:`controllers.td3.TD3Config.action_repeat`); the PD torque is recomputed
+            every step.
+    """
+
+    def __init__(
+        self,
+        policy: Callable[[Any], Any],
+        bounds: tuple[float, float] = TD3_BOUNDS,
+        kp: tuple[float, float] = PAPER_KP,
+        kd: tuple[float, float] = PAPER_KD,
+        name: str = "adapter",
+        hold_steps: int = 1,
+    ) -> None:
+        if not callable(policy):
+            raise ParameterError(f"policy is a {type(policy).__name__}; expected a callable")
+        lo, hi = float(bounds[0]), float(bounds[1])
+        if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
+            raise ParameterError(f"bounds={bounds!r} must be finite with low < high")
+        if isinstance(hold_steps, bool) or not isinstance(hold_steps, int) or hold_steps < 1:
+            raise ParameterError(f"hold_steps={hold_steps!r} must be an integer >= 1")
+        self.hold_steps = hold_steps
+        self._calls = 0
+        self.policy = policy
+        self.bounds = (lo, hi)
+        self.kp = gain_pair("kp", kp)
+        self.kd = gain_pair("kd", kd)
+        self.name = name
+        self.last_scale = None
+        self._torch = isinstance(policy, torch.nn.Module)
+        if self._torch:
+            policy.eval()  # type: ignore[union-attr]
+            policy_bounds = getattr(policy, "bounds", None)
+            if policy_bounds is not None and not np.allclose(policy_bounds, self.bounds):
+                raise ParameterError(
+                    f"policy bounds {list(policy_bounds)} differ from bounds={list(self.bounds)}"
+                )
+
+    def reset(self, env: ExoLeaderFollowerEnv) -> None:
+        super().reset(env)
+        self._calls = 0
+        features = getattr(self.policy, "features", None)
+        needed = getattr(features, "preview_points", None)
+        if needed is not None and needed != self.preview_points:
+            raise ParameterError(
+                f"{self.name}: the policy was trained with preview_points={needed}; the env has "
+                f"preview_points={self.preview_points}"
+            )
+
+    def scale(self, obs: np.ndarray) -> np.ndarray:
+        """The policy's scale ``a`` (hip, knee) for one observation, checked against the bounds."""
+        if self._torch:
+            with torch.inference_mode():
+                out = self.policy(torch.from_numpy(np.asarray(obs, dtype=np.float32)))
+            scale = out.numpy().astype(np.float64)
+        else:
+            scale = np.asarray(self.policy(obs), dtype=np.float64)
+        if scale.shape != (2,):
+            raise ShapeError(f"{self.name}: policy returned shape {scale.shape}; expected (2,)")
+        lo, hi = self.bounds
+        if (
+            not np.all(np.isfinite(scale))
+            or np.any(scale < lo - BOUND_TOLERANCE)
+            or np.any(scale > hi + BOUND_TOLERANCE)
+        ):
+            raise ParameterError(
+                f"{self.name}: policy scale {scale.tolist()} is outside the bounds [{lo}, {hi}]"
+            )
+        return scale
+
+    def __call__(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
+        arr = self._check_obs(obs)
+        if self._calls % self.hold_steps == 0 or self.last_scale is None:
+            self.last_scale = self.scale(obs)
+        self._calls += 1
+        scale = self.last_scale
+        return scale * pd_torque(arr, self.preview_points, self.kp, self.kd)
+
+
+def scale_policy_from_checkpoint(path: str | Path) -> tuple[ScalePolicy, dict[str, Any]]:
+    """Rebuild a :class:`~controllers.networks.ScalePolicy` from a checkpoint.
+
+    The checkpoint's configuration must carry ``"policy"`` (``preview_points``, ``hidden``,
+    ``kp``, ``kd``, ``torque_limit``) and ``"bounds"``, as :func:`controllers.td3.train_td3`
+    writes them; the weights are checked against the rebuilt network's shapes and bounds.
+
+    Returns:
+        The policy (eval mode) and the checkpoint's JSON (``config`` and ``metrics``).
+
+    Raises:
+        CheckpointError: missing or inconsistent file, configuration or tensors.
+    """
+    from .checkpoint import _read_sidecar
+
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {str(path)!r} does not exist")
+    config = _read_sidecar(path).get("config", {})
+    arch = config.get("policy")
+    bounds = config.get("bounds")
+    if not isinstance(arch, dict) or bounds is None:
+        raise CheckpointError(
+            f"checkpoint {str(path)!r}: its configuration lacks 'policy' or 'bounds'; not a "
+            "scale-policy checkpoint"
+        )
+    try:
+        policy = ScalePolicy(
+            int(arch["preview_points"]),
+            (float(bounds[0]), float(bounds[1])),
+            hidden=tuple(int(h) for h in arch["hidden"]),
+            kp=tuple(arch["kp"]),
+            kd=tuple(arch["kd"]),
+            torque_limit=tuple(arch["torque_limit"]),
+        )
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CheckpointError(
+            f"checkpoint {str(path)!r}: bad 'policy' entry {arch!r}: {exc}"
+        ) from exc
+    ckpt = load_checkpoint(path, expected=policy.state_dict(), bounds=policy.bounds)
+    policy.load_state_dict(ckpt.state_dict)
+    policy.eval()
+    return policy, {
+        "config": ckpt.config,
+        "metrics": ckpt.metrics,
+        "hold_steps": int(arch.get("hold_steps", 1)),
+    }

@@ -1,0 +1,243 @@
+"""Checkpoints: weights only (a plain tensor state dict) plus a JSON sidecar.
+
+``save_checkpoint("x.pt", ...)`` writes
+
+* ``x.pt``: ``torch.save`` of ``{name: tensor}`` only (no modules, no pickled objects), read back
+  with ``torch.load(..., weights_only=True)``, which refuses arbitrary pickles;
+* ``x.json``: ``{"format", "version", "sha256", "tensors": {name: {"shape", "dtype"}},
+  "config": ..., "metrics": ...}``, the training configuration and metrics, human-readable.
+
+:func:`load_checkpoint` checks the file exists, is complete (its SHA-256 matches the sidecar's),
+and matches what the caller expects: tensor names and shapes, and the action bounds. Every
+failure is a :class:`~exo_pin.exceptions.CheckpointError` naming the file, the tensor or bound,
+and the value found against the value expected.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import pickle
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from exo_pin.exceptions import CheckpointError
+
+#: Identifies the sidecar format.
+FORMAT = "exo-pin-checkpoint"
+VERSION = 1
+
+
+@dataclass
+class Checkpoint:
+    """A loaded checkpoint.
+
+    Attributes:
+        path: The weights file.
+        state_dict: Tensors by name.
+        config: The training configuration recorded with it.
+        metrics: The metrics recorded with it.
+    """
+
+    path: Path
+    state_dict: dict[str, torch.Tensor]
+    config: dict[str, Any] = field(default_factory=dict)
+    metrics: dict[str, Any] = field(default_factory=dict)
+
+
+def sidecar_path(path: str | Path) -> Path:
+    """The JSON sidecar of a weights file (``x.pt`` -> ``x.json``)."""
+    return Path(path).with_suffix(".json")
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with path.open("rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, Path):
+        return str(value)
+    if isinstance(value, torch.Tensor):
+        return value.tolist()
+    if hasattr(value, "tolist"):  # numpy arrays and scalars
+        return value.tolist()
+    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
+
+
+def save_checkpoint(
+    path: str | Path,
+    state_dict: Mapping[str, torch.Tensor],
+    config: Mapping[str, Any],
+    metrics: Mapping[str, Any],
+) -> Path:
+    """Write weights and their JSON sidecar (both atomically: temporary file, then rename).
+
+    Args:
+        path: The weights file (``.pt``); the sidecar goes beside it with ``.json``.
+        state_dict: Tensors by name (e.g. ``module.state_dict()``); copied to CPU, detached.
+        config: Training configuration (JSON-serialisable; paths and arrays are converted).
+        metrics: Metrics (JSON-serialisable).
+
+    Returns:
+        The weights path.
+
+    Raises:
+        CheckpointError: a value is not a tensor, the directory does not exist, or config /
+            metrics are not JSON-serialisable.
+    """
+    path = Path(path)
+    if not path.parent.is_dir():
+        raise CheckpointError(
+            f"cannot write {str(path)!r}: directory {str(path.parent)!r} does not exist"
+        )
+    tensors: dict[str, torch.Tensor] = {}
+    for name, value in state_dict.items():
+        if not isinstance(value, torch.Tensor):
+            raise CheckpointError(
+                f"state_dict[{name!r}] is a {type(value).__name__}; only tensors are stored"
+            )
+        tensors[str(name)] = value.detach().to("cpu").clone()
+    try:
+        meta_text = json.dumps(
+            {"config": dict(config), "metrics": dict(metrics)},
+            default=_json_default,
+            allow_nan=True,
+        )
+    except TypeError as exc:
+        raise CheckpointError(f"config/metrics for {str(path)!r} are not JSON: {exc}") from exc
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(tensors, tmp)
+    sidecar = {
+        "format": FORMAT,
+        "version": VERSION,
+        "sha256": _sha256(tmp),
+        "tensors": {k: {"shape": list(v.shape), "dtype": str(v.dtype)} for k, v in tensors.items()},
+        **json.loads(meta_text),
+    }
+    side = sidecar_path(path)
+    side_tmp = side.with_name(side.name + ".tmp")
+    side_tmp.write_text(json.dumps(sidecar, indent=2, default=_json_default) + "\n")
+    tmp.replace(path)
+    side_tmp.replace(side)
+    return path
+
+
+def _read_sidecar(path: Path) -> dict[str, Any]:
+    side = sidecar_path(path)
+    if not side.is_file():
+        raise CheckpointError(
+            f"checkpoint {str(path)!r} has no JSON sidecar {str(side)!r} (configuration, "
+            "metrics and checksum); write checkpoints with save_checkpoint"
+        )
+    try:
+        meta = json.loads(side.read_text())
+    except json.JSONDecodeError as exc:
+        raise CheckpointError(f"sidecar {str(side)!r} is truncated or not JSON: {exc}") from exc
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        raise CheckpointError(f"sidecar {str(side)!r} is not an {FORMAT!r} file")
+    if meta.get("version") != VERSION:
+        raise CheckpointError(
+            f"sidecar {str(side)!r} has version {meta.get('version')!r}; expected {VERSION}"
+        )
+    return meta
+
+
+def _check_bounds(
+    path: Path,
+    state_dict: Mapping[str, torch.Tensor],
+    config: Mapping[str, Any],
+    bounds: Sequence[float],
+) -> None:
+    want = (float(bounds[0]), float(bounds[1]))
+    got = config.get("bounds")
+    if got is None:
+        raise CheckpointError(f"checkpoint {str(path)!r} records no 'bounds'; expected {want}")
+    got_pair = (float(got[0]), float(got[1]))
+    if any(
+        not math.isclose(g, w, rel_tol=0.0, abs_tol=1e-6)
+        for g, w in zip(got_pair, want, strict=True)
+    ):
+        raise CheckpointError(
+            f"checkpoint {str(path)!r} was trained with scale bounds {list(got_pair)}; "
+            f"expected {list(want)}"
+        )
+    for key, index in (("low", 0), ("high", 1)):
+        for name, tensor in state_dict.items():
+            if name == key or name.endswith("." + key):
+                values = tensor.flatten().tolist()
+                if any(abs(v - want[index]) > 1e-6 for v in values):
+                    raise CheckpointError(
+                        f"checkpoint {str(path)!r}: tensor {name!r} = {values} disagrees with the "
+                        f"expected bound {key}={want[index]}"
+                    )
+
+
+def load_checkpoint(
+    path: str | Path,
+    expected: Mapping[str, torch.Tensor | Sequence[int]] | None = None,
+    *,
+    bounds: Sequence[float] | None = None,
+) -> Checkpoint:
+    """Read a checkpoint written by :func:`save_checkpoint`, with the safe loader.
+
+    Args:
+        path: The weights file.
+        expected: Tensor names and shapes the caller needs (a ``state_dict`` of the module to
+            load into, or ``{name: shape}``); ``None`` skips the check.
+        bounds: The scale bounds ``(low, high)`` the caller needs; checked against the
+            configuration's ``"bounds"`` and against ``low`` / ``high`` tensors if present.
+
+    Raises:
+        CheckpointError: the file or its sidecar is missing, truncated, altered (checksum), not a
+            plain tensor dict, or its tensors or bounds differ from ``expected`` / ``bounds``.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {str(path)!r} does not exist")
+    meta = _read_sidecar(path)
+    digest = _sha256(path)
+    if digest != meta.get("sha256"):
+        raise CheckpointError(
+            f"checkpoint {str(path)!r} is truncated or altered: SHA-256 {digest[:16]}... differs "
+            f"from the sidecar's {str(meta.get('sha256'))[:16]}..."
+        )
+    try:
+        loaded = torch.load(path, map_location="cpu", weights_only=True)
+    except (RuntimeError, EOFError, pickle.UnpicklingError, ValueError, OSError) as exc:
+        raise CheckpointError(f"checkpoint {str(path)!r} cannot be read safely: {exc}") from exc
+    if not isinstance(loaded, dict) or not all(
+        isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in loaded.items()
+    ):
+        raise CheckpointError(f"checkpoint {str(path)!r} is not a plain {{name: tensor}} dict")
+    if expected is not None:
+        want = {
+            k: tuple(v.shape) if isinstance(v, torch.Tensor) else tuple(int(x) for x in v)
+            for k, v in expected.items()
+        }
+        missing = sorted(set(want) - set(loaded))
+        extra = sorted(set(loaded) - set(want))
+        if missing or extra:
+            raise CheckpointError(
+                f"checkpoint {str(path)!r} does not match the network: missing tensors {missing}, "
+                f"unexpected tensors {extra}"
+            )
+        for name, shape in want.items():
+            got = tuple(loaded[name].shape)
+            if got != shape:
+                raise CheckpointError(
+                    f"checkpoint {str(path)!r}: tensor {name!r} has shape {list(got)}; expected "
+                    f"{list(shape)}"
+                )
+    config = dict(meta.get("config", {}))
+    if bounds is not None:
+        _check_bounds(path, loaded, config, bounds)
+    return Checkpoint(path, loaded, config, dict(meta.get("metrics", {})))
