@@ -1,0 +1,397 @@
+"""Evaluate controllers on the same subjects, references and seeds; the ``exo evaluate`` engine.
+
+Every controller runs in one loop (:func:`run_episode`): ``env.reset(seed)``,
+``controller.reset(env)``, then ``env.step(controller(obs, info))`` until the episode ends. An
+episode's subject, reference noise and disturbances depend only on its env seed, so controllers
+evaluated with the same seeds meet exactly the same episodes.
+
+Seed ranges (disjoint, so evaluation subjects are never seen in training):
+
+| use | env seeds |
+|---|---|
+| training, run seed ``s`` (< 1000), episode ``n`` | ``s * 10**6 + n`` |
+| validation during training, episode ``i`` | ``10**9 + i`` |
+| evaluation (``exo evaluate --seed s``), episode ``i`` | ``2 * 10**9 + s * 10**4 + i`` |
+
+Metrics (:func:`metrics_from_rollouts`) are pooled over all control steps of all episodes of a
+controller and are recomputable from its rollouts alone.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from exo_pin.env import ExoLeaderFollowerEnv
+from exo_pin.env_config import EnvConfig, SubjectDistribution
+from exo_pin.exceptions import ParameterError
+from exo_pin.human import DisturbanceConfig, HumanConfig
+from exo_pin.model import JOINT_NAMES
+from exo_pin.reference import ReferenceConfig
+from exo_pin.rollout import Rollout
+
+from .base import Controller
+
+#: Joint keys of the metrics.
+JOINTS = ("hip", "knee")
+#: The shipped TD3 adapter.
+SHIPPED_TD3 = Path(__file__).resolve().parent / "checkpoints" / "td3_sparse.pt"
+TRAIN_SEED_STRIDE = 1_000_000
+VALIDATION_SEED_BASE = 1_000_000_000
+EVALUATION_SEED_BASE = 2_000_000_000
+EVALUATION_SEED_STRIDE = 10_000
+
+
+def training_seed(run_seed: int, episode: int) -> int:
+    """Env seed of training episode ``episode`` of the run seeded ``run_seed``."""
+    if not 0 <= run_seed < 1000 or not 0 <= episode < TRAIN_SEED_STRIDE:
+        raise ParameterError(
+            f"run_seed={run_seed!r} must be in [0, 1000) and episode={episode!r} in "
+            f"[0, {TRAIN_SEED_STRIDE}) (training seeds stay below the validation range)"
+        )
+    return run_seed * TRAIN_SEED_STRIDE + episode
+
+
+def validation_seed(episode: int) -> int:
+    """Env seed of validation episode ``episode`` (used during training)."""
+    return VALIDATION_SEED_BASE + int(episode)
+
+
+def evaluation_seed(seed: int, episode: int) -> int:
+    """Env seed of evaluation episode ``episode`` for ``exo evaluate --seed seed``."""
+    if seed < 0 or not 0 <= episode < EVALUATION_SEED_STRIDE:
+        raise ParameterError(
+            f"seed={seed!r} must be >= 0 and episode={episode!r} in [0, {EVALUATION_SEED_STRIDE})"
+        )
+    return EVALUATION_SEED_BASE + seed * EVALUATION_SEED_STRIDE + episode
+
+
+# --- controller specifications --------------------------------------------------------------------
+_FACTORIES: dict[str, Callable[[str | None], Controller]] = {}
+
+
+def register_controller(prefix: str, factory: Callable[[str | None], Controller]) -> None:
+    """Make ``make_controller("<prefix>")`` / ``("<prefix>:<arg>")`` call ``factory(arg)``.
+
+    Args:
+        prefix: Name before the optional ``:`` (letters, digits, ``_``), e.g. ``"ppo"``.
+        factory: Called with the text after ``:`` (``None`` when absent); returns a controller.
+    """
+    if not prefix or not prefix.replace("_", "").isalnum():
+        raise ParameterError(f"prefix={prefix!r} must be letters, digits or '_'")
+    _FACTORIES[prefix] = factory
+
+
+def registered_controllers() -> list[str]:
+    """The registered prefixes."""
+    return sorted(_FACTORIES)
+
+
+def _pd(arg: str | None) -> Controller:
+    from .pd import PD
+
+    if arg is not None:
+        raise ParameterError(f"'pd' takes no argument; got 'pd:{arg}'")
+    return PD()
+
+
+def _ct(arg: str | None) -> Controller:
+    from .computed_torque import ComputedTorque
+
+    if arg is None:
+        return ComputedTorque()
+    try:
+        error = float(arg)
+    except ValueError:
+        raise ParameterError(
+            f"'ct:{arg}': expected ct:<model error>, e.g. ct:0.2 for a 20 %-wrong nominal model"
+        ) from None
+    return ComputedTorque(model_error=error)
+
+
+def _td3(arg: str | None) -> Controller:
+    from .adapter import PDAdapter, scale_policy_from_checkpoint
+
+    path = SHIPPED_TD3 if arg is None else Path(arg)
+    policy, meta = scale_policy_from_checkpoint(path)
+    cfg = meta["config"]
+    name = "td3" if arg is None else f"td3:{path.stem}"
+    return PDAdapter(
+        policy,
+        policy.bounds,
+        tuple(cfg["kp"]),
+        tuple(cfg["kd"]),
+        name=name,
+        hold_steps=meta["hold_steps"],
+    )
+
+
+def _constant(arg: str | None) -> Controller:
+    from .adapter import PDAdapter
+
+    try:
+        values = [float(x) for x in (arg or "").split("/")]
+        scale = np.array(values * 2 if len(values) == 1 else values, dtype=np.float64)
+    except ValueError:
+        scale = np.zeros(0)
+    if scale.shape != (2,):
+        raise ParameterError(
+            f"'const:{arg}': expected const:<a> or const:<a_hip>/<a_knee>, e.g. const:2/1.5"
+        )
+    label = "/".join(f"{v:g}" for v in scale)
+    lo, hi = min(-0.1, float(scale.min())), max(2.0, float(scale.max()))
+    return PDAdapter(lambda obs: scale, (lo, hi), name=f"const:{label}")
+
+
+for _prefix, _factory in (("pd", _pd), ("ct", _ct), ("td3", _td3), ("const", _constant)):
+    register_controller(_prefix, _factory)
+
+
+def make_controller(spec: str) -> Controller:
+    """Build a controller from its specification.
+
+    ``pd`` (eq. 7), ``ct`` (computed torque, true model), ``ct:E`` (nominal masses and inertias
+    ``1 + E`` times the true ones), ``td3`` (the shipped adapter), ``td3:PATH`` (a checkpoint),
+    ``const:A`` or ``const:A_HIP/A_KNEE`` (PD with a constant scale), and any prefix added with
+    :func:`register_controller` (e.g. ``ppo``).
+
+    Raises:
+        ParameterError: unknown prefix or bad argument.
+        CheckpointError: a checkpoint that is missing or does not match.
+    """
+    text = spec.strip()
+    prefix, sep, arg = text.partition(":")
+    if prefix not in _FACTORIES:
+        raise ParameterError(
+            f"unknown controller {spec!r}; expected one of {registered_controllers()} "
+            "(with ':ARG' where it takes one)"
+        )
+    return _FACTORIES[prefix](arg if sep else None)
+
+
+# --- running --------------------------------------------------------------------------------------
+def run_episode(
+    env: ExoLeaderFollowerEnv,
+    controller: Controller,
+    seed: int,
+    subject: Any = None,
+) -> Rollout:
+    """One episode of ``controller`` on ``env`` from ``env.reset(seed=seed)``, recorded.
+
+    Row ``k`` of the rollout is control step ``k``: the true state at its start (``q``, ``v``,
+    ``a``), the desired sample ``q_des[k]``, the torques of the step and its reward.
+    """
+    options = {"subject": subject} if subject is not None else None
+    obs, info = env.reset(seed=seed, options=options)
+    controller.reset(env)
+    n = env.config.max_episode_steps
+    keys2 = ("q_des", "v_des", "q", "v", "a", "tau_cmd", "tau_applied", "tau_human", "tau_dist")
+    rec = {k: np.zeros((n, 2)) for k in keys2}
+    scale = np.full((n, 2), np.nan)
+    reward = np.zeros(n)
+    clip = np.zeros((n, 2), dtype=bool)
+    rom = np.zeros(n, dtype=bool)
+    steps = n
+    for k in range(n):
+        rec["q_des"][k], rec["v_des"][k] = info["q_des"], info["v_des"]
+        rec["q"][k], rec["v"][k], rec["a"][k] = info["q"], info["v"], info["a"]
+        torque = controller(obs, info)
+        if controller.last_scale is not None:
+            scale[k] = controller.last_scale
+        obs, r, terminated, truncated, info = env.step(torque)
+        for key in ("tau_cmd", "tau_applied", "tau_human", "tau_dist"):
+            rec[key][k] = info[key]
+        reward[k], clip[k], rom[k] = r, info["velocity_clip"], info["rom_exit"]
+        if terminated or truncated:
+            steps = k + 1
+            break
+    s = slice(0, steps)
+    return Rollout(
+        time=np.arange(steps) * env.config.control_dt,
+        **{k: v[s] for k, v in rec.items()},
+        scale=scale[s],
+        reward=reward[s],
+        velocity_clip=clip[s],
+        rom_exit=rom[s],
+        meta={
+            "controller": controller.name,
+            "subject": env.episode.model.parameters.name,
+            "control_dt": env.config.control_dt,
+            "seed": int(seed),
+            "subject_parameters": {
+                k: v for k, v in env.episode.model.parameters.as_dict().items() if k != "name"
+            },
+        },
+    )
+
+
+def _pair(values: np.ndarray) -> dict[str, float]:
+    return {j: float(values[i]) for i, j in enumerate(JOINTS)}
+
+
+def metrics_from_rollouts(rollouts: Sequence[Rollout]) -> dict[str, Any]:
+    """Tracking and effort metrics of one controller's episodes (pooled over all steps).
+
+    Returns:
+        ``rmse_deg``, ``max_abs_err_deg``, ``torque_rms_nm``, ``saturation_fraction`` (steps
+        whose command exceeded the torque limit, i.e. ``tau_applied != tau_cmd``), each
+        ``{"hip", "knee"}``; ``rom_violations`` (episodes ended by leaving the range of
+        motion), ``velocity_clips`` (joint-steps with the velocity limit hit), ``episodes``,
+        ``steps``, ``return_mean`` (mean episode return), ``episode_rmse_deg`` (per episode).
+    """
+    if not rollouts:
+        raise ParameterError("rollouts is empty; expected at least one episode")
+    err = np.concatenate([r.error for r in rollouts])
+    tau = np.concatenate([r.tau_applied for r in rollouts])
+    cmd = np.concatenate([r.tau_cmd for r in rollouts])
+    return {
+        "rmse_deg": _pair(np.degrees(np.sqrt(np.mean(err**2, axis=0)))),
+        "max_abs_err_deg": _pair(np.degrees(np.max(np.abs(err), axis=0))),
+        "torque_rms_nm": _pair(np.sqrt(np.mean(tau**2, axis=0))),
+        "saturation_fraction": _pair(np.mean(tau != cmd, axis=0)),
+        "rom_violations": int(sum(bool(r.rom_exit.any()) for r in rollouts)),
+        "velocity_clips": int(sum(int(r.velocity_clip.sum()) for r in rollouts)),
+        "episodes": len(rollouts),
+        "steps": int(err.shape[0]),
+        "return_mean": float(np.mean([r.reward.sum() for r in rollouts])),
+        "episode_rmse_deg": [_pair(r.rmse_deg()) for r in rollouts],
+    }
+
+
+def evaluate_controller(
+    controller: Controller,
+    config: EnvConfig,
+    seeds: Sequence[int],
+    subject: Any = None,
+) -> dict[str, Any]:
+    """Metrics (:func:`metrics_from_rollouts`), ``"rollouts"`` and the subjects' ``"models"``."""
+    env = ExoLeaderFollowerEnv(config)
+    rollouts, models = [], []
+    for s in seeds:
+        rollouts.append(run_episode(env, controller, s, subject))
+        models.append(env.episode.model)
+    return {**metrics_from_rollouts(rollouts), "rollouts": rollouts, "models": models}
+
+
+def evaluation_config(
+    reference: str = "gait",
+    *,
+    subject_file: str | Path | None = None,
+    clean: bool = False,
+    human: HumanConfig | None = None,
+    disturbance: DisturbanceConfig | None = None,
+    episode_duration: float = 4.4,
+    cycle_duration: float = 1.1,
+    subjects: SubjectDistribution | None = None,
+    feasibility: str | None = None,
+) -> EnvConfig:
+    """The env configuration of an evaluation (default scenario unless ``clean``).
+
+    With ``subject_file`` every episode uses that subject (parameters file or URDF); otherwise
+    subjects are drawn from ``subjects`` (default :class:`SubjectDistribution`).
+    ``feasibility`` is the reference's feasibility map (:class:`ReferenceConfig`); default
+    ``"fit"`` for ``"eq8"`` (the paper's hip lies wholly outside the range of motion, only a
+    whole-range rescale makes it feasible) and ``"affine"`` otherwise.
+    """
+    base = EnvConfig.clean() if clean else EnvConfig()
+    if feasibility is None:
+        feasibility = "fit" if str(reference) == "eq8" else "affine"
+    changes: dict[str, Any] = {
+        "reference": ReferenceConfig(
+            source=str(reference), cycle_duration=cycle_duration, feasibility=feasibility
+        ),
+        "episode_duration": episode_duration,
+    }
+    if human is not None:
+        changes["human"] = human
+    if disturbance is not None:
+        changes["disturbance"] = disturbance
+    if subject_file is not None:
+        path = Path(subject_file)
+        if not path.is_file():
+            raise ParameterError(f"subject file {str(path)!r} does not exist")
+        changes["subject"] = path
+        changes["subjects"] = None
+    else:
+        changes["subjects"] = subjects if subjects is not None else SubjectDistribution()
+    return replace(base, **changes)
+
+
+def evaluate(
+    controller_specs: Sequence[str | Controller],
+    *,
+    reference: str = "gait",
+    subject_file: str | Path | None = None,
+    n_subjects: int = 5,
+    seed: int = 0,
+    clean: bool = False,
+    human: HumanConfig | None = None,
+    disturbance: DisturbanceConfig | None = None,
+    episode_duration: float = 4.4,
+    cycle_duration: float = 1.1,
+    feasibility: str | None = None,
+) -> dict[str, Any]:
+    """Run every controller on the same ``n_subjects`` episodes (same seeds, same subjects).
+
+    Returns:
+        ``{"config": {...}, "seeds": [...], "controllers": {name: metrics}, "rollouts":
+        {name: [Rollout, ...]}, "models": [ExoLegModel per episode]}``; metrics as
+        :func:`metrics_from_rollouts`.
+    """
+    if isinstance(n_subjects, bool) or not isinstance(n_subjects, int) or n_subjects < 1:
+        raise ParameterError(f"n_subjects={n_subjects!r} must be an integer >= 1")
+    controllers = [make_controller(c) if isinstance(c, str) else c for c in controller_specs]
+    if not controllers:
+        raise ParameterError("no controllers given; expected e.g. ['pd', 'ct', 'td3']")
+    names = [c.name for c in controllers]
+    if len(set(names)) != len(names):
+        raise ParameterError(f"controller names {names} are not unique")
+    config = evaluation_config(
+        reference,
+        subject_file=subject_file,
+        clean=clean,
+        human=human,
+        disturbance=disturbance,
+        episode_duration=episode_duration,
+        cycle_duration=cycle_duration,
+        feasibility=feasibility,
+    )
+    seeds = [evaluation_seed(seed, i) for i in range(n_subjects)]
+    results: dict[str, Any] = {}
+    rollouts: dict[str, list[Rollout]] = {}
+    models: list[Any] = []
+    for controller in controllers:
+        res = evaluate_controller(controller, config, seeds)
+        rollouts[controller.name] = res.pop("rollouts")
+        models = res.pop("models")
+        results[controller.name] = res
+    first = next(iter(rollouts.values()))
+    return {
+        "config": {
+            "reference": str(reference),
+            "cycle_duration_s": cycle_duration,
+            "feasibility": config.reference.feasibility,
+            "episode_duration_s": episode_duration,
+            "subject_file": None if subject_file is None else str(subject_file),
+            "subjects": [r.meta["subject"] for r in first],
+            "scenario": "clean" if clean else "default",
+            "human": _describe(config.human),
+            "disturbance": _describe(config.disturbance),
+            "seed": seed,
+            "joints": list(JOINT_NAMES),
+        },
+        "seeds": seeds,
+        "controllers": results,
+        "rollouts": rollouts,
+        "models": models,
+    }
+
+
+def _describe(obj: Any) -> dict[str, Any]:
+    from dataclasses import asdict
+
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(obj).items()}

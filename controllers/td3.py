@@ -1,0 +1,615 @@
+"""TD3 training of the PD adapter with torchrl (the paper's section 4 best: TD3, sparse reward).
+
+One entry point, :func:`train_td3`, reads top to bottom: build the adapter task
+(:func:`make_env`), the actor and twin critics (:func:`make_actor`, :func:`make_critic`), the loss
+(``TD3Loss`` with target policy smoothing), the ``Collector``, the ``TensorDictReplayBuffer`` and
+``SoftUpdate``; then collect one episode per batch, update, evaluate and checkpoint.
+
+Reproducibility and resuming:
+
+* every episode's subject, reference noise and disturbances come from an env seed that depends
+  only on the run seed and the episode's index (:func:`controllers.evaluation.training_seed`);
+  validation and evaluation use disjoint seed ranges, so their subjects are unseen in training;
+* each batch starts from an env reset (``reset_at_each_iter``), so between batches the whole
+  state of the run is: network, target and optimiser tensors, the replay buffer, torch's RNG and a
+  few counters. :func:`train_td3` writes all of it to ``OUT/resume/`` every
+  ``checkpoint_every`` batches (to a temporary folder, then renamed: a kill never leaves a
+  half-written state). ``resume=True`` continues from there with the same results as an
+  uninterrupted run (same thread count; tested to the bit on a tiny run); only transitions
+  collected after the last checkpoint are collected again.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import shutil
+import sys
+import time
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.envs import Compose, GymWrapper, InitTracker, RewardScaling, TransformedEnv
+from torchrl.modules import AdditiveGaussianModule, ValueOperator
+from torchrl.objectives import SoftUpdate, TD3Loss, ValueEstimators
+from tqdm import tqdm
+
+from exo_pin.env import ExoLeaderFollowerEnv
+from exo_pin.env_config import EnvConfig, SubjectDistribution
+from exo_pin.exceptions import CheckpointError, ParameterError
+from exo_pin.reference import ReferenceConfig
+from exo_pin.wrappers import PDAdapterWrapper
+
+from .adapter import PDAdapter
+from .checkpoint import save_checkpoint
+from .evaluation import evaluate_controller, training_seed, validation_seed
+from .networks import QNetwork, ScalePolicy
+from .pd import PD
+
+#: Files of the resume state (inside ``OUT/resume/``).
+STATE_FILE = "state.pt"
+COUNTERS_FILE = "counters.json"
+BUFFER_DIR = "buffer"
+
+
+@dataclass(frozen=True)
+class TD3Config:
+    """Every hyperparameter of a TD3 adapter run.
+
+    Attributes:
+        reward: ``"sparse"`` (one reward per 10 actions, on the leader's IMU samples: the
+            paper's best) or ``"dense"`` (every control step).
+        seed: Run seed: network initialisation, exploration, replay sampling and the training
+            episodes' env seeds.
+        total_frames: Control steps (transitions) collected in the whole run.
+        init_random_frames: Initial transitions with uniformly random scales (warm-up).
+        episode_duration: Length of a training episode [s]; one episode per collector batch
+            (``frames_per_batch = episode_duration / control_dt``).
+        reference: Leader reference source (``"gait"``, ``"eq8"`` or a CSV path).
+        cycle_duration: Gait cycle duration [s].
+        body_mass: Range of the randomised subjects' body mass [kg].
+        height: Range of the randomised subjects' height [m].
+        scatter: Relative spread of each segment parameter around the anthropometric table.
+        reward_scale: Reward per radian of tracking error (the env's ``reward_scale``).
+        action_repeat: Control steps each policy decision is held for (10: one decision per
+            leader IMU sample, 50 Hz; the PD torque it scales is still computed every control
+            step). 1 is the paper's per-step decision, which did not train reliably here (see
+            ``docs/controllers.md``). A transition (frame) is one decision.
+        reward_multiplier: Factor on the env's rewards seen by the critic (torchrl's
+            ``RewardScaling``): keeps Q values of order 1 despite the -100 / -1000 penalties.
+        critic_loss: ``"smooth_l1"`` (Huber: a rare penalty's large TD error does not swamp the
+            gradient) or ``"l2"``.
+        bounds: ``(low, high)`` of the PD scale; the paper's TD3 bound ``(-0.1, 2)``.
+        kp: PD proportional gains (hip, knee) [N m/rad] (eq. 7).
+        kd: PD derivative gains (hip, knee) [N m s/rad].
+        actor_hidden: Hidden widths of the policy MLP.
+        critic_hidden: Hidden widths of each critic MLP.
+        gamma: Discount factor per control step.
+        tau: Soft target update rate (``target <- (1 - tau) target + tau online``).
+        lr_actor: Adam learning rate of the policy.
+        lr_critic: Adam learning rate of the critics.
+        batch_size: Transitions per gradient step.
+        buffer_size: Replay buffer capacity [transitions].
+        updates_per_frame: Critic gradient steps per collected transition.
+        policy_delay: Critic steps per policy (and target) update (TD3's delayed update).
+        exploration_sigma: Standard deviation of the Gaussian exploration noise on the scale.
+        policy_noise: Target policy smoothing noise std (``TD3Loss.policy_noise``).
+        noise_clip: Clip of the target smoothing noise (``TD3Loss.noise_clip``).
+        eval_every: Evaluate the deterministic policy every this many batches (episodes).
+        eval_episodes: Validation episodes per evaluation (randomised, unseen subjects).
+        checkpoint_every: Write the resume state every this many batches.
+        threads: Torch intra-op threads (1 keeps runs bit-reproducible and the cost honest).
+    """
+
+    reward: str = "sparse"
+    seed: int = 0
+    total_frames: int = 33_000
+    init_random_frames: int = 1_100
+    episode_duration: float = 4.4
+    reference: str = "gait"
+    cycle_duration: float = 1.1
+    body_mass: tuple[float, float] = (55.0, 95.0)
+    height: tuple[float, float] = (1.55, 1.90)
+    scatter: float = 0.1
+    reward_scale: float = 10.0
+    action_repeat: int = 10
+    reward_multiplier: float = 0.01
+    critic_loss: str = "smooth_l1"
+    bounds: tuple[float, float] = (-0.1, 2.0)
+    kp: tuple[float, float] = (100.0, 100.0)
+    kd: tuple[float, float] = (50.0, 50.0)
+    actor_hidden: tuple[int, ...] = (64, 64)
+    critic_hidden: tuple[int, ...] = (128, 128)
+    gamma: float = 0.95
+    tau: float = 0.005
+    lr_actor: float = 3e-4
+    lr_critic: float = 1e-3
+    batch_size: int = 256
+    buffer_size: int = 200_000
+    updates_per_frame: float = 1.0
+    policy_delay: int = 2
+    exploration_sigma: float = 0.1
+    policy_noise: float = 0.2
+    noise_clip: float = 0.5
+    eval_every: int = 10
+    eval_episodes: int = 4
+    checkpoint_every: int = 10
+    threads: int = 1
+
+    def __post_init__(self) -> None:
+        if self.reward not in ("dense", "sparse"):
+            raise ParameterError(f"reward={self.reward!r} must be 'dense' or 'sparse'")
+        for name in (
+            "total_frames",
+            "batch_size",
+            "buffer_size",
+            "policy_delay",
+            "eval_every",
+            "eval_episodes",
+            "checkpoint_every",
+            "threads",
+            "action_repeat",
+        ):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ParameterError(f"{name}={value!r} must be an integer >= 1")
+        if not isinstance(self.init_random_frames, int) or self.init_random_frames < 0:
+            raise ParameterError(f"init_random_frames={self.init_random_frames!r} must be >= 0")
+        if not 0.0 < self.gamma < 1.0:
+            raise ParameterError(f"gamma={self.gamma!r} must be in (0, 1)")
+        if not 0.0 < self.tau <= 1.0:
+            raise ParameterError(f"tau={self.tau!r} must be in (0, 1]")
+        if self.critic_loss not in ("smooth_l1", "l2"):
+            raise ParameterError(f"critic_loss={self.critic_loss!r} must be 'smooth_l1' or 'l2'")
+        for name in (
+            "lr_actor",
+            "lr_critic",
+            "updates_per_frame",
+            "reward_scale",
+            "reward_multiplier",
+        ):
+            if not getattr(self, name) > 0.0:
+                raise ParameterError(f"{name}={getattr(self, name)!r} must be > 0")
+        for name in ("exploration_sigma", "policy_noise", "noise_clip"):
+            if not getattr(self, name) >= 0.0:
+                raise ParameterError(f"{name}={getattr(self, name)!r} must be >= 0")
+        lo, hi = self.bounds
+        if not lo < hi:
+            raise ParameterError(f"bounds={self.bounds!r} must satisfy low < high")
+
+    def env_config(self) -> EnvConfig:
+        """The training environment: default scenario, randomised subjects, this reward."""
+        return EnvConfig(
+            reference=ReferenceConfig(source=self.reference, cycle_duration=self.cycle_duration),
+            subjects=SubjectDistribution(self.body_mass, self.height, self.scatter),
+            reward_mode=self.reward,
+            reward_scale=self.reward_scale,
+            episode_duration=self.episode_duration,
+        )
+
+    @property
+    def frames_per_batch(self) -> int:
+        """Transitions per collector batch: one full episode of decisions."""
+        return -(-self.env_config().max_episode_steps // self.action_repeat)
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready dictionary of every field."""
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> TD3Config:
+        """Inverse of :meth:`as_dict` (unknown keys are an error)."""
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise ParameterError(f"unknown TD3Config fields {unknown}")
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
+
+
+class HoldScale(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]):
+    """Holds each scale for ``repeat`` control steps; the rewards of those steps are summed.
+
+    The PD torque is recomputed every control step by the wrapped
+    :class:`~exo_pin.wrappers.PDAdapterWrapper`; only the scale is held. The episode may end
+    inside the repeat (the remaining steps are not run).
+    """
+
+    def __init__(self, env: gym.Env[np.ndarray, np.ndarray], repeat: int) -> None:
+        super().__init__(env)
+        self.repeat = int(repeat)
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        total = 0.0
+        for _ in range(self.repeat):
+            obs, reward, terminated, truncated, info = self.env.step(action)
+            total += float(reward)
+            if terminated or truncated:
+                break
+        return obs, total, terminated, truncated, info
+
+
+class EpisodeSeeder(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]):
+    """Seeds every reset with ``training_seed(run_seed, n)`` for the ``n``-th episode.
+
+    ``next_episode`` is part of the resume state: set it to continue the sequence.
+    """
+
+    def __init__(self, env: gym.Env[np.ndarray, np.ndarray], run_seed: int) -> None:
+        super().__init__(env)
+        self.run_seed = run_seed
+        self.next_episode = 0
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        episode_seed = training_seed(self.run_seed, self.next_episode)
+        self.next_episode += 1
+        return self.env.reset(seed=episode_seed, options=options)
+
+
+def make_env(config: TD3Config) -> tuple[TransformedEnv, EpisodeSeeder]:
+    """The adapter task as a torchrl env (``GymWrapper`` + ``InitTracker``) and its seeder."""
+    env_config = config.env_config()
+    base = ExoLeaderFollowerEnv(env_config)
+    limited = gym.wrappers.TimeLimit(base, max_episode_steps=env_config.max_episode_steps)
+    adapter = PDAdapterWrapper(limited, bounds=config.bounds, kp=config.kp, kd=config.kd)
+    held = HoldScale(adapter, config.action_repeat) if config.action_repeat > 1 else adapter
+    seeder = EpisodeSeeder(held, config.seed)
+    env = TransformedEnv(
+        GymWrapper(seeder, device="cpu"),
+        Compose(InitTracker(), RewardScaling(loc=0.0, scale=config.reward_multiplier)),
+    )
+    return env, seeder
+
+
+def _torque_limit(config: TD3Config) -> tuple[float, float]:
+    limit = config.env_config().device.torque_limit
+    return float(limit[0]), float(limit[1])
+
+
+def policy_architecture(config: TD3Config) -> dict[str, Any]:
+    """What :func:`controllers.adapter.scale_policy_from_checkpoint` needs to rebuild the policy."""
+    return {
+        "kind": "mlp_scale",
+        "preview_points": config.env_config().preview_points,
+        "hidden": list(config.actor_hidden),
+        "kp": list(config.kp),
+        "kd": list(config.kd),
+        "torque_limit": list(_torque_limit(config)),
+        "hold_steps": config.action_repeat,
+    }
+
+
+def make_actor(config: TD3Config) -> TensorDictModule:
+    """The deterministic policy :class:`~controllers.networks.ScalePolicy` as a td-module."""
+    policy = ScalePolicy(
+        config.env_config().preview_points,
+        config.bounds,
+        config.actor_hidden,
+        config.kp,
+        config.kd,
+        _torque_limit(config),
+    )
+    return TensorDictModule(policy, in_keys=["observation"], out_keys=["action"])
+
+
+def make_critic(config: TD3Config) -> ValueOperator:
+    """One critic ``Q(observation, action)`` (TD3Loss makes the twin)."""
+    critic = QNetwork(
+        config.env_config().preview_points,
+        config.bounds,
+        config.critic_hidden,
+        config.kp,
+        config.kd,
+        _torque_limit(config),
+    )
+    return ValueOperator(critic, in_keys=["observation", "action"])
+
+
+def make_loss(
+    config: TD3Config, actor: TensorDictModule, critic: ValueOperator, action_spec: Any
+) -> TD3Loss:
+    """``TD3Loss`` with twin critics, target policy smoothing and TD(0) targets."""
+    loss = TD3Loss(
+        actor_network=actor,
+        qvalue_network=critic,
+        action_spec=action_spec,
+        num_qvalue_nets=2,
+        policy_noise=config.policy_noise,
+        noise_clip=config.noise_clip,
+        loss_function=config.critic_loss,
+        delay_actor=True,
+        delay_qvalue=True,
+    )
+    loss.make_value_estimator(ValueEstimators.TD0, gamma=config.gamma)
+    return loss
+
+
+def validate(policy: ScalePolicy, config: TD3Config, episodes: int) -> dict[str, float]:
+    """RMSE of the deterministic adapter on the validation episodes (unseen subjects) [deg]."""
+    controller = PDAdapter(
+        policy, config.bounds, config.kp, config.kd, name="td3", hold_steps=config.action_repeat
+    )
+    seeds = [validation_seed(i) for i in range(episodes)]
+    result = evaluate_controller(controller, config.env_config(), seeds)
+    return {
+        "rmse_hip_deg": result["rmse_deg"]["hip"],
+        "rmse_knee_deg": result["rmse_deg"]["knee"],
+        "rmse_sum_deg": result["rmse_deg"]["hip"] + result["rmse_deg"]["knee"],
+        "return_mean": result["return_mean"],
+        "rom_violations": result["rom_violations"],
+    }
+
+
+def _pd_validation(config: TD3Config, episodes: int) -> dict[str, float]:
+    seeds = [validation_seed(i) for i in range(episodes)]
+    result = evaluate_controller(PD(config.kp, config.kd), config.env_config(), seeds)
+    return {
+        "rmse_hip_deg": result["rmse_deg"]["hip"],
+        "rmse_knee_deg": result["rmse_deg"]["knee"],
+        "rmse_sum_deg": result["rmse_deg"]["hip"] + result["rmse_deg"]["knee"],
+    }
+
+
+def _write_resume(
+    out: Path,
+    loss: TD3Loss,
+    optimizers: dict[str, torch.optim.Optimizer],
+    buffer: TensorDictReplayBuffer,
+    counters: dict[str, Any],
+) -> None:
+    final = out / "resume"
+    tmp = out / "resume.tmp"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir()
+    state = {
+        "loss": loss.state_dict(),
+        "optim_actor": optimizers["actor"].state_dict(),
+        "optim_critic": optimizers["critic"].state_dict(),
+        "torch_rng": torch.get_rng_state(),
+    }
+    torch.save(state, tmp / STATE_FILE)
+    buffer.dumps(tmp / BUFFER_DIR)
+    (tmp / COUNTERS_FILE).write_text(json.dumps(counters, indent=2) + "\n")
+    old = out / "resume.old"
+    if final.exists():
+        final.replace(old)
+    tmp.replace(final)
+    if old.exists():
+        shutil.rmtree(old)
+
+
+def _read_resume(out: Path, config: TD3Config) -> tuple[dict[str, Any], dict[str, Any]]:
+    folder = out / "resume"
+    if not folder.is_dir() and (out / "resume.old").is_dir():
+        folder = out / "resume.old"  # killed between the two renames
+    counters_file = folder / COUNTERS_FILE
+    if not counters_file.is_file():
+        raise CheckpointError(f"nothing to resume: {str(counters_file)!r} does not exist")
+    try:
+        counters = json.loads(counters_file.read_text())
+        state = torch.load(folder / STATE_FILE, map_location="cpu", weights_only=True)
+    except (OSError, RuntimeError, EOFError, ValueError) as exc:
+        raise CheckpointError(f"resume state in {str(folder)!r} is unreadable: {exc}") from exc
+    saved = counters.get("config")
+    if saved != config.as_dict():
+        diff = sorted(k for k in config.as_dict() if (saved or {}).get(k) != config.as_dict()[k])
+        raise CheckpointError(
+            f"resume state in {str(folder)!r} was written with another configuration "
+            f"(fields differ: {diff}); resume with the same options"
+        )
+    counters["_folder"] = str(folder)
+    return counters, state
+
+
+def train_td3(
+    config: TD3Config,
+    out_dir: str | Path,
+    resume: bool = False,
+    *,
+    stop_after_batches: int | None = None,
+    progress: bool = True,
+    command: str | None = None,
+) -> dict[str, Any]:
+    """Train the TD3 PD adapter; write ``OUT/td3_<reward>.pt`` (+ ``.json``) and ``OUT/resume/``.
+
+    The shipped weights are the policy with the best validation RMSE (summed over hip and knee)
+    seen at the periodic evaluations.
+
+    Args:
+        config: Hyperparameters.
+        out_dir: Output folder (created).
+        resume: Continue the run whose state is in ``OUT/resume/`` (same ``config`` required).
+        stop_after_batches: Stop after this many batches in this call, as a kill right after a
+            checkpoint would (for tests); ``None`` runs to ``total_frames``.
+        progress: Show a tqdm progress bar.
+        command: The command line recorded in the checkpoint's JSON.
+
+    Returns:
+        The metrics written to the JSON sidecar.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(config.threads)
+    torch.manual_seed(config.seed)
+    frames_per_batch = config.frames_per_batch
+    total_batches = -(-config.total_frames // frames_per_batch)
+
+    env, seeder = make_env(config)
+    actor = make_actor(config)
+    exploration = AdditiveGaussianModule(
+        spec=env.action_spec,
+        sigma_init=config.exploration_sigma,
+        sigma_end=config.exploration_sigma,
+        annealing_num_steps=1,
+    )
+    actor_explore = TensorDictSequential(actor, exploration)
+    loss = make_loss(config, actor, make_critic(config), env.action_spec)
+    target_updater = SoftUpdate(loss, tau=config.tau)
+    optimizers = {
+        "actor": torch.optim.Adam(loss.actor_network_params.values(True, True), config.lr_actor),
+        "critic": torch.optim.Adam(loss.qvalue_network_params.values(True, True), config.lr_critic),
+    }
+    buffer = TensorDictReplayBuffer(
+        storage=LazyTensorStorage(config.buffer_size), batch_size=config.batch_size
+    )
+
+    counters: dict[str, Any] = {
+        "config": config.as_dict(),
+        "batches": 0,
+        "frames": 0,
+        "updates": 0,
+        "next_episode": 0,
+        "wall_time_s": 0.0,
+        "best_rmse_sum_deg": None,
+        "history": [],
+    }
+    if resume:
+        counters, state = _read_resume(out, config)
+        loss.load_state_dict(state["loss"])
+        optimizers["actor"].load_state_dict(state["optim_actor"])
+        optimizers["critic"].load_state_dict(state["optim_critic"])
+        buffer.loads(Path(counters.pop("_folder")) / BUFFER_DIR)
+        rng_state = state["torch_rng"]
+    elif (out / "resume").exists():
+        raise CheckpointError(
+            f"{str(out / 'resume')!r} exists: pass resume=True (--resume) to continue that run, "
+            "or choose another output folder"
+        )
+    remaining_batches = total_batches - counters["batches"]
+    if stop_after_batches is not None:
+        remaining_batches = min(remaining_batches, stop_after_batches)
+    collector = Collector(
+        env,
+        actor_explore,
+        frames_per_batch=frames_per_batch,
+        total_frames=max(remaining_batches, 1) * frames_per_batch,
+        init_random_frames=max(0, config.init_random_frames - counters["frames"]),
+        reset_at_each_iter=True,
+    )
+    # The collector may reset the env while it is built: put the episode sequence and the RNG
+    # where the run stands, so a resumed run draws what an uninterrupted one would.
+    seeder.next_episode = counters["next_episode"]
+    if resume:
+        torch.set_rng_state(rng_state)
+
+    pd_val = _pd_validation(config, config.eval_episodes)
+    policy: ScalePolicy = actor.module  # type: ignore[assignment]
+    updates_per_batch = max(1, int(round(config.updates_per_frame * frames_per_batch)))
+    bar = tqdm(
+        total=total_batches * frames_per_batch,
+        initial=counters["frames"],
+        unit="step",
+        disable=not progress,
+        desc=f"td3 {config.reward} seed {config.seed}",
+    )
+    t_start = time.perf_counter()
+    wall_before = counters["wall_time_s"]
+    for batches_now, data in enumerate(collector, start=1):
+        if remaining_batches <= 0:
+            break
+        buffer.extend(data.exclude("collector").reshape(-1))
+        counters["frames"] += data.numel()
+        counters["batches"] += 1
+        counters["next_episode"] = seeder.next_episode
+        stats = {"loss_qvalue": float("nan"), "loss_actor": float("nan")}
+        if counters["frames"] >= config.init_random_frames:
+            for _ in range(updates_per_batch):
+                sample = buffer.sample()
+                q_loss, _ = loss.value_loss(sample)
+                optimizers["critic"].zero_grad()
+                q_loss.backward()
+                optimizers["critic"].step()
+                counters["updates"] += 1
+                stats["loss_qvalue"] = float(q_loss.detach())
+                if counters["updates"] % config.policy_delay == 0:
+                    a_loss, _ = loss.actor_loss(sample)
+                    optimizers["actor"].zero_grad()
+                    a_loss.backward()
+                    optimizers["actor"].step()
+                    target_updater.step()
+                    stats["loss_actor"] = float(a_loss.detach())
+        collector.update_policy_weights_()
+        episode_return = float(data["next", "reward"].sum())
+        bar.update(data.numel())
+        entry: dict[str, Any] = {
+            "batch": counters["batches"],
+            "frames": counters["frames"],
+            "train_return": episode_return,
+            **stats,
+        }
+        if counters["batches"] % config.eval_every == 0 or counters["batches"] == total_batches:
+            val = validate(policy, config, config.eval_episodes)
+            torch.save(policy.state_dict(), out / "last_policy.pt")
+            entry.update({f"val_{k}": v for k, v in val.items()})
+            best = counters["best_rmse_sum_deg"]
+            if val["rom_violations"] == 0 and (best is None or val["rmse_sum_deg"] < best):
+                counters["best_rmse_sum_deg"] = val["rmse_sum_deg"]
+                counters["best_batch"] = counters["batches"]
+                torch.save(policy.state_dict(), out / "best_policy.tmp")
+                (out / "best_policy.tmp").replace(out / "best_policy.pt")
+            bar.set_postfix(
+                val_rmse=f"{val['rmse_sum_deg']:.3f}", pd=f"{pd_val['rmse_sum_deg']:.3f}"
+            )
+        counters["history"].append(entry)
+        with (out / "log.jsonl").open("a") as log:
+            log.write(json.dumps(entry) + "\n")
+        counters["wall_time_s"] = wall_before + time.perf_counter() - t_start
+        if (
+            counters["batches"] % config.checkpoint_every == 0
+            or counters["batches"] == total_batches
+        ):
+            _write_resume(out, loss, optimizers, buffer, counters)
+        if batches_now >= remaining_batches:
+            break
+    collector.shutdown()
+    bar.close()
+    counters["wall_time_s"] = wall_before + time.perf_counter() - t_start
+    if counters["batches"] < total_batches:
+        return {"finished": False, **_public_metrics(counters, pd_val, config)}
+    # Final: the best validated policy (or the last one if none was validated without ROM exits).
+    best_file = out / "best_policy.pt"
+    if best_file.is_file():
+        policy.load_state_dict(torch.load(best_file, map_location="cpu", weights_only=True))
+    final_val = validate(policy, config, config.eval_episodes)
+    metrics = {"finished": True, **_public_metrics(counters, pd_val, config), "final": final_val}
+    record = {
+        **config.as_dict(),
+        "algorithm": "td3",
+        "policy": policy_architecture(config),
+        "bounds": list(config.bounds),
+        "command": command,
+    }
+    save_checkpoint(out / f"td3_{config.reward}.pt", policy.state_dict(), record, metrics)
+    return metrics
+
+
+def _public_metrics(
+    counters: dict[str, Any], pd_val: dict[str, float], config: TD3Config
+) -> dict[str, Any]:
+    return {
+        "wall_time_s": round(float(counters["wall_time_s"]), 1),
+        "frames": counters["frames"],
+        "batches": counters["batches"],
+        "updates": counters["updates"],
+        "best_rmse_sum_deg": counters["best_rmse_sum_deg"],
+        "best_batch": counters.get("best_batch"),
+        "validation_pd": pd_val,
+        "validation_episodes": config.eval_episodes,
+        "threads": config.threads,
+        "machine": {
+            "cpu_count": __import__("os").cpu_count(),
+            "platform": platform.platform(),
+            "python": sys.version.split()[0],
+            "torch": torch.__version__,
+        },
+        "history": counters["history"],
+    }
