@@ -17,6 +17,9 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "identify": ("tools.identify", "identify a subject from an excitation run, write its URDF"),
     "playback": ("tools.playback", "replay saved rollouts (.npz) in Rerun or write an .rrd"),
     "view": ("tools.view", "show the leg / animate a rollout in the browser (Meshcat, --html)"),
+    "train": ("tools.train", "train a learned PD adapter (exo train td3 ...)"),
+    "evaluate": ("tools.evaluate", "run controllers on the same subjects and seeds; table, JSON"),
+    "demo": ("tools.demo", "PD vs computed torque vs the shipped TD3 adapter (plots, JSON)"),
 }
 
 
