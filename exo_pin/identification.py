@@ -180,7 +180,8 @@ class IdentificationResult:
         names: Fitted parameters: base parameters then friction (``FRICTION_NAMES``).
         estimate: Unconstrained weighted least-squares estimate of ``names`` [SI].
         std_error: Its standard errors [SI].
-        condition_number: Condition number of the column-normalised, weighted regressor [-].
+        condition_number: Condition number of the weighted regressor, columns scaled by
+            :func:`~exo_pin.base_parameters.parameter_scale` [-].
         leg: The identified leg (valid ``LegParameters``; the mass split is a choice, see
             :func:`leg_from_base`).
         friction: The identified joint friction.

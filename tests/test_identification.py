@@ -291,6 +291,22 @@ def test_filter_settings_are_validated(runs, nominal):
         identify(runs[0].log, nominal, settings=FilterSettings(cutoff=300.0))
 
 
+def test_regenerated_urdf_is_an_env_subject(result, nominal, tmp_path):
+    from exo_pin.env import ExoLeaderFollowerEnv
+    from exo_pin.env_config import EnvConfig
+
+    path = tmp_path / "identified.urdf"
+    path.write_text(result.urdf(nominal.device))
+    env = ExoLeaderFollowerEnv(EnvConfig.clean(subject=str(path)))
+    env.reset(seed=0)
+    assert_close(
+        base_parameters(env.episode.model.parameters), list(result.base.values()), rtol=1e-9
+    )
+    assert_close(env.episode.model.device.damping, result.friction.viscous, rtol=1e-9)
+    obs, *_ = env.step(np.zeros(2))
+    assert np.all(np.isfinite(obs))
+
+
 def test_negative_friction_estimate_gives_a_constrained_physical_fit(runs, nominal):
     run = runs[0]
     tau = run.log.tau.copy()
