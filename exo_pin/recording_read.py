@@ -14,6 +14,7 @@ Example::
 from __future__ import annotations
 
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -80,17 +81,27 @@ def read_time_series(
     return series
 
 
-def recorded_rmse_deg(path: str | Path, controller: str) -> np.ndarray:
-    """RMS tracking error per joint [deg], recomputed from a recording's desired/actual angles."""
+def recorded_rmse_deg(path: str | Path, controller: str | Sequence[str]) -> np.ndarray:
+    """RMS tracking error per joint [deg], recomputed from a recording's desired/actual angles.
+
+    Args:
+        path: An ``.rrd`` file written by :func:`~exo_pin.recording.record_rollouts`.
+        controller: A name under ``/controllers``, or several (e.g. every episode of one
+            controller): their samples are pooled, as the evaluation pools its episodes.
+    """
+    names = [controller] if isinstance(controller, str) else list(controller)
     series = read_time_series(path)
     rmse = []
     for joint in JOINTS:
-        key = f"{ROOT}/{controller}/{joint}/angle"
-        if key not in series:
-            names = sorted({k.split("/")[2] for k in series if k.startswith(ROOT + "/")})
-            raise CheckpointError(
-                f"recording {str(path)!r} has no {key!r}; controllers in it: {names}"
-            )
-        angles = series[key][1]
-        rmse.append(np.degrees(np.sqrt(np.mean((angles[:, 0] - angles[:, 1]) ** 2))))
+        errors = []
+        for name in names:
+            key = f"{ROOT}/{name}/{joint}/angle"
+            if key not in series:
+                present = sorted({k.split("/")[2] for k in series if k.startswith(ROOT + "/")})
+                raise CheckpointError(
+                    f"recording {str(path)!r} has no {key!r}; controllers in it: {present}"
+                )
+            angles = series[key][1]
+            errors.append(angles[:, 0] - angles[:, 1])
+        rmse.append(np.degrees(np.sqrt(np.mean(np.concatenate(errors) ** 2))))
     return np.array(rmse)

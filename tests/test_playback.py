@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from exo_pin.model import load_model
+from exo_pin.parameters import subject_from_anthropometry
 from exo_pin.recording import ROOT, time_ns
 from exo_pin.recording_read import read_time_series, recorded_rmse_deg
 from exo_pin.rollout import Rollout
@@ -63,6 +64,25 @@ def test_names_fall_back_to_the_file_name_and_are_unique(tmp_path, saved, headle
     assert playback.main([str(a), str(a), "--rrd", str(out)]) == 0
     names = {k.split("/")[2] for k in read_time_series(out)}
     assert names == {"trial_1", "trial_1_2"}
+
+
+def test_each_rollout_is_drawn_with_its_own_subject(tmp_path, saved, headless, capsys) -> None:
+    rollout, _ = saved["pd"]
+    tall = subject_from_anthropometry(95.0, 1.98)
+    params = {k: v for k, v in tall.as_dict().items() if k != "name"}
+    own = Rollout(**{**rollout.__dict__, "meta": {**rollout.meta, "subject_parameters": params}})
+    a = own.save(tmp_path / "own.npz")
+    out = tmp_path / "own.rrd"
+    assert playback.main([str(a), str(saved["adaptive"][1]), "--rrd", str(out)]) == 0
+    knees = read_time_series(out, "Transform3D:translation")
+    knee = knees[f"{ROOT}/pd/leg/thigh/shank"][1][0]
+    np.testing.assert_allclose(knee, [0.0, 0.0, -tall.l_t], atol=1e-6)
+    default = knees[f"{ROOT}/adaptive/leg/thigh/shank"][1][0]
+    np.testing.assert_allclose(default, [0.0, 0.0, -load_model().parameters.l_t], atol=1e-6)
+    broken = Rollout(**{**rollout.__dict__, "meta": {"subject_parameters": {"m_t": 9.0}}})
+    b = broken.save(tmp_path / "broken.npz")
+    _assert_fails([str(b), "--rrd", str(tmp_path / "b.rrd")], capsys, "subject_parameters")
+    assert not (tmp_path / "b.rrd").exists()
 
 
 def test_display_detection(headless, monkeypatch) -> None:

@@ -114,6 +114,12 @@ def test_rmse_recomputed_from_the_recording_equals_the_rollouts(recording, serie
             np.degrees(np.sqrt(np.mean(errors**2, axis=0))), rollout.rmse_deg(), rtol=1e-12
         )
     assert not np.allclose(rollouts["pd"].rmse_deg(), rollouts["adaptive"].rmse_deg())
+    pooled = np.vstack([r.error for r in rollouts.values()])  # as the evaluation pools episodes
+    np.testing.assert_allclose(
+        recorded_rmse_deg(recording, ["pd", "adaptive"]),
+        np.degrees(np.sqrt(np.mean(pooled**2, axis=0))),
+        rtol=1e-12,
+    )
     with pytest.raises(CheckpointError, match=r"controllers in it: \['adaptive', 'pd'\]"):
         recorded_rmse_deg(recording, "td3")
 

@@ -10,7 +10,10 @@ Examples::
 
     exo playback runs/pd.npz runs/td3.npz --rrd runs/compare.rrd
     exo playback runs/pd.npz --spawn
-    exo playback runs/pd.npz --urdf my_leg.urdf      # draw another leg
+    exo playback runs/pd.npz --urdf my_leg.urdf      # draw this leg for every rollout
+
+The 3D leg of each rollout is its own subject when its ``meta`` has ``subject_parameters`` (as
+``exo evaluate --rollouts`` writes them), else the committed URDF.
 
 Exit codes: 0 done, 2 bad input (missing, truncated or wrong-schema file), 1 the viewer failed.
 """
@@ -24,8 +27,9 @@ import sys
 from collections.abc import Mapping
 from pathlib import Path
 
-from exo_pin.exceptions import ExoPinError
+from exo_pin.exceptions import ExoPinError, ParameterError
 from exo_pin.model import ExoLegModel, load_model
+from exo_pin.parameters import LegParameters
 from exo_pin.recording import APPLICATION_ID, build_blueprint, log_rollouts, record_rollouts
 from exo_pin.rollout import Rollout
 
@@ -91,7 +95,28 @@ def load_rollouts(paths: list[Path]) -> dict[str, Rollout]:
     return named
 
 
-def _spawn(rollouts: dict[str, Rollout], model: ExoLegModel, desired_leg: bool) -> None:
+def subject_models(rollouts: dict[str, Rollout], default: ExoLegModel) -> dict[str, ExoLegModel]:
+    """Each rollout's own leg when its meta has ``subject_parameters`` (as ``exo evaluate``
+    writes), else ``default``.
+
+    Raises:
+        ParameterError: the stored parameters are not a valid leg.
+    """
+    models = {}
+    for name, rollout in rollouts.items():
+        params = rollout.meta.get("subject_parameters")
+        if not isinstance(params, dict):
+            models[name] = default
+            continue
+        try:
+            leg = LegParameters(**params, name=str(rollout.meta.get("subject", name)))
+        except TypeError as exc:
+            raise ParameterError(f"rollout {name!r}: meta['subject_parameters']: {exc}") from exc
+        models[name] = load_model(leg, default.device)
+    return models
+
+
+def _spawn(rollouts: dict[str, Rollout], model: dict[str, ExoLegModel], desired_leg: bool) -> None:
     import rerun as rr
 
     rec = rr.RecordingStream(APPLICATION_ID)
@@ -106,7 +131,10 @@ def run(args: argparse.Namespace) -> int:
         return 2
     try:
         rollouts = load_rollouts(args.rollouts)
-        model = load_model(args.urdf) if args.urdf is not None else load_model()
+        if args.urdf is not None:
+            model = dict.fromkeys(rollouts, load_model(args.urdf))
+        else:
+            model = subject_models(rollouts, load_model())
     except ExoPinError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
