@@ -18,7 +18,9 @@ Schema (version 1). ``T`` is the number of control steps; joint arrays are ``(T,
 | ``rom_exit`` | (T,) | bool | range of motion left during the step (ends the episode) |
 | ``meta`` | () | str | JSON object (``schema_version``, ``controller``, ``subject``, ...) |
 
-``meta`` holds ``schema_version``, ``controller``, ``subject``, ``control_dt`` and free keys.
+``meta`` holds ``schema_version``, ``controller``, ``subject``, ``control_dt`` and free keys, e.g.
+``subject_parameters`` (the :class:`~exo_pin.parameters.LegParameters` fields of the simulated
+subject, read back by :meth:`Rollout.subject`).
 
 The tracking error is ``q_des - q`` (:attr:`Rollout.error`). :meth:`Rollout.load` ignores arrays it
 does not know, so files with extra arrays still load; a file that lacks an array, has another
@@ -38,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from .exceptions import CheckpointError
+from .parameters import LegParameters
 
 SCHEMA_VERSION = 1
 JOINT_ARRAYS = (
@@ -106,6 +109,24 @@ class Rollout:
     def rmse_deg(self) -> np.ndarray:
         """Root-mean-square tracking error per joint [deg]."""
         return np.degrees(np.sqrt(np.mean(self.error**2, axis=0)))
+
+    def subject(self) -> LegParameters | None:
+        """The simulated subject's leg from ``meta["subject_parameters"]`` (as the evaluation
+        stores it), or ``None`` when the meta has none.
+
+        Raises:
+            CheckpointError: the stored parameters are not a valid leg.
+        """
+        params = self.meta.get("subject_parameters")
+        if params is None:
+            return None
+        label = str(self.meta.get("subject", "subject"))
+        try:
+            return LegParameters(**dict(params), name=label)
+        except (TypeError, ValueError) as exc:
+            raise CheckpointError(
+                f"rollout meta['subject_parameters'] is not a leg: {exc}"
+            ) from exc
 
     def save(self, path: str | Path) -> Path:
         """Write the rollout as ``.npz`` (atomically: a failed write leaves no partial file)."""

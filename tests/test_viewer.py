@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+import dataclasses
 import os
 import re
 import shutil
@@ -19,6 +20,7 @@ from PIL import Image
 
 from exo_pin.exceptions import ShapeError
 from exo_pin.model import load_model
+from exo_pin.parameters import subject_from_anthropometry
 from exo_pin.viewer import LegViewer, MeshcatServer, ViewerError, connect, export_html
 from tools import cli
 from tools.bench_recording import simulate_pd_rollout
@@ -190,3 +192,20 @@ def test_exo_view_cli(tmp_path, rollout, capsys) -> None:
     assert "missing.npz' does not exist" in capsys.readouterr().err
     assert cli.main(["view", str(npz), "--q", "1", "2"]) == 2
     assert "not both" in capsys.readouterr().err
+    broken = dataclasses.replace(rollout, meta={"subject_parameters": {"m_t": -1.0}})
+    bad = broken.save(tmp_path / "bad_subject.npz")
+    assert cli.main(["view", str(bad), "--html", str(tmp_path / "bad.html")]) == 2
+    assert "subject_parameters" in capsys.readouterr().err
+    assert not (tmp_path / "bad.html").exists()
+
+
+def test_a_rollout_is_shown_on_its_own_subject(tmp_path, server, rollout) -> None:
+    tall = subject_from_anthropometry(95.0, 1.98)
+    params = {k: v for k, v in tall.as_dict().items() if k != "name"}
+    own = dataclasses.replace(rollout, meta={**rollout.meta, "subject_parameters": params})
+    assert own.subject() == dataclasses.replace(tall, name=str(rollout.meta["subject"]))
+    viewer = LegViewer(server.connect(), model=load_model(own.subject()))
+    shank = next(n for n in viewer.node_transforms(np.zeros(2)) if n.endswith("shank_0"))
+    centre = viewer.node_transforms(np.zeros(2))[shank][:3, 3]
+    np.testing.assert_allclose(centre, [0.0, 0.0, -tall.l_t - tall.l_s / 2], atol=1e-9)
+    assert rollout.subject() is None  # simulate_pd_rollout stores no subject_parameters

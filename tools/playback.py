@@ -27,9 +27,8 @@ import sys
 from collections.abc import Mapping
 from pathlib import Path
 
-from exo_pin.exceptions import ExoPinError, ParameterError
+from exo_pin.exceptions import CheckpointError, ExoPinError
 from exo_pin.model import ExoLegModel, load_model
-from exo_pin.parameters import LegParameters
 from exo_pin.recording import APPLICATION_ID, build_blueprint, log_rollouts, record_rollouts
 from exo_pin.rollout import Rollout
 
@@ -96,23 +95,19 @@ def load_rollouts(paths: list[Path]) -> dict[str, Rollout]:
 
 
 def subject_models(rollouts: dict[str, Rollout], default: ExoLegModel) -> dict[str, ExoLegModel]:
-    """Each rollout's own leg when its meta has ``subject_parameters`` (as ``exo evaluate``
-    writes), else ``default``.
+    """Each rollout's own leg (:meth:`Rollout.subject`, as ``exo evaluate`` stores it), else
+    ``default``.
 
     Raises:
-        ParameterError: the stored parameters are not a valid leg.
+        CheckpointError: a rollout's stored subject is not a valid leg.
     """
     models = {}
     for name, rollout in rollouts.items():
-        params = rollout.meta.get("subject_parameters")
-        if not isinstance(params, dict):
-            models[name] = default
-            continue
         try:
-            leg = LegParameters(**params, name=str(rollout.meta.get("subject", name)))
-        except TypeError as exc:
-            raise ParameterError(f"rollout {name!r}: meta['subject_parameters']: {exc}") from exc
-        models[name] = load_model(leg, default.device)
+            leg = rollout.subject()
+        except ExoPinError as exc:
+            raise CheckpointError(f"rollout {name!r}: {exc}") from exc
+        models[name] = default if leg is None else load_model(leg, default.device)
     return models
 
 

@@ -56,7 +56,10 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         help="still pose in degrees (instead of a rollout)",
     )
     parser.add_argument(
-        "--urdf", type=Path, default=None, help="URDF of the leg (default urdf/exo_leg.urdf)"
+        "--urdf",
+        type=Path,
+        default=None,
+        help="URDF of the leg (default: the rollout's subject if stored, else urdf/exo_leg.urdf)",
     )
     parser.add_argument(
         "--html", type=Path, default=None, help="write a standalone HTML page here and exit"
@@ -89,7 +92,11 @@ def run(args: argparse.Namespace) -> int:
             raise ExoPinError("give ROLLOUT.npz or --q, not both")
         rollout = Rollout.load(args.rollout) if args.rollout is not None else None
         q = np.radians(args.q) if args.q is not None else None
-        model = load_model(args.urdf) if args.urdf is not None else load_model()
+        subject = rollout.subject() if rollout is not None and args.urdf is None else None
+        if args.urdf is not None:
+            model = load_model(args.urdf)
+        else:
+            model = load_model(subject) if subject is not None else load_model()
         if args.html is not None:
             export_html(args.html, rollout, q=q, model=model, fps=args.fps, timeout=args.timeout)
             what = f"animation of {args.rollout}" if rollout is not None else "still leg"
