@@ -23,7 +23,10 @@ kinematics, measured on the subject.
 Back to a leg: with the lengths known, the four axial combinations leave the two masses free (every
 valid split gives the same joint torques). :func:`leg_from_base` takes the split closest to a
 prior's masses among those that give a valid leg (positive masses, centres of mass on the segments,
-inertias within their bounds), or raises :class:`~exo_pin.IdentificationError`.
+inertias within their bounds), or raises :class:`~exo_pin.IdentificationError`;
+:func:`constrained_leg_fit` fits a valid leg directly when the estimate has none.
+:func:`with_lengths` and :func:`perturbed_subject` make the nominal and the (unseen) true subjects
+of the identification.
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
+from scipy.optimize import least_squares
 
 from .exceptions import IdentificationError, ParameterError
 from .model import ExoLegModel
@@ -256,3 +260,89 @@ def with_lengths(leg: LegParameters, l_t: float, l_s: float) -> LegParameters:
         I_s=leg.I_s * rs**2,
         name=f"{leg.name} (l_t={l_t:.4g} m, l_s={l_s:.4g} m)",
     )
+
+
+def perturbed_subject(leg: LegParameters, fraction: float = 0.15, seed: int = 0) -> LegParameters:
+    """A subject unknown to the identification: ``leg`` with its inertial parameters perturbed.
+
+    Each of ``m_t, m_s, l_ct, l_cs, I_t, I_s`` is multiplied by ``1 + U(-fraction, fraction)``;
+    the segment lengths, which are measured, are kept. Draws are repeated until the leg is valid.
+
+    Raises:
+        ParameterError: ``fraction`` is not in [0, 0.9].
+    """
+    if not 0.0 <= fraction <= 0.9:
+        raise ParameterError(f"fraction={fraction!r} must be in [0, 0.9]")
+    rng = np.random.default_rng(seed)
+    names = ("m_t", "m_s", "l_ct", "l_cs", "I_t", "I_s")
+    for _ in range(100):
+        factors = 1.0 + rng.uniform(-fraction, fraction, len(names))
+        changes = {n: getattr(leg, n) * f for n, f in zip(names, factors, strict=True)}
+        try:
+            return leg.replace(name=f"{leg.name} perturbed {fraction:g} (seed {seed})", **changes)
+        except ParameterError:
+            continue
+    raise ParameterError(f"no valid perturbation of {leg.name!r} by {fraction} in 100 draws")
+
+
+def constrained_leg_fit(
+    A: np.ndarray, y: np.ndarray, l_t: float, l_s: float, prior: LegParameters, n_friction: int
+) -> tuple[LegParameters, np.ndarray]:
+    """Least squares over physical parameters, bounded so that every iterate is a valid leg.
+
+    Minimises ``||A [beta(leg), phi] - y||`` over the leg (lengths ``l_t``, ``l_s`` fixed) and
+    ``n_friction`` friction coefficients ``phi >= 0``, with ``A``'s first four columns those of
+    the axial base parameters. Variables: log masses, ``l_c = u l`` with ``u`` in (0, 1], and
+    ``I = s m max(l_c, l - l_c)^2`` with ``s`` in (0, 1); a faint pull towards ``prior``'s masses
+    picks one of the equivalent mass splits.
+
+    Returns:
+        The leg and the friction coefficients.
+    """
+
+    def unpack(x: np.ndarray) -> tuple[dict[str, float], np.ndarray]:
+        m_t, m_s, u_t, u_s, s_t, s_s = np.exp(x[0]), np.exp(x[1]), *x[2:6]
+        l_ct, l_cs = u_t * l_t, u_s * l_s
+        values = {
+            "m_t": m_t,
+            "m_s": m_s,
+            "l_ct": l_ct,
+            "l_cs": l_cs,
+            "I_t": s_t * m_t * max(l_ct, l_t - l_ct) ** 2,
+            "I_s": s_s * m_s * max(l_cs, l_s - l_cs) ** 2,
+        }
+        return values, x[6:]
+
+    def residual(x: np.ndarray) -> np.ndarray:
+        v, phi = unpack(x)
+        beta = [
+            v["I_t"] + v["m_t"] * v["l_ct"] ** 2 + v["m_s"] * l_t**2,
+            v["m_t"] * v["l_ct"] + v["m_s"] * l_t,
+            v["I_s"] + v["m_s"] * v["l_cs"] ** 2,
+            v["m_s"] * v["l_cs"],
+        ]
+        prior_pull = 1e-3 * (x[:2] - np.log([prior.m_t, prior.m_s]))
+        return np.concatenate([A[:, :4] @ beta + A[:, 4:] @ phi - y, prior_pull])
+
+    def fraction(c: float, length: float) -> float:
+        return min(max(c / length, 1e-3), 1 - 1e-6)
+
+    u0 = (fraction(prior.l_ct, l_t), fraction(prior.l_cs, l_s))
+    s0 = [
+        min(max(i / (m * max(c, ln - c) ** 2), 1e-3), 0.999)
+        for i, m, c, ln in (
+            (prior.I_t, prior.m_t, u0[0] * l_t, l_t),
+            (prior.I_s, prior.m_s, u0[1] * l_s, l_s),
+        )
+    ]
+    x0 = np.array([math.log(prior.m_t), math.log(prior.m_s), *u0, *s0] + [0.0] * n_friction)
+    lower = [math.log(prior.m_t / 50), math.log(prior.m_s / 50), 1e-3, 1e-3, 1e-4, 1e-4]
+    upper = [math.log(prior.m_t * 50), math.log(prior.m_s * 50), 1 - 1e-6, 1 - 1e-6, 0.999, 0.999]
+    fit = least_squares(
+        residual,
+        x0,
+        bounds=(lower + [0.0] * n_friction, upper + [np.inf] * n_friction),
+        x_scale="jac",
+    )
+    values, phi = unpack(fit.x)
+    return LegParameters(l_t=l_t, l_s=l_s, name="identified (constrained fit)", **values), phi

@@ -1,4 +1,4 @@
-"""Exciting trajectories for identification, the device's log, and a simulated subject to log.
+"""Exciting trajectories for identification, and running them on a simulated subject.
 
 A joint trajectory is a finite Fourier series per joint (Swevers et al., 1997), periodic with base
 frequency ``f`` [Hz] and ``K`` harmonics, ``w = 2 pi f``::
@@ -35,7 +35,6 @@ from .device_log import DeviceLog, SensorNoise
 from .exceptions import IdentificationError, ParameterError
 from .integrate import rk4_step
 from .model import ExoLegModel
-from .parameters import LegParameters
 
 #: Sharpness of the soft minimum that aggregates each limit's margins over the samples (the soft
 #: minimum lies at most log(n_points) / KS_RHO, ~2 % of the limit, below the true one).
@@ -118,11 +117,7 @@ class FourierTrajectory:
         return cls(base_frequency, free[:2], a, b)
 
     def evaluate(self, t: object) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Angles [rad], velocities [rad/s] and accelerations [rad/s^2] at times ``t`` [s].
-
-        Returns:
-            Three arrays of shape ``(N, 2)`` for ``N`` times.
-        """
+        """Angles [rad], velocities [rad/s], accelerations [rad/s^2], each (N, 2), at times [s]."""
         t = np.atleast_1d(np.asarray(t, dtype=np.float64))
         w = 2.0 * math.pi * self.base_frequency
         wk = w * np.arange(1, self.harmonics + 1)
@@ -157,8 +152,7 @@ class ExcitationDesign:
 
 
 def _nominal_torque(model: ExoLegModel, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
-    m, d = model.model, model.data
-    return np.array([pin.rnea(m, d, q[i], v[i], a[i]) for i in range(len(q))])
+    return np.array([pin.rnea(model.model, model.data, *x) for x in zip(q, v, a, strict=True)])
 
 
 def design_excitation(
@@ -409,17 +403,14 @@ def simulate_excitation(
     if not 0.0 < duration < math.inf:
         raise ParameterError(f"duration={duration!r} must be a finite number > 0 [s]")
     rng = np.random.default_rng(seed)
-    dt = 1.0 / CONTROL_RATE
+    dt, n = 1.0 / CONTROL_RATE, int(round(duration * CONTROL_RATE))
     h = dt / PHYSICS_SUBSTEPS
-    n = int(round(duration * CONTROL_RATE))
     time = np.arange(n) * dt
     q_des, v_des, a_des = trajectory.evaluate(time)
     kp, kd = (2.0 * math.pi * bandwidth) ** 2, 4.0 * math.pi * bandwidth
     alpha = 1.0 - math.exp(-2.0 * math.pi * velocity_filter * dt)
-    limit = subject.limits
-    tau_max = limit.effort
-    model, data = subject.model, subject.data
-    nom_model, nom_data = nominal.model, nominal.data
+    limit, tau_max = subject.limits, subject.limits.effort
+    model, data, nom_model, nom_data = subject.model, subject.data, nominal.model, nominal.data
     q, v = q_des[0].copy(), np.zeros(2)
     out = {key: np.empty((n, 2)) for key in ("q", "v", "a", "tau", "q_meas", "tau_meas")}
     q_prev = noise.encoder(q, rng)
@@ -457,26 +448,3 @@ def simulate_excitation(
     return SimulatedExcitation(
         log, out["q"], out["v"], out["a"], out["tau"], q_des, saturated / max(n, 1)
     )
-
-
-def perturbed_subject(leg: LegParameters, fraction: float = 0.15, seed: int = 0) -> LegParameters:
-    """A subject unknown to the identification: ``leg`` with its inertial parameters perturbed.
-
-    Each of ``m_t, m_s, l_ct, l_cs, I_t, I_s`` is multiplied by ``1 + U(-fraction, fraction)``;
-    the segment lengths, which are measured, are kept. Draws are repeated until the leg is valid.
-
-    Raises:
-        ParameterError: ``fraction`` is not in [0, 0.9].
-    """
-    if not 0.0 <= fraction <= 0.9:
-        raise ParameterError(f"fraction={fraction!r} must be in [0, 0.9]")
-    rng = np.random.default_rng(seed)
-    names = ("m_t", "m_s", "l_ct", "l_cs", "I_t", "I_s")
-    for _ in range(100):
-        factors = 1.0 + rng.uniform(-fraction, fraction, len(names))
-        changes = {n: getattr(leg, n) * f for n, f in zip(names, factors, strict=True)}
-        try:
-            return leg.replace(name=f"{leg.name} perturbed {fraction:g} (seed {seed})", **changes)
-        except ParameterError:
-            continue
-    raise ParameterError(f"no valid perturbation of {leg.name!r} by {fraction} in 100 draws")

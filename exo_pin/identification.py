@@ -26,7 +26,6 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pinocchio as pin
-from scipy.optimize import least_squares
 from scipy.signal import butter, filtfilt, savgol_filter
 
 from .base_parameters import (
@@ -37,6 +36,7 @@ from .base_parameters import (
     Regressor,
     base_parameter_names,
     base_parameters,
+    constrained_leg_fit,
     leg_from_base,
     parameter_scale,
 )
@@ -264,59 +264,6 @@ class IdentificationResult:
         return "\n".join(lines + [f"  note: {n}" for n in self.notes])
 
 
-def _constrained_fit(
-    A: np.ndarray, y: np.ndarray, l_t: float, l_s: float, prior: LegParameters, n_friction: int
-) -> tuple[LegParameters, np.ndarray]:
-    """Least squares over physical parameters (bounded so every iterate is a valid leg)."""
-
-    def unpack(x: np.ndarray) -> tuple[dict[str, float], np.ndarray]:
-        m_t, m_s, u_t, u_s, s_t, s_s = np.exp(x[0]), np.exp(x[1]), *x[2:6]
-        l_ct, l_cs = u_t * l_t, u_s * l_s
-        values = {
-            "m_t": m_t,
-            "m_s": m_s,
-            "l_ct": l_ct,
-            "l_cs": l_cs,
-            "I_t": s_t * m_t * max(l_ct, l_t - l_ct) ** 2,
-            "I_s": s_s * m_s * max(l_cs, l_s - l_cs) ** 2,
-        }
-        return values, x[6:]
-
-    def residual(x: np.ndarray) -> np.ndarray:
-        v, phi = unpack(x)
-        beta = [
-            v["I_t"] + v["m_t"] * v["l_ct"] ** 2 + v["m_s"] * l_t**2,
-            v["m_t"] * v["l_ct"] + v["m_s"] * l_t,
-            v["I_s"] + v["m_s"] * v["l_cs"] ** 2,
-            v["m_s"] * v["l_cs"],
-        ]
-        prior_pull = 1e-3 * (x[:2] - np.log([prior.m_t, prior.m_s]))
-        return np.concatenate([A[:, :4] @ beta + A[:, 4:] @ phi - y, prior_pull])
-
-    def fraction(c: float, length: float) -> float:
-        return min(max(c / length, 1e-3), 1 - 1e-6)
-
-    u0 = (fraction(prior.l_ct, l_t), fraction(prior.l_cs, l_s))
-    s0 = [
-        min(max(i / (m * max(c, ln - c) ** 2), 1e-3), 0.999)
-        for i, m, c, ln in (
-            (prior.I_t, prior.m_t, u0[0] * l_t, l_t),
-            (prior.I_s, prior.m_s, u0[1] * l_s, l_s),
-        )
-    ]
-    x0 = np.array([math.log(prior.m_t), math.log(prior.m_s), *u0, *s0] + [0.0] * n_friction)
-    lower = [math.log(prior.m_t / 50), math.log(prior.m_s / 50), 1e-3, 1e-3, 1e-4, 1e-4]
-    upper = [math.log(prior.m_t * 50), math.log(prior.m_s * 50), 1 - 1e-6, 1 - 1e-6, 0.999, 0.999]
-    fit = least_squares(
-        residual,
-        x0,
-        bounds=(lower + [0.0] * n_friction, upper + [np.inf] * n_friction),
-        x_scale="jac",
-    )
-    values, phi = unpack(fit.x)
-    return LegParameters(l_t=l_t, l_s=l_s, name="identified (constrained fit)", **values), phi
-
-
 def identify(
     log: DeviceLog,
     nominal: ExoLegModel,
@@ -392,7 +339,7 @@ def identify(
         notes.append(f"{exc}; used a constrained fit over physical parameters")
         # ||A x - b|| = ||R x - Q^T b|| + const with A = QR: fit the small triangular system.
         Q, R = np.linalg.qr(np.delete(A, np.s_[4:nb], axis=1))
-        leg, phi = _constrained_fit(R, Q.T @ b, l_t, l_s, prior, len(phi))
+        leg, phi = constrained_leg_fit(R, Q.T @ b, l_t, l_s, prior, len(phi))
         constrained = True
     if lateral:
         notes.append(

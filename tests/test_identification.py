@@ -19,13 +19,13 @@ from exo_pin.base_parameters import (
     base_parameters,
     leg_from_base,
     parameter_scale,
+    perturbed_subject,
     with_lengths,
 )
 from exo_pin.device_log import CSV_COLUMNS, DeviceLog, SensorNoise
 from exo_pin.excitation import (
     FourierTrajectory,
     design_excitation,
-    perturbed_subject,
     simulate_excitation,
 )
 from exo_pin.identification import FilterSettings, identify, relative_rms, validate

@@ -22,9 +22,9 @@ from typing import Any
 
 import numpy as np
 
-from exo_pin.base_parameters import AXIAL_NAMES, JointFriction, base_parameters
+from exo_pin.base_parameters import AXIAL_NAMES, JointFriction, base_parameters, perturbed_subject
 from exo_pin.device_log import SensorNoise
-from exo_pin.excitation import design_excitation, perturbed_subject, simulate_excitation
+from exo_pin.excitation import design_excitation, simulate_excitation
 from exo_pin.identification import identify, relative_rms, validate
 from exo_pin.model import ExoLegModel, load_model
 from exo_pin.parameters import DeviceParameters, LegParameters, default_subject
