@@ -40,7 +40,7 @@ from scipy.optimize import least_squares
 
 from .exceptions import IdentificationError, ParameterError
 from .model import ExoLegModel
-from .parameters import LegParameters
+from .parameters import FRICTION_SMOOTHING, LegParameters
 
 #: Base parameters a leg with centres of mass on its segments has (kg m^2, kg m, kg m^2, kg m).
 AXIAL_NAMES = ("ZZ_hip", "MZ_thigh", "ZZ_knee", "MZ_shank")
@@ -114,7 +114,7 @@ class JointFriction:
 
     viscous: tuple[float, float] = (0.0, 0.0)
     coulomb: tuple[float, float] = (0.0, 0.0)
-    smoothing: float = 0.01
+    smoothing: float = FRICTION_SMOOTHING
 
     def __post_init__(self) -> None:
         for name in ("viscous", "coulomb"):

@@ -19,6 +19,7 @@ import pinocchio as pin
 
 from .exceptions import ModelError, ParameterError
 from .model import ExoLegModel
+from .parameters import FRICTION_SMOOTHING
 
 #: Names accepted as ``backend``.
 BACKENDS = ("analytic", "pinocchio")
@@ -34,6 +35,7 @@ class BatchedDynamics:
 
     Attributes:
         damping: Viscous joint damping of each leg [N m s/rad], shape (N, 2).
+        friction: Coulomb friction level of each leg [N m], shape (N, 2).
     """
 
     def __init__(
@@ -46,6 +48,7 @@ class BatchedDynamics:
         self.backend = backend
         self.size = len(models)
         self.damping = np.array([m.device.damping for m in models], dtype=np.float64)
+        self.friction = np.array([m.device.friction for m in models], dtype=np.float64)
         if backend == "pinocchio":
             first = models[0].urdf
             if any(m.urdf != first for m in models):
@@ -89,6 +92,7 @@ class BatchedDynamics:
     def set_leg(self, index: int, model: ExoLegModel) -> None:
         """Replace leg ``index`` by ``model`` (a sub-environment drew a new subject)."""
         self.damping[index] = model.device.damping
+        self.friction[index] = model.device.friction
         if self.backend == "pinocchio":
             if model.urdf != self._urdf:
                 raise ParameterError(
@@ -124,9 +128,9 @@ class BatchedDynamics:
     def accelerations(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """Accelerations [rad/s^2], shape (N, 2), for angles, velocities, torques of shape (N, 2).
 
-        The legs' viscous damping ``-D v`` is added to ``tau``.
+        The legs' joint friction ``-D v - F tanh(v / v_s)`` is added to ``tau``.
         """
-        tau = tau - self.damping * v
+        tau = tau - self.damping * v - self.friction * np.tanh(v / FRICTION_SMOOTHING)
         if self.backend == "analytic":
             return self._analytic(q, v, tau)
         pin.abaInParallel(

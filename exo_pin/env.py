@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -13,7 +14,7 @@ from gymnasium import spaces
 from .env_config import EnvConfig
 from .episode import Episode, EpisodeFactory
 from .exceptions import ShapeError
-from .parameters import DeviceParameters, LegParameters
+from .parameters import FRICTION_SMOOTHING, DeviceParameters, LegParameters
 from .render import draw_leg
 
 #: Names and sizes of the observation's components, in order (``P`` = ``preview_points``).
@@ -187,6 +188,8 @@ class ExoLeaderFollowerEnv(gym.Env[np.ndarray, np.ndarray]):
             float(dev.rom_upper[1]),
             float(dev.damping[0]),
             float(dev.damping[1]),
+            float(dev.friction[0]),
+            float(dev.friction[1]),
         )
         h = ep.human
         self._residual: np.ndarray = h.residual
@@ -226,7 +229,7 @@ class ExoLeaderFollowerEnv(gym.Env[np.ndarray, np.ndarray]):
         c0, c1 = float(act[0]), float(act[1])
         if not (np.isfinite(c0) and np.isfinite(c1)):
             raise ShapeError(f"action={act.tolist()} contains non-finite values")
-        l0, l1, vm0, vm1, lo0, lo1, up0, up1, d0, d1 = self._limits
+        l0, l1 = self._limits[0], self._limits[1]
         if self._normalized:
             c0, c1 = c0 * l0, c1 * l1
         u0 = min(max(c0, -l0), l0)
@@ -242,9 +245,7 @@ class ExoLeaderFollowerEnv(gym.Env[np.ndarray, np.ndarray]):
         t0 = u0 + hum0 + dist0
         t1 = u1 + hum1 + dist1
         v_start0, v_start1 = v0, v1
-        q0, q1, v0, v1, clip0, clip1, rom_exit = self._integrate(
-            q0, q1, v0, v1, t0, t1, d0, d1, vm0, vm1, lo0, lo1, up0, up1
-        )
+        q0, q1, v0, v1, clip0, clip1, rom_exit = self._integrate(q0, q1, v0, v1, t0, t1)
         dt = self.config.control_dt
         self._q = [q0, q1]
         self._v = [v0, v1]
@@ -273,63 +274,41 @@ class ExoLeaderFollowerEnv(gym.Env[np.ndarray, np.ndarray]):
         return self._observation(), float(reward), bool(rom_exit), False, self._info()
 
     def _integrate(
-        self,
-        q0: float,
-        q1: float,
-        v0: float,
-        v1: float,
-        t0: float,
-        t1: float,
-        d0: float,
-        d1: float,
-        vm0: float,
-        vm1: float,
-        lo0: float,
-        lo1: float,
-        up0: float,
-        up1: float,
+        self, q0: float, q1: float, v0: float, v1: float, t0: float, t1: float
     ) -> tuple[float, float, float, float, bool, bool, bool]:
-        """RK4 substeps on floats (the costly part is Pinocchio's ABA, 4 calls a substep)."""
+        """RK4 substeps on Python floats (the costly part is Pinocchio's ABA, 4 calls a substep).
+
+        Joint friction (viscous ``D v`` and Coulomb ``F tanh(v / v_s)``) is evaluated at each RK4
+        stage; the torques ``t0, t1`` are held over the control step. After each substep the
+        velocity is clipped at the device limit and the range of motion is checked.
+        """
         model, data, aba = self._model, self._data, pin.aba
         qb, vb, tb = self._q_buf, self._v_buf, self._tau_buf
+        _, _, vm0, vm1, lo0, lo1, up0, up1, d0, d1, f0, f1 = self._limits
+        tanh, vs = math.tanh, FRICTION_SMOOTHING
         dt = self.config.physics_dt
         h = 0.5 * dt
         s = dt / 6.0
         clip0 = clip1 = rom_exit = False
         for _ in range(self.config.physics_substeps):
-            qb[0] = q0
-            qb[1] = q1
-            vb[0] = v0
-            vb[1] = v1  # noqa: E702
-            tb[0] = t0 - d0 * v0
-            tb[1] = t1 - d1 * v1  # noqa: E702
+            qb[0], qb[1], vb[0], vb[1] = q0, q1, v0, v1
+            tb[0] = t0 - d0 * v0 - f0 * tanh(v0 / vs)
+            tb[1] = t1 - d1 * v1 - f1 * tanh(v1 / vs)
             a10, a11 = aba(model, data, qb, vb, tb).tolist()
-            w0 = v0 + h * a10
-            w1 = v1 + h * a11  # noqa: E702
-            qb[0] = q0 + h * v0
-            qb[1] = q1 + h * v1
-            vb[0] = w0
-            vb[1] = w1  # noqa: E702
-            tb[0] = t0 - d0 * w0
-            tb[1] = t1 - d1 * w1  # noqa: E702
+            w0, w1 = v0 + h * a10, v1 + h * a11
+            qb[0], qb[1], vb[0], vb[1] = q0 + h * v0, q1 + h * v1, w0, w1
+            tb[0] = t0 - d0 * w0 - f0 * tanh(w0 / vs)
+            tb[1] = t1 - d1 * w1 - f1 * tanh(w1 / vs)
             a20, a21 = aba(model, data, qb, vb, tb).tolist()
-            x0 = v0 + h * a20
-            x1 = v1 + h * a21  # noqa: E702
-            qb[0] = q0 + h * w0
-            qb[1] = q1 + h * w1
-            vb[0] = x0
-            vb[1] = x1  # noqa: E702
-            tb[0] = t0 - d0 * x0
-            tb[1] = t1 - d1 * x1  # noqa: E702
+            x0, x1 = v0 + h * a20, v1 + h * a21
+            qb[0], qb[1], vb[0], vb[1] = q0 + h * w0, q1 + h * w1, x0, x1
+            tb[0] = t0 - d0 * x0 - f0 * tanh(x0 / vs)
+            tb[1] = t1 - d1 * x1 - f1 * tanh(x1 / vs)
             a30, a31 = aba(model, data, qb, vb, tb).tolist()
-            y0 = v0 + dt * a30
-            y1 = v1 + dt * a31  # noqa: E702
-            qb[0] = q0 + dt * x0
-            qb[1] = q1 + dt * x1
-            vb[0] = y0
-            vb[1] = y1  # noqa: E702
-            tb[0] = t0 - d0 * y0
-            tb[1] = t1 - d1 * y1  # noqa: E702
+            y0, y1 = v0 + dt * a30, v1 + dt * a31
+            qb[0], qb[1], vb[0], vb[1] = q0 + dt * x0, q1 + dt * x1, y0, y1
+            tb[0] = t0 - d0 * y0 - f0 * tanh(y0 / vs)
+            tb[1] = t1 - d1 * y1 - f1 * tanh(y1 / vs)
             a40, a41 = aba(model, data, qb, vb, tb).tolist()
             q0 += s * (v0 + 2.0 * (w0 + x0) + y0)
             q1 += s * (v1 + 2.0 * (w1 + x1) + y1)

@@ -233,12 +233,12 @@ class IdentificationResult:
         The device's limits and transmission are kept; its ``damping`` becomes the identified
         viscous friction and each joint's ``<dynamics friction>`` the Coulomb level [N m].
         """
-        device = replace(device or DeviceParameters(), damping=self.friction.viscous)
-        text = generate_urdf(self.leg, device, source=source, command=command)
-        for damping, coulomb in zip(device.damping, self.friction.coulomb, strict=True):
-            old = f'damping="{damping:.12g}" friction="0"/>'
-            text = text.replace(old, old.replace('friction="0"', f'friction="{coulomb:.12g}"'), 1)
-        return text
+        device = replace(
+            device or DeviceParameters(),
+            damping=self.friction.viscous,
+            friction=self.friction.coulomb,
+        )
+        return generate_urdf(self.leg, device, source=source, command=command)
 
     def summary(self) -> str:
         """A human-readable report."""

@@ -81,6 +81,7 @@ def _parse_urdf(text: str) -> tuple[ET.Element, DeviceParameters]:
     effort: list[float] = []
     velocity: list[float] = []
     damping: list[float] = []
+    friction: list[float] = []
     for name in JOINT_NAMES:
         limit = joints[name].find("limit")
         if limit is None:
@@ -95,11 +96,12 @@ def _parse_urdf(text: str) -> tuple[ET.Element, DeviceParameters]:
         ):
             out.append(_float(f"joint {name!r} <limit {key}>", limit.get(key), "nan"))
         dyn = joints[name].find("dynamics")
-        damping.append(
-            _float(f"joint {name!r} <dynamics damping>", dyn.get("damping"), "0")
-            if dyn is not None
-            else 0.0
-        )
+        for key, out in (("damping", damping), ("friction", friction)):
+            out.append(
+                _float(f"joint {name!r} <dynamics {key}>", dyn.get(key), "0")
+                if dyn is not None
+                else 0.0
+            )
     ratios = [1.0, 1.0]
     for trans in root.findall("transmission"):
         joint = trans.find("joint")
@@ -120,6 +122,7 @@ def _parse_urdf(text: str) -> tuple[ET.Element, DeviceParameters]:
             rom_lower=(lower[0], lower[1]),
             rom_upper=(upper[0], upper[1]),
             damping=(damping[0], damping[1]),
+            friction=(friction[0], friction[1]),
         )
     except ParameterError as exc:
         raise ModelError(f"URDF joint limits or transmissions are invalid: {exc}") from exc

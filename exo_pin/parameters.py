@@ -23,6 +23,8 @@ from .exceptions import ParameterError
 
 #: Standard gravity [m/s^2].
 GRAVITY = 9.81
+#: Velocity scale of the smooth sign of Coulomb friction, ``tanh(v / FRICTION_SMOOTHING)`` [rad/s].
+FRICTION_SMOOTHING = 0.01
 
 
 def _check_positive(name: str, value: float) -> float:
@@ -140,6 +142,8 @@ class DeviceParameters:
         rom_lower: Lower end of the range of motion [rad].
         rom_upper: Upper end of the range of motion [rad].
         damping: Viscous joint friction [N m s/rad] (0: none).
+        friction: Coulomb joint friction level [N m] (0: none), simulated as the smooth
+            ``friction * tanh(v / FRICTION_SMOOTHING)`` opposing the motion.
         exo_thigh_mass: Mass of the exoskeleton's thigh link, a uniform bar along the thigh [kg].
         exo_shank_mass: Mass of the exoskeleton's shank link, a uniform bar along the shank [kg].
         link_radius: Radius of the cylinders drawn for each link [m] (visual and collision only).
@@ -151,6 +155,7 @@ class DeviceParameters:
     rom_lower: tuple[float, float] = (math.radians(-10.0), 0.0)
     rom_upper: tuple[float, float] = (math.radians(110.0), math.radians(135.0))
     damping: tuple[float, float] = (0.0, 0.0)
+    friction: tuple[float, float] = (0.0, 0.0)
     exo_thigh_mass: float = 1.5
     exo_shank_mass: float = 1.0
     link_radius: float = 0.05
@@ -160,11 +165,12 @@ class DeviceParameters:
             object.__setattr__(self, name, _check_pair(name, getattr(self, name)))
         for name in ("rom_lower", "rom_upper"):
             object.__setattr__(self, name, _check_pair(name, getattr(self, name), positive=False))
-        damping = _check_pair("damping", self.damping, positive=False)
-        for joint, d in zip(("hip", "knee"), damping, strict=True):
-            if d < 0:
-                raise ParameterError(f"damping[{joint}]={d!r} must be >= 0")
-        object.__setattr__(self, "damping", damping)
+        for name in ("damping", "friction"):
+            pair = _check_pair(name, getattr(self, name), positive=False)
+            for joint, d in zip(("hip", "knee"), pair, strict=True):
+                if d < 0:
+                    raise ParameterError(f"{name}[{joint}]={d!r} must be >= 0")
+            object.__setattr__(self, name, pair)
         for joint, lo, hi in zip(("hip", "knee"), self.rom_lower, self.rom_upper, strict=True):
             if lo >= hi:
                 raise ParameterError(

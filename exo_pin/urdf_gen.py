@@ -95,7 +95,8 @@ def _joint(
         f'    <axis xyz="{ax}"/>\n'
         f'    <limit lower="{_f(device.rom_lower[index])}" upper="{_f(device.rom_upper[index])}" '
         f'effort="{_f(device.max_torque[index])}" velocity="{_f(device.max_velocity[index])}"/>\n'
-        f'    <dynamics damping="{_f(device.damping[index])}" friction="0"/>\n'
+        f'    <dynamics damping="{_f(device.damping[index])}" '
+        f'friction="{_f(device.friction[index])}"/>\n'
         "  </joint>\n"
     )
 

@@ -86,3 +86,28 @@ def test_vector_env_terminates_truncates_and_autoresets() -> None:
     obs, rew, term, trunc, info = vec.step(push)
     np.testing.assert_array_equal(rew, 0.0)
     np.testing.assert_array_equal(info["step"], 0)
+
+
+def test_friction_is_simulated_and_vector_env_agrees(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """Viscous and Coulomb joint friction from the URDF slow a free swing, identically in both."""
+    device = exo_pin.DeviceParameters(damping=(0.3, 0.2), friction=(0.8, 0.6))
+    urdf = tmp_path / "friction.urdf"
+    urdf.write_text(exo_pin.generate_urdf(exo_pin.default_subject(), device))
+    model = exo_pin.load_model(urdf)
+    assert model.device.friction == (0.8, 0.6) and model.device.damping == (0.3, 0.2)
+    with_friction = EnvConfig.clean(subject=str(urdf))
+    frictionless = EnvConfig.clean()
+    speeds = {}
+    for name, cfg in (("friction", with_friction), ("none", frictionless)):
+        env = ExoLeaderFollowerEnv(cfg)
+        vec = ExoLeaderFollowerVectorEnv(1, cfg)
+        env.reset(seed=0)
+        vec.reset(seed=0)
+        total = 0.0
+        for _ in range(200):
+            *_, info = env.step(np.array([0.0, 0.0]))
+            *_, info_v = vec.step(np.zeros((1, 2)))
+            np.testing.assert_allclose(info_v["q"][0], info["q"], atol=1e-9)
+            total += float(np.abs(info["v"]).sum())
+        speeds[name] = total
+    assert speeds["friction"] < 0.95 * speeds["none"]
