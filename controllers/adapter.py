@@ -1,7 +1,10 @@
 """The learned PD adapter: ``tau = a * tau_PD`` per joint, ``a = policy(obs)`` (paper, sec. 3.2).
 
 ``policy`` is any callable mapping a flat observation to the scale ``a`` (hip, knee): a torch
-module (run on the CPU in inference mode, float32, no gradients) or a plain function. A scale
+module (run on the CPU in inference mode, float32, no gradients), or a plain function. A
+:class:`~controllers.networks.ScalePolicy` is run through its NumPy snapshot
+(:class:`~controllers.networks.NumpyScalePolicy`, taken when the adapter is built), which is
+about four times faster for one observation. A scale
 outside the bounds is an error, never clipped: a policy must respect the bounds it was trained
 with (:class:`~controllers.networks.ScalePolicy` does by construction).
 """
@@ -10,7 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 import torch
@@ -20,7 +23,7 @@ from exo_pin.wrappers import PAPER_KD, PAPER_KP, TD3_BOUNDS, pd_torque
 
 from .base import Controller, gain_pair
 from .checkpoint import load_checkpoint
-from .networks import ScalePolicy
+from .networks import NumpyScalePolicy, ScalePolicy
 
 if TYPE_CHECKING:
     from exo_pin.env import ExoLeaderFollowerEnv
@@ -69,8 +72,11 @@ class PDAdapter(Controller):
         self.name = name
         self.last_scale = None
         self._torch = isinstance(policy, torch.nn.Module)
+        self._fast: Callable[[np.ndarray], np.ndarray] | None = None
+        if isinstance(policy, ScalePolicy):
+            self._fast = NumpyScalePolicy(policy)
         if self._torch:
-            policy.eval()  # type: ignore[union-attr]
+            cast(torch.nn.Module, policy).eval()
             policy_bounds = getattr(policy, "bounds", None)
             if policy_bounds is not None and not np.allclose(policy_bounds, self.bounds):
                 raise ParameterError(
@@ -90,7 +96,9 @@ class PDAdapter(Controller):
 
     def scale(self, obs: np.ndarray) -> np.ndarray:
         """The policy's scale ``a`` (hip, knee) for one observation, checked against the bounds."""
-        if self._torch:
+        if self._fast is not None:
+            scale = self._fast(obs)
+        elif self._torch:
             with torch.inference_mode():
                 out = self.policy(torch.from_numpy(np.asarray(obs, dtype=np.float32)))
             scale = out.numpy().astype(np.float64)

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -51,6 +52,11 @@ class ObservationFeatures(nn.Module):
         kd: PD gains (hip, knee) [N m s/rad].
         torque_limit: Device torque limits (hip, knee) [N m].
     """
+
+    kp: torch.Tensor
+    kd: torch.Tensor
+    torque_limit: torch.Tensor
+    scales: torch.Tensor
 
     def __init__(
         self,
@@ -121,6 +127,10 @@ class ScalePolicy(nn.Module):
         torque_limit: Device torque limits [N m].
     """
 
+    low: torch.Tensor
+    high: torch.Tensor
+    features: ObservationFeatures
+
     def __init__(
         self,
         preview_points: int,
@@ -150,11 +160,66 @@ class ScalePolicy(nn.Module):
         return self.low + (self.high - self.low) * (squashed + 1.0) * 0.5
 
 
+class NumpyScalePolicy:
+    """A NumPy snapshot of a :class:`ScalePolicy` for fast single-observation inference.
+
+    The same arithmetic as ``ScalePolicy.forward`` in float64 (a few small matrix products:
+    ~20 us a call, against ~80 us for torch's per-op overhead on a 30-vector). The weights are
+    copied when the snapshot is made; later changes to the module are not seen.
+    """
+
+    def __init__(self, policy: ScalePolicy) -> None:
+        feats = policy.features
+        self.preview_points = feats.preview_points
+        self._kp = feats.kp.detach().double().numpy().copy()
+        self._kd = feats.kd.detach().double().numpy().copy()
+        self._limit = feats.torque_limit.detach().double().numpy().copy()
+        self._scales = feats.scales.detach().double().numpy().copy()
+        self._layers = [
+            (m.weight.detach().double().numpy().copy(), m.bias.detach().double().numpy().copy())
+            for m in policy.net
+            if isinstance(m, nn.Linear)
+        ]
+        self._low = policy.low.detach().double().numpy().copy()
+        self._high = policy.high.detach().double().numpy().copy()
+
+    def features(self, obs: np.ndarray) -> np.ndarray:
+        """:class:`ObservationFeatures` of one flat observation."""
+        p, s = self.preview_points, self._scales
+        q, v, a = obs[0:2], obs[2:4], obs[4:6]
+        q_des = obs[6 : 6 + 2 * p].reshape(p, 2)
+        v_des = obs[6 + 2 * p : 6 + 4 * p].reshape(p, 2)
+        tau_pd = self._kp * (q_des[0] - q) + self._kd * (v_des[0] - v)
+        return np.concatenate(
+            [
+                q / s[0],
+                v / s[1],
+                np.arcsinh(a / s[2]),
+                ((q_des - q) / s[3]).ravel(),
+                ((v_des - v) / s[4]).ravel(),
+                tau_pd / self._limit,
+            ]
+        )
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        h = self.features(np.asarray(obs, dtype=np.float64))
+        last = len(self._layers) - 1
+        for i, (weight, bias) in enumerate(self._layers):
+            h = weight @ h + bias
+            if i < last:
+                h = np.maximum(h, 0.0)
+        return self._low + (self._high - self._low) * (np.tanh(h) + 1.0) * 0.5
+
+
 class QNetwork(nn.Module):
     """Critic ``Q(obs, a)``: features of the observation and the scale, through an MLP.
 
     The scale is centred on the middle of its bounds before entering the MLP.
     """
+
+    action_mid: torch.Tensor
+    action_half: torch.Tensor
+    features: ObservationFeatures
 
     def __init__(
         self,

@@ -23,12 +23,10 @@ from __future__ import annotations
 
 import json
 import platform
-import shutil
 import sys
 import time
-from dataclasses import asdict, dataclass, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
@@ -42,9 +40,7 @@ from torchrl.objectives import SoftUpdate, TD3Loss, ValueEstimators
 from tqdm import tqdm
 
 from exo_pin.env import ExoLeaderFollowerEnv
-from exo_pin.env_config import EnvConfig, SubjectDistribution
-from exo_pin.exceptions import CheckpointError, ParameterError
-from exo_pin.reference import ReferenceConfig
+from exo_pin.exceptions import CheckpointError
 from exo_pin.wrappers import PDAdapterWrapper
 
 from .adapter import PDAdapter
@@ -52,165 +48,21 @@ from .checkpoint import save_checkpoint
 from .evaluation import evaluate_controller, training_seed, validation_seed
 from .networks import QNetwork, ScalePolicy
 from .pd import PD
+from .resume import BUFFER_DIR, read_resume, write_resume
+from .td3_config import TD3Config
 
-#: Files of the resume state (inside ``OUT/resume/``).
-STATE_FILE = "state.pt"
-COUNTERS_FILE = "counters.json"
-BUFFER_DIR = "buffer"
-
-
-@dataclass(frozen=True)
-class TD3Config:
-    """Every hyperparameter of a TD3 adapter run.
-
-    Attributes:
-        reward: ``"sparse"`` (one reward per 10 actions, on the leader's IMU samples: the
-            paper's best) or ``"dense"`` (every control step).
-        seed: Run seed: network initialisation, exploration, replay sampling and the training
-            episodes' env seeds.
-        total_frames: Control steps (transitions) collected in the whole run.
-        init_random_frames: Initial transitions with uniformly random scales (warm-up).
-        episode_duration: Length of a training episode [s]; one episode per collector batch
-            (``frames_per_batch = episode_duration / control_dt``).
-        reference: Leader reference source (``"gait"``, ``"eq8"`` or a CSV path).
-        cycle_duration: Gait cycle duration [s].
-        body_mass: Range of the randomised subjects' body mass [kg].
-        height: Range of the randomised subjects' height [m].
-        scatter: Relative spread of each segment parameter around the anthropometric table.
-        reward_scale: Reward per radian of tracking error (the env's ``reward_scale``).
-        action_repeat: Control steps each policy decision is held for (10: one decision per
-            leader IMU sample, 50 Hz; the PD torque it scales is still computed every control
-            step). 1 is the paper's per-step decision, which did not train reliably here (see
-            ``docs/controllers.md``). A transition (frame) is one decision.
-        reward_multiplier: Factor on the env's rewards seen by the critic (torchrl's
-            ``RewardScaling``): keeps Q values of order 1 despite the -100 / -1000 penalties.
-        critic_loss: ``"smooth_l1"`` (Huber: a rare penalty's large TD error does not swamp the
-            gradient) or ``"l2"``.
-        bounds: ``(low, high)`` of the PD scale; the paper's TD3 bound ``(-0.1, 2)``.
-        kp: PD proportional gains (hip, knee) [N m/rad] (eq. 7).
-        kd: PD derivative gains (hip, knee) [N m s/rad].
-        actor_hidden: Hidden widths of the policy MLP.
-        critic_hidden: Hidden widths of each critic MLP.
-        gamma: Discount factor per control step.
-        tau: Soft target update rate (``target <- (1 - tau) target + tau online``).
-        lr_actor: Adam learning rate of the policy.
-        lr_critic: Adam learning rate of the critics.
-        batch_size: Transitions per gradient step.
-        buffer_size: Replay buffer capacity [transitions].
-        updates_per_frame: Critic gradient steps per collected transition.
-        policy_delay: Critic steps per policy (and target) update (TD3's delayed update).
-        exploration_sigma: Standard deviation of the Gaussian exploration noise on the scale.
-        policy_noise: Target policy smoothing noise std (``TD3Loss.policy_noise``).
-        noise_clip: Clip of the target smoothing noise (``TD3Loss.noise_clip``).
-        eval_every: Evaluate the deterministic policy every this many batches (episodes).
-        eval_episodes: Validation episodes per evaluation (randomised, unseen subjects).
-        checkpoint_every: Write the resume state every this many batches.
-        threads: Torch intra-op threads (1 keeps runs bit-reproducible and the cost honest).
-    """
-
-    reward: str = "sparse"
-    seed: int = 0
-    total_frames: int = 33_000
-    init_random_frames: int = 1_100
-    episode_duration: float = 4.4
-    reference: str = "gait"
-    cycle_duration: float = 1.1
-    body_mass: tuple[float, float] = (55.0, 95.0)
-    height: tuple[float, float] = (1.55, 1.90)
-    scatter: float = 0.1
-    reward_scale: float = 10.0
-    action_repeat: int = 10
-    reward_multiplier: float = 0.01
-    critic_loss: str = "smooth_l1"
-    bounds: tuple[float, float] = (-0.1, 2.0)
-    kp: tuple[float, float] = (100.0, 100.0)
-    kd: tuple[float, float] = (50.0, 50.0)
-    actor_hidden: tuple[int, ...] = (64, 64)
-    critic_hidden: tuple[int, ...] = (128, 128)
-    gamma: float = 0.95
-    tau: float = 0.005
-    lr_actor: float = 3e-4
-    lr_critic: float = 1e-3
-    batch_size: int = 256
-    buffer_size: int = 200_000
-    updates_per_frame: float = 1.0
-    policy_delay: int = 2
-    exploration_sigma: float = 0.1
-    policy_noise: float = 0.2
-    noise_clip: float = 0.5
-    eval_every: int = 10
-    eval_episodes: int = 4
-    checkpoint_every: int = 10
-    threads: int = 1
-
-    def __post_init__(self) -> None:
-        if self.reward not in ("dense", "sparse"):
-            raise ParameterError(f"reward={self.reward!r} must be 'dense' or 'sparse'")
-        for name in (
-            "total_frames",
-            "batch_size",
-            "buffer_size",
-            "policy_delay",
-            "eval_every",
-            "eval_episodes",
-            "checkpoint_every",
-            "threads",
-            "action_repeat",
-        ):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ParameterError(f"{name}={value!r} must be an integer >= 1")
-        if not isinstance(self.init_random_frames, int) or self.init_random_frames < 0:
-            raise ParameterError(f"init_random_frames={self.init_random_frames!r} must be >= 0")
-        if not 0.0 < self.gamma < 1.0:
-            raise ParameterError(f"gamma={self.gamma!r} must be in (0, 1)")
-        if not 0.0 < self.tau <= 1.0:
-            raise ParameterError(f"tau={self.tau!r} must be in (0, 1]")
-        if self.critic_loss not in ("smooth_l1", "l2"):
-            raise ParameterError(f"critic_loss={self.critic_loss!r} must be 'smooth_l1' or 'l2'")
-        for name in (
-            "lr_actor",
-            "lr_critic",
-            "updates_per_frame",
-            "reward_scale",
-            "reward_multiplier",
-        ):
-            if not getattr(self, name) > 0.0:
-                raise ParameterError(f"{name}={getattr(self, name)!r} must be > 0")
-        for name in ("exploration_sigma", "policy_noise", "noise_clip"):
-            if not getattr(self, name) >= 0.0:
-                raise ParameterError(f"{name}={getattr(self, name)!r} must be >= 0")
-        lo, hi = self.bounds
-        if not lo < hi:
-            raise ParameterError(f"bounds={self.bounds!r} must satisfy low < high")
-
-    def env_config(self) -> EnvConfig:
-        """The training environment: default scenario, randomised subjects, this reward."""
-        return EnvConfig(
-            reference=ReferenceConfig(source=self.reference, cycle_duration=self.cycle_duration),
-            subjects=SubjectDistribution(self.body_mass, self.height, self.scatter),
-            reward_mode=self.reward,
-            reward_scale=self.reward_scale,
-            episode_duration=self.episode_duration,
-        )
-
-    @property
-    def frames_per_batch(self) -> int:
-        """Transitions per collector batch: one full episode of decisions."""
-        return -(-self.env_config().max_episode_steps // self.action_repeat)
-
-    def as_dict(self) -> dict[str, Any]:
-        """JSON-ready dictionary of every field."""
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> TD3Config:
-        """Inverse of :meth:`as_dict` (unknown keys are an error)."""
-        names = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - names)
-        if unknown:
-            raise ParameterError(f"unknown TD3Config fields {unknown}")
-        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
+__all__ = [
+    "EpisodeSeeder",
+    "HoldScale",
+    "TD3Config",
+    "make_actor",
+    "make_critic",
+    "make_env",
+    "make_loss",
+    "policy_architecture",
+    "train_td3",
+    "validate",
+]
 
 
 class HoldScale(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]):
@@ -358,58 +210,6 @@ def _pd_validation(config: TD3Config, episodes: int) -> dict[str, float]:
     }
 
 
-def _write_resume(
-    out: Path,
-    loss: TD3Loss,
-    optimizers: dict[str, torch.optim.Optimizer],
-    buffer: TensorDictReplayBuffer,
-    counters: dict[str, Any],
-) -> None:
-    final = out / "resume"
-    tmp = out / "resume.tmp"
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.mkdir()
-    state = {
-        "loss": loss.state_dict(),
-        "optim_actor": optimizers["actor"].state_dict(),
-        "optim_critic": optimizers["critic"].state_dict(),
-        "torch_rng": torch.get_rng_state(),
-    }
-    torch.save(state, tmp / STATE_FILE)
-    buffer.dumps(tmp / BUFFER_DIR)
-    (tmp / COUNTERS_FILE).write_text(json.dumps(counters, indent=2) + "\n")
-    old = out / "resume.old"
-    if final.exists():
-        final.replace(old)
-    tmp.replace(final)
-    if old.exists():
-        shutil.rmtree(old)
-
-
-def _read_resume(out: Path, config: TD3Config) -> tuple[dict[str, Any], dict[str, Any]]:
-    folder = out / "resume"
-    if not folder.is_dir() and (out / "resume.old").is_dir():
-        folder = out / "resume.old"  # killed between the two renames
-    counters_file = folder / COUNTERS_FILE
-    if not counters_file.is_file():
-        raise CheckpointError(f"nothing to resume: {str(counters_file)!r} does not exist")
-    try:
-        counters = json.loads(counters_file.read_text())
-        state = torch.load(folder / STATE_FILE, map_location="cpu", weights_only=True)
-    except (OSError, RuntimeError, EOFError, ValueError) as exc:
-        raise CheckpointError(f"resume state in {str(folder)!r} is unreadable: {exc}") from exc
-    saved = counters.get("config")
-    if saved != config.as_dict():
-        diff = sorted(k for k in config.as_dict() if (saved or {}).get(k) != config.as_dict()[k])
-        raise CheckpointError(
-            f"resume state in {str(folder)!r} was written with another configuration "
-            f"(fields differ: {diff}); resume with the same options"
-        )
-    counters["_folder"] = str(folder)
-    return counters, state
-
-
 def train_td3(
     config: TD3Config,
     out_dir: str | Path,
@@ -473,7 +273,7 @@ def train_td3(
         "history": [],
     }
     if resume:
-        counters, state = _read_resume(out, config)
+        counters, state = read_resume(out, config.as_dict())
         loss.load_state_dict(state["loss"])
         optimizers["actor"].load_state_dict(state["optim_actor"])
         optimizers["critic"].load_state_dict(state["optim_critic"])
@@ -502,7 +302,7 @@ def train_td3(
         torch.set_rng_state(rng_state)
 
     pd_val = _pd_validation(config, config.eval_episodes)
-    policy: ScalePolicy = actor.module  # type: ignore[assignment]
+    policy = cast(ScalePolicy, actor.module)
     updates_per_batch = max(1, int(round(config.updates_per_frame * frames_per_batch)))
     bar = tqdm(
         total=total_batches * frames_per_batch,
@@ -511,8 +311,9 @@ def train_td3(
         disable=not progress,
         desc=f"td3 {config.reward} seed {config.seed}",
     )
-    t_start = time.perf_counter()
+    t_start, cpu_start = time.perf_counter(), time.process_time()
     wall_before = counters["wall_time_s"]
+    cpu_before = counters.get("cpu_time_s", 0.0)
     for batches_now, data in enumerate(collector, start=1):
         if remaining_batches <= 0:
             break
@@ -563,16 +364,27 @@ def train_td3(
         with (out / "log.jsonl").open("a") as log:
             log.write(json.dumps(entry) + "\n")
         counters["wall_time_s"] = wall_before + time.perf_counter() - t_start
+        counters["cpu_time_s"] = cpu_before + time.process_time() - cpu_start
         if (
             counters["batches"] % config.checkpoint_every == 0
             or counters["batches"] == total_batches
         ):
-            _write_resume(out, loss, optimizers, buffer, counters)
+            write_resume(
+                out,
+                {
+                    "loss": loss,
+                    "optim_actor": optimizers["actor"],
+                    "optim_critic": optimizers["critic"],
+                },
+                buffer,
+                counters,
+            )
         if batches_now >= remaining_batches:
             break
     collector.shutdown()
     bar.close()
     counters["wall_time_s"] = wall_before + time.perf_counter() - t_start
+    counters["cpu_time_s"] = cpu_before + time.process_time() - cpu_start
     if counters["batches"] < total_batches:
         return {"finished": False, **_public_metrics(counters, pd_val, config)}
     # Final: the best validated policy (or the last one if none was validated without ROM exits).
@@ -597,6 +409,7 @@ def _public_metrics(
 ) -> dict[str, Any]:
     return {
         "wall_time_s": round(float(counters["wall_time_s"]), 1),
+        "cpu_time_s": round(float(counters.get("cpu_time_s", float("nan"))), 1),
         "frames": counters["frames"],
         "batches": counters["batches"],
         "updates": counters["updates"],

@@ -176,3 +176,19 @@ def test_make_controller_specs_and_registration() -> None:
     register_controller("zero_test", lambda arg: seen.append(arg) or Zero())
     assert isinstance(make_controller("zero_test:abc"), Zero)
     assert seen == ["abc"]
+
+
+def test_numpy_snapshot_equals_the_torch_policy() -> None:
+    from controllers.networks import NumpyScalePolicy, ScalePolicy
+
+    torch.manual_seed(1)
+    policy = ScalePolicy(6, (-0.1, 2.0), (16, 16))
+    fast = NumpyScalePolicy(policy)
+    scale = torch.tensor([1.0, 1.0, 5.0, 5.0, 2000.0, 2000.0] + [1.0] * 12 + [5.0] * 12)
+    obs = torch.randn(50, 30) * scale
+    with torch.no_grad():
+        expected = policy(obs).double().numpy()
+    got = np.array([fast(o) for o in obs.double().numpy()])
+    assert_close(got, expected, atol=1e-5, what="NumPy vs torch scale")
+    adapter = PDAdapter(policy)
+    assert_close(adapter.scale(obs[0].numpy()), expected[0], atol=1e-5, what="adapter scale")

@@ -161,7 +161,6 @@ def test_evaluate_cli_with_a_subject_file(tmp_path: Path) -> None:
     assert len(set(data["config"]["subjects"])) == 1
 
 
-@pytest.mark.slow
 def test_demo_writes_table_plots_json_and_recording(tmp_path: Path, capsys) -> None:
     from tools.demo import main
 

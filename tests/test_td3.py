@@ -37,8 +37,10 @@ def test_tiny_run_trains_and_writes_a_loadable_checkpoint(tmp_path: Path) -> Non
     initial = make_actor(TINY).module.state_dict()
     metrics = train_td3(TINY, tmp_path, progress=False, command="test")
     assert metrics["finished"] and metrics["frames"] == 60 and metrics["batches"] == 6
-    # 10 frames per batch (0.2 s at 500 Hz, one decision per 10 steps), 1 update per frame
-    assert metrics["updates"] == 50
+    # 10 frames per batch (0.2 s at 500 Hz, one decision per 10 steps), 1 update per frame,
+    # from the batch that completes the 10 warm-up frames on
+    assert metrics["updates"] == 60
+    assert metrics["cpu_time_s"] > 0
     weights = _weights(tmp_path / "td3_sparse.pt")
     assert not torch.equal(weights["net.0.weight"], initial["net.0.weight"]), "actor never moved"
     side = json.loads((tmp_path / "td3_sparse.json").read_text())
@@ -116,3 +118,51 @@ def test_shipped_checkpoint_loads_with_its_recorded_configuration() -> None:
     assert config.reward == "sparse" and policy.bounds == (-0.1, 2.0)
     assert meta["metrics"]["wall_time_s"] <= 20 * 60
     assert meta["config"]["command"].startswith("exo train td3 --reward sparse --seed 0")
+
+
+@pytest.mark.slow
+def test_run_killed_with_sigkill_resumes_to_the_uninterrupted_result(tmp_path: Path) -> None:
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from tools.train import main
+
+    config = TD3Config(**{**TINY.as_dict(), "total_frames": 400})  # type: ignore[arg-type]
+    sets = []
+    for key in (
+        "init_random_frames",
+        "episode_duration",
+        "batch_size",
+        "buffer_size",
+        "actor_hidden",
+        "critic_hidden",
+        "eval_every",
+        "eval_episodes",
+        "checkpoint_every",
+    ):
+        sets += ["--set", f"{key}={json.dumps(getattr(config, key))}"]
+    args = ["td3", "--steps", "400", "--out", str(tmp_path / "killed"), "--no-progress", *sets]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "tools.train", *args],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    counters = tmp_path / "killed" / "resume" / "counters.json"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if counters.is_file() and json.loads(counters.read_text())["batches"] >= 3:
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, "the run finished before it could be killed"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not (tmp_path / "killed" / "td3_sparse.pt").exists()
+    assert main([*args, "--resume"]) == 0
+    train_td3(config, tmp_path / "full", progress=False)
+    a = _weights(tmp_path / "full" / "td3_sparse.pt")
+    b = _weights(tmp_path / "killed" / "td3_sparse.pt")
+    for name in a:
+        assert torch.equal(a[name], b[name]), name

@@ -173,7 +173,8 @@ def bench(subjects: int, seed: int, grid: int, checkpoint: Path) -> dict[str, An
         if base is None:
             cfg = clean
         else:
-            limit = tuple(10 * t for t in base.device.max_torque)
+            hip, knee = base.device.max_torque
+            limit = (10.0 * hip, 10.0 * knee)
             cfg = replace(base, device=replace(base.device, max_torque=limit))
         results[key] = _summary(evaluate_controller(ComputedTorque(name=key), cfg, seeds))
     pd, td3, const = results["pd"], results["td3"], results["best_constant"]

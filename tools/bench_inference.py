@@ -2,7 +2,8 @@
 
 Target (issue 4): median at most 100 microseconds (the 500 Hz control loop has 2 ms). Times
 ``PDAdapter.scale`` (NumPy observation in, NumPy scale out: the whole per-step cost of the
-policy, conversions included) and the bare torch forward, on the shipped checkpoint (or
+policy, checks included; it runs the policy's NumPy snapshot, ``NumpyScalePolicy``) and, for
+comparison, the bare torch forward of the same module, on the shipped checkpoint (or
 ``--checkpoint``), one torch thread.
 
     python -m tools.bench_inference [--checkpoint PATH] [--calls 20000]

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from pathlib import Path
 from typing import Any
@@ -128,6 +129,11 @@ def format_table(controllers: dict[str, dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def _safe(name: str) -> str:
+    """A controller name as a file / entity name (``td3:x/y.pt`` -> ``td3_x_y.pt``)."""
+    return re.sub(r"[^A-Za-z0-9_.\-]+", "_", name)
+
+
 def record(result: dict[str, Any], path: Path) -> Path | None:
     """Write the first episode of every controller to a Rerun ``.rrd`` (if recording exists)."""
     try:
@@ -135,7 +141,7 @@ def record(result: dict[str, Any], path: Path) -> Path | None:
     except ImportError as exc:  # the recording module is another issue's
         print(f"warning: --rrd skipped, exo_pin.recording unavailable ({exc})", file=sys.stderr)
         return None
-    first = {name.replace(":", "_"): eps[0] for name, eps in result["rollouts"].items()}
+    first = {_safe(name): eps[0] for name, eps in result["rollouts"].items()}
     model = result["models"][0] if result.get("models") else None
     return record_rollouts(first, path, model=model)
 
@@ -145,7 +151,7 @@ def save_rollouts(result: dict[str, Any], folder: Path) -> list[Path]:
     folder.mkdir(parents=True, exist_ok=True)
     paths = []
     for name, eps in result["rollouts"].items():
-        safe = name.replace(":", "_").replace("/", "_")
+        safe = _safe(name)
         for i, ro in enumerate(eps):
             paths.append(ro.save(folder / f"{safe}_{i:03d}.npz"))
     return paths
