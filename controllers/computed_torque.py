@@ -1,10 +1,12 @@
 """Computed torque: Pinocchio RNEA feed-forward on the desired trajectory plus PD feedback.
 
-    tau = RNEA_nominal(q_des, v_des, a_des) + D v_des + Kp (q_des - q) + Kd (v_des - v)
+    tau = RNEA_nominal(q_des, v_des, a_des) + D v_des + F tanh(v_des / s)
+          + Kp (q_des - q) + Kd (v_des - v)
 
 ``RNEA_nominal`` is the inverse dynamics of a *nominal* model of the leg, which may differ from
-the simulated subject (the controller never sees the true dynamics unless told to), ``D`` is the
-device's joint damping (a known property of the actuators, read from the env at reset), and the
+the simulated subject (the controller never sees the true dynamics unless told to), ``D`` and
+``F`` are the device's viscous and Coulomb joint friction (known properties of the actuators,
+read from the env at reset; ``s`` is the env's friction smoothing velocity), and the
 feedback uses the measured angles and velocities of the observation. The wearer's residual and
 passive torques and the disturbances are unknown to the controller.
 
@@ -23,7 +25,7 @@ import pinocchio as pin
 
 from exo_pin.exceptions import ParameterError
 from exo_pin.model import ExoLegModel, load_model
-from exo_pin.parameters import DeviceParameters, LegParameters
+from exo_pin.parameters import FRICTION_SMOOTHING, DeviceParameters, LegParameters
 from exo_pin.wrappers import PAPER_KD, PAPER_KP
 
 from .base import Controller, gain_pair
@@ -106,6 +108,7 @@ class ComputedTorque(Controller):
                 scaled_parameters(true_model.parameters, self.model_error), true_model.device
             )
         self._damping = np.array(true_model.device.damping, dtype=np.float64)
+        self._friction = np.array(true_model.device.friction, dtype=np.float64)
         self._pin_model, self._pin_data = self._model.model, self._model.model.createData()
 
     @property
@@ -116,9 +119,10 @@ class ComputedTorque(Controller):
         return self._model
 
     def feedforward(self, q_des: np.ndarray, v_des: np.ndarray, a_des: np.ndarray) -> np.ndarray:
-        """``RNEA_nominal(q_des, v_des, a_des) + D v_des`` [N m]."""
+        """``RNEA_nominal(q_des, v_des, a_des) + D v_des + F tanh(v_des / s)`` [N m]."""
         tau = pin.rnea(self._pin_model, self._pin_data, q_des, v_des, a_des)
-        return np.asarray(tau) + self._damping * v_des
+        friction = self._friction * np.tanh(v_des / FRICTION_SMOOTHING)
+        return np.asarray(tau) + self._damping * v_des + friction
 
     def __call__(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
         obs = self._check_obs(obs)

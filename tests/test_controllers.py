@@ -192,3 +192,21 @@ def test_numpy_snapshot_equals_the_torch_policy() -> None:
     assert_close(got, expected, atol=1e-5, what="NumPy vs torch scale")
     adapter = PDAdapter(policy)
     assert_close(adapter.scale(obs[0].numpy()), expected[0], atol=1e-5, what="adapter scale")
+
+
+def test_computed_torque_compensates_the_device_friction() -> None:
+    from exo_pin.parameters import FRICTION_SMOOTHING, DeviceParameters, default_subject
+
+    device = DeviceParameters(damping=(0.4, 0.2), friction=(1.0, 0.5))
+    env = ExoLeaderFollowerEnv(EnvConfig(subject=default_subject(), device=device))
+    _, info = env.reset(seed=0)
+    ct = ComputedTorque()
+    ct.reset(env)
+    q, v, a = info["q_des"], info["v_des"] + 0.003, info["a_des"]
+    model = env.episode.model
+    expected = (
+        np.asarray(pin.rnea(model.model, model.model.createData(), q, v, a))
+        + np.array([0.4, 0.2]) * v
+        + np.array([1.0, 0.5]) * np.tanh(v / FRICTION_SMOOTHING)
+    )
+    assert_close(ct.feedforward(q, v, a), expected, atol=1e-9, what="friction feed-forward")

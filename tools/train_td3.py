@@ -43,7 +43,13 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     )
     parser.add_argument("--reward", choices=("sparse", "dense"), default="sparse")
     parser.add_argument("--seed", type=int, default=0, help="run seed (0-999)")
-    parser.add_argument("--steps", type=int, default=None, help="transitions to collect")
+    parser.add_argument(
+        "--steps",
+        type=int,
+        default=None,
+        help="policy decisions (transitions) to collect, each held for action_repeat (10) "
+        "control steps; default 33000 (150 episodes)",
+    )
     parser.add_argument("--out", type=Path, required=True, help="output folder")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out")
     parser.add_argument(
