@@ -19,6 +19,7 @@ import sys
 #: algorithm -> (module, one-line help)
 TRAINERS: dict[str, tuple[str, str]] = {
     "td3": ("tools.train_td3", "TD3 PD adapter with torchrl (dense or sparse reward)"),
+    "ppo": ("tools.train_ppo", "PPO PD adapter (TCN + Beta policy) on the batched env"),
 }
 
 

@@ -1,0 +1,676 @@
+"""PPO training of the PD adapter with torchrl (the paper's section 4: TCN + Beta policy).
+
+:func:`train_ppo` reads top to bottom: build the batched adapter task (:func:`make_env`: the
+vector env, :class:`~exo_pin.wrappers.PDAdapterVectorWrapper` with the PPO bounds ``[0, 2]``,
+and :class:`FrameStackVectorWrapper` for the last 50 frames), the Beta actor and the critic
+(:func:`make_actor`, :func:`make_critic`), torchrl's ``ClipPPOLoss`` and ``GAE``; then per
+iteration collect ``rollout_steps`` steps of every sub-env (:func:`collect`), compute the
+advantages with ``GAE``, and run ``epochs`` passes of minibatch updates of the loss.
+
+Episodes are synchronised: every ``steps_per_episode / rollout_steps`` iterations all sub-envs
+are reset with seeds that depend only on the run seed and the episode's index
+(:func:`controllers.evaluation.training_seed`), so between those boundaries the whole state of
+the run is the network and optimiser tensors, torch's RNG and a few counters. The resume state
+is written there (``OUT/resume/``, temporary folder then rename); ``resume=True`` continues with
+the same results as an uninterrupted run (same thread count; tested on a tiny run).
+
+A sub-env that leaves the range of motion mid-episode is reset by the vector env on the next
+step (``AutoresetMode.NEXT_STEP``); that step's "transition" (the final observation to the new
+episode's first, action ignored) is kept for the advantage recursion's shape but masked out of
+the loss.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import shutil
+import sys
+import time
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from gymnasium import spaces
+from gymnasium.vector import VectorWrapper
+from gymnasium.vector.utils import batch_space
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.modules import ProbabilisticActor, ValueOperator
+from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives.value import GAE
+from tqdm import tqdm
+
+from exo_pin.env_config import EnvConfig, SubjectDistribution
+from exo_pin.exceptions import CheckpointError, ParameterError
+from exo_pin.reference import ReferenceConfig
+from exo_pin.vector_env import ExoLeaderFollowerVectorEnv
+from exo_pin.wrappers import PDAdapterVectorWrapper
+
+from .beta import ScaledBeta
+from .checkpoint import save_checkpoint
+from .evaluation import evaluate_controller, training_seed, validation_seed
+from .pd import PD
+from .ppo_policy import BetaActorNet, CriticNet, PPOAdapter, StackedMeanPolicy, architecture
+
+#: Files of the resume state (inside ``OUT/resume/``).
+STATE_FILE = "state.pt"
+COUNTERS_FILE = "counters.json"
+#: The log-probability key shared by the actor and the loss.
+LOG_PROB_KEY = "action_log_prob"
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """Every hyperparameter of a PPO adapter run.
+
+    Attributes:
+        reward: ``"sparse"`` (one reward per 10 actions: the paper's setting for its PPO run) or
+            ``"dense"``.
+        seed: Run seed: network initialisation, action sampling, minibatch order and the
+            training episodes' env seeds.
+        total_frames: Control steps (over all sub-envs) of the run, rounded up to whole
+            synchronised episodes (``num_envs * steps_per_episode``).
+        num_envs: Sub-environments stepped together (batched physics).
+        rollout_steps: Steps of every sub-env per PPO iteration; must divide the episode's steps.
+        episode_duration: Length of a training episode [s].
+        reference: Leader reference source (``"gait"``, ``"eq8"`` or a CSV path).
+        cycle_duration: Gait cycle duration [s].
+        body_mass: Range of the randomised subjects' body mass [kg].
+        height: Range of the randomised subjects' height [m].
+        scatter: Relative spread of each segment parameter around the anthropometric table.
+        reward_scale: Reward per radian of tracking error (the env's ``reward_scale``).
+        bounds: ``(low, high)`` of the PD scale; the paper's PPO bound ``(0, 2)``.
+        kp: PD proportional gains (hip, knee) [N m/rad] (eq. 7).
+        kd: PD derivative gains (hip, knee) [N m s/rad].
+        frames: Stacked observations the networks read (the paper: 50).
+        channels: TCN channels per residual block (the paper: 16, 32, 64, 128).
+        dilations: TCN dilation per block (1, 2, 4, 8: receptive field 61 frames).
+        kernel_size: TCN kernel size (the paper: 3).
+        initial_concentration: Beta ``alpha = beta`` at initialisation (the initial mean is the
+            middle of the bounds, i.e. the PD controller for ``[0, 2]``).
+        gamma: Discount factor per control step.
+        lmbda: GAE's lambda.
+        clip_epsilon: PPO's clipping of the probability ratio.
+        epochs: Passes over each iteration's data.
+        minibatch_size: Transitions per gradient step.
+        lr: Adam learning rate (actor and critic).
+        entropy_coeff: Weight of the entropy bonus.
+        critic_coeff: Weight of the value loss.
+        critic_loss: ``ClipPPOLoss``'s ``loss_critic_type``: ``"l2"`` (the value must explain
+            almost all of the return's variance for the per-action signal to show; Huber's
+            linear tail learns that slowly), ``"smooth_l1"`` or ``"l1"``.
+        max_grad_norm: Gradient-norm clip per step.
+        eval_every: Validate the deterministic policy every this many iterations.
+        eval_episodes: Validation episodes per validation (randomised, unseen subjects).
+        checkpoint_every: Write the resume state every this many synchronised episodes.
+        threads: Torch intra-op threads (1 keeps runs bit-reproducible and the cost honest).
+    """
+
+    reward: str = "sparse"
+    seed: int = 0
+    total_frames: int = 140_800
+    num_envs: int = 16
+    rollout_steps: int = 275
+    episode_duration: float = 4.4
+    reference: str = "gait"
+    cycle_duration: float = 1.1
+    body_mass: tuple[float, float] = (55.0, 95.0)
+    height: tuple[float, float] = (1.55, 1.90)
+    scatter: float = 0.1
+    reward_scale: float = 10.0
+    bounds: tuple[float, float] = (0.0, 2.0)
+    kp: tuple[float, float] = (100.0, 100.0)
+    kd: tuple[float, float] = (50.0, 50.0)
+    frames: int = 50
+    channels: tuple[int, ...] = (16, 32, 64, 128)
+    dilations: tuple[int, ...] = (1, 2, 4, 8)
+    kernel_size: int = 3
+    initial_concentration: float = 3.0
+    gamma: float = 0.95
+    lmbda: float = 0.95
+    clip_epsilon: float = 0.2
+    epochs: int = 8
+    minibatch_size: int = 275
+    lr: float = 1e-3
+    entropy_coeff: float = 1e-3
+    critic_coeff: float = 0.5
+    critic_loss: str = "l2"
+    max_grad_norm: float = 1.0
+    eval_every: int = 8
+    eval_episodes: int = 4
+    checkpoint_every: int = 1
+    threads: int = 1
+
+    def __post_init__(self) -> None:
+        if self.reward not in ("dense", "sparse"):
+            raise ParameterError(f"reward={self.reward!r} must be 'dense' or 'sparse'")
+        for name in (
+            "total_frames",
+            "num_envs",
+            "rollout_steps",
+            "frames",
+            "kernel_size",
+            "epochs",
+            "minibatch_size",
+            "eval_every",
+            "eval_episodes",
+            "checkpoint_every",
+            "threads",
+        ):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ParameterError(f"{name}={value!r} must be an integer >= 1")
+        if not 0 <= self.seed < 1000:
+            raise ParameterError(f"seed={self.seed!r} must be in [0, 1000)")
+        for name in ("gamma", "lmbda"):
+            if not 0.0 < getattr(self, name) <= 1.0:
+                raise ParameterError(f"{name}={getattr(self, name)!r} must be in (0, 1]")
+        for name in ("lr", "reward_scale", "clip_epsilon", "max_grad_norm"):
+            if not getattr(self, name) > 0.0:
+                raise ParameterError(f"{name}={getattr(self, name)!r} must be > 0")
+        for name in ("entropy_coeff", "critic_coeff"):
+            if not getattr(self, name) >= 0.0:
+                raise ParameterError(f"{name}={getattr(self, name)!r} must be >= 0")
+        if self.critic_loss not in ("l2", "smooth_l1", "l1"):
+            raise ParameterError(
+                f"critic_loss={self.critic_loss!r} must be 'l2', 'smooth_l1' or 'l1'"
+            )
+        if not self.initial_concentration > 1.0:
+            raise ParameterError(
+                f"initial_concentration={self.initial_concentration!r} must be > 1"
+            )
+        lo, hi = self.bounds
+        if not lo < hi:
+            raise ParameterError(f"bounds={self.bounds!r} must satisfy low < high")
+        steps = self.steps_per_episode
+        if steps % self.rollout_steps != 0:
+            raise ParameterError(
+                f"rollout_steps={self.rollout_steps} must divide the {steps} control steps of a "
+                f"{self.episode_duration} s episode"
+            )
+
+    def env_config(self) -> EnvConfig:
+        """The training environment: default scenario, randomised subjects, this reward."""
+        return EnvConfig(
+            reference=ReferenceConfig(source=self.reference, cycle_duration=self.cycle_duration),
+            subjects=SubjectDistribution(self.body_mass, self.height, self.scatter),
+            reward_mode=self.reward,
+            reward_scale=self.reward_scale,
+            episode_duration=self.episode_duration,
+        )
+
+    @property
+    def steps_per_episode(self) -> int:
+        """Control steps of one training episode."""
+        return int(round(self.episode_duration * ReferenceConfig().control_rate))
+
+    @property
+    def iterations_per_episode(self) -> int:
+        """PPO iterations per synchronised episode."""
+        return self.steps_per_episode // self.rollout_steps
+
+    @property
+    def episodes(self) -> int:
+        """Synchronised episodes (each ``num_envs`` episodes) of the run."""
+        per_episode = self.num_envs * self.steps_per_episode
+        return -(-self.total_frames // per_episode)
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready dictionary of every field."""
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> PPOConfig:
+        """Inverse of :meth:`as_dict` (unknown keys are an error)."""
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise ParameterError(f"unknown PPOConfig fields {unknown}")
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
+
+
+class FrameStackVectorWrapper(VectorWrapper):
+    """The last ``frames`` observations of every sub-env, shape ``(num_envs, frames, n)``.
+
+    Oldest frame first. Per sub-env this is ``gymnasium.wrappers.FrameStackObservation(env,
+    frames, padding_type="reset")``: after a reset every frame is the first observation. It
+    follows the vector env's ``NEXT_STEP`` autoreset: the step that starts a new episode fills
+    that sub-env's frames with the new first observation (tested against the single-env
+    wrapper).
+    """
+
+    def __init__(self, env: Any, frames: int) -> None:
+        super().__init__(env)
+        if not isinstance(frames, int) or frames < 1:
+            raise ParameterError(f"frames={frames!r} must be an integer >= 1")
+        self.frames = frames
+        single = env.single_observation_space
+        self.single_observation_space = spaces.Box(
+            np.repeat(single.low[None], frames, axis=0),
+            np.repeat(single.high[None], frames, axis=0),
+            dtype=single.dtype,
+        )
+        self.observation_space = batch_space(self.single_observation_space, env.num_envs)
+        self._stack = np.zeros((env.num_envs, frames, single.shape[0]), dtype=single.dtype)
+        self._restart = np.zeros(env.num_envs, dtype=bool)
+
+    def reset(
+        self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._stack[:] = obs[:, None, :]
+        self._restart[:] = False
+        return self._stack.copy(), info
+
+    def step(
+        self, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(actions)
+        self._stack[:, :-1] = self._stack[:, 1:].copy()
+        self._stack[:, -1] = obs
+        self._stack[self._restart] = obs[self._restart, None, :]
+        self._restart = np.logical_or(terminated, truncated)
+        return self._stack.copy(), reward, terminated, truncated, info
+
+
+# --- factories ----------------------------------------------------------------------------------
+def make_env(config: PPOConfig) -> FrameStackVectorWrapper:
+    """The batched adapter task with stacked frames (``num_envs`` sub-envs)."""
+    base = ExoLeaderFollowerVectorEnv(config.num_envs, config.env_config())
+    adapter = PDAdapterVectorWrapper(base, bounds=config.bounds, kp=config.kp, kd=config.kd)
+    return FrameStackVectorWrapper(adapter, config.frames)
+
+
+def policy_architecture(config: PPOConfig) -> dict[str, Any]:
+    """What :func:`controllers.ppo_policy.ppo_policy_from_checkpoint` needs to rebuild it."""
+    env_config = config.env_config()
+    return architecture(
+        env_config.preview_points,
+        config.frames,
+        config.channels,
+        config.dilations,
+        config.kernel_size,
+        config.kp,
+        config.kd,
+        tuple(float(x) for x in env_config.device.torque_limit),
+    )
+
+
+def make_actor(config: PPOConfig) -> ProbabilisticActor:
+    """The Beta policy as a torchrl ``ProbabilisticActor`` (``observation`` -> ``action``)."""
+    net = BetaActorNet(policy_architecture(config), config.bounds, config.initial_concentration)
+    module = TensorDictModule(
+        net, in_keys=["observation"], out_keys=["concentration1", "concentration0"]
+    )
+    lo, hi = config.bounds
+    return ProbabilisticActor(
+        module,
+        in_keys=["concentration1", "concentration0"],
+        distribution_class=ScaledBeta,
+        distribution_kwargs={"low": lo, "high": hi},
+        return_log_prob=True,
+        log_prob_key=LOG_PROB_KEY,
+        default_interaction_type=ExplorationType.RANDOM,
+    )
+
+
+def make_critic(config: PPOConfig) -> ValueOperator:
+    """The state-value network (``observation`` -> ``state_value``)."""
+    return ValueOperator(CriticNet(policy_architecture(config)), in_keys=["observation"])
+
+
+def make_loss(
+    config: PPOConfig, actor: ProbabilisticActor, critic: ValueOperator
+) -> tuple[ClipPPOLoss, GAE]:
+    """``ClipPPOLoss`` (normalised advantages, entropy bonus) and its ``GAE`` estimator."""
+    loss = ClipPPOLoss(
+        actor,
+        critic,
+        clip_epsilon=config.clip_epsilon,
+        entropy_bonus=config.entropy_coeff > 0,
+        entropy_coeff=config.entropy_coeff,
+        critic_coeff=config.critic_coeff,
+        loss_critic_type=config.critic_loss,
+        normalize_advantage=True,
+    )
+    loss.set_keys(sample_log_prob=LOG_PROB_KEY)
+    gae = GAE(gamma=config.gamma, lmbda=config.lmbda, value_network=critic, average_gae=False)
+    return loss, gae
+
+
+# --- collection -----------------------------------------------------------------------------------
+@dataclass
+class RolloutState:
+    """What carries over between iterations inside a synchronised episode.
+
+    Attributes:
+        obs: The current stacked observations, shape ``(num_envs, frames, n)``.
+        restart: Sub-envs whose next step is the vector env's autoreset (masked out).
+    """
+
+    obs: np.ndarray
+    restart: np.ndarray
+
+
+def collect(
+    env: FrameStackVectorWrapper, actor: ProbabilisticActor, state: RolloutState, steps: int
+) -> tuple[TensorDict, RolloutState]:
+    """``steps`` steps of every sub-env with actions sampled from the Beta policy.
+
+    Returns:
+        A tensordict of batch ``[num_envs, steps]`` (time last) with ``observation``,
+        ``action``, the log-probability, ``valid`` (false on autoreset steps) and ``next``:
+        ``observation``, ``reward``, ``done``, ``terminated``, ``truncated`` (``(..., 1)``); and
+        the state to continue from.
+    """
+    n = env.num_envs
+    obs_shape = state.obs.shape[1:]
+    observation = torch.empty((steps, n, *obs_shape))
+    next_observation = torch.empty((steps, n, *obs_shape))
+    action = torch.empty((steps, n, 2))
+    log_prob = torch.empty((steps, n))
+    reward = torch.empty((steps, n, 1))
+    terminated = torch.empty((steps, n, 1), dtype=torch.bool)
+    truncated = torch.empty((steps, n, 1), dtype=torch.bool)
+    valid = torch.empty((steps, n), dtype=torch.bool)
+    obs, restart = state.obs, state.restart.copy()
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        for t in range(steps):
+            current = torch.from_numpy(obs)
+            out = actor(TensorDict({"observation": current}, batch_size=[n]))
+            act = out["action"]
+            obs, rew, term, trunc, _ = env.step(act.numpy().astype(np.float64))
+            observation[t], next_observation[t] = current, torch.from_numpy(obs)
+            action[t], log_prob[t] = act, out[LOG_PROB_KEY]
+            reward[t, :, 0] = torch.from_numpy(np.asarray(rew, dtype=np.float32))
+            terminated[t, :, 0] = torch.from_numpy(term)
+            truncated[t, :, 0] = torch.from_numpy(trunc)
+            valid[t] = torch.from_numpy(~restart)
+            restart = np.logical_or(term, trunc)
+    terminated &= valid[..., None]
+    truncated &= valid[..., None]
+    data = TensorDict(
+        {
+            "observation": observation,
+            "action": action,
+            LOG_PROB_KEY: log_prob,
+            "valid": valid,
+            "next": {
+                "observation": next_observation,
+                "reward": reward,
+                "done": terminated | truncated,
+                "terminated": terminated,
+                "truncated": truncated,
+            },
+        },
+        batch_size=[steps, n],
+    )
+    return data.transpose(0, 1).contiguous(), RolloutState(obs, restart)
+
+
+def validate(actor: ProbabilisticActor, config: PPOConfig, episodes: int) -> dict[str, float]:
+    """RMSE of the deterministic (Beta mean) adapter on the validation episodes [deg]."""
+    net: BetaActorNet = actor.module[0].module  # type: ignore[index, assignment]
+    controller = PPOAdapter(StackedMeanPolicy(net, config.frames), name="ppo")
+    seeds = [validation_seed(i) for i in range(episodes)]
+    result = evaluate_controller(controller, config.env_config(), seeds)
+    net.train()
+    return {
+        "rmse_hip_deg": result["rmse_deg"]["hip"],
+        "rmse_knee_deg": result["rmse_deg"]["knee"],
+        "rmse_sum_deg": result["rmse_deg"]["hip"] + result["rmse_deg"]["knee"],
+        "return_mean": result["return_mean"],
+        "rom_violations": result["rom_violations"],
+    }
+
+
+def _pd_validation(config: PPOConfig, episodes: int) -> dict[str, float]:
+    seeds = [validation_seed(i) for i in range(episodes)]
+    result = evaluate_controller(PD(config.kp, config.kd), config.env_config(), seeds)
+    return {
+        "rmse_hip_deg": result["rmse_deg"]["hip"],
+        "rmse_knee_deg": result["rmse_deg"]["knee"],
+        "rmse_sum_deg": result["rmse_deg"]["hip"] + result["rmse_deg"]["knee"],
+        "return_mean": result["return_mean"],
+    }
+
+
+# --- resume state ---------------------------------------------------------------------------------
+def _write_resume(
+    out: Path, loss: ClipPPOLoss, optimizer: torch.optim.Optimizer, counters: dict[str, Any]
+) -> None:
+    final, tmp, old = out / "resume", out / "resume.tmp", out / "resume.old"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir()
+    state = {
+        "loss": loss.state_dict(),
+        "optimizer": optimizer.state_dict(),
+        "torch_rng": torch.get_rng_state(),
+    }
+    torch.save(state, tmp / STATE_FILE)
+    (tmp / COUNTERS_FILE).write_text(json.dumps(counters, indent=2) + "\n")
+    if final.exists():
+        final.replace(old)
+    tmp.replace(final)
+    if old.exists():
+        shutil.rmtree(old)
+
+
+def _read_resume(out: Path, config: PPOConfig) -> tuple[dict[str, Any], dict[str, Any]]:
+    folder = out / "resume"
+    if not folder.is_dir() and (out / "resume.old").is_dir():
+        folder = out / "resume.old"  # killed between the two renames
+    counters_file = folder / COUNTERS_FILE
+    if not counters_file.is_file():
+        raise CheckpointError(f"nothing to resume: {str(counters_file)!r} does not exist")
+    try:
+        counters = json.loads(counters_file.read_text())
+        state = torch.load(folder / STATE_FILE, map_location="cpu", weights_only=True)
+    except (OSError, RuntimeError, EOFError, ValueError) as exc:
+        raise CheckpointError(f"resume state in {str(folder)!r} is unreadable: {exc}") from exc
+    saved = counters.get("config") or {}
+    if saved != config.as_dict():
+        diff = sorted(k for k, v in config.as_dict().items() if saved.get(k) != v)
+        raise CheckpointError(
+            f"resume state in {str(folder)!r} was written with another configuration "
+            f"(fields differ: {diff}); resume with the same options"
+        )
+    return counters, state
+
+
+# --- training -------------------------------------------------------------------------------------
+def train_ppo(
+    config: PPOConfig,
+    out_dir: str | Path,
+    resume: bool = False,
+    *,
+    stop_after_episodes: int | None = None,
+    progress: bool = True,
+    command: str | None = None,
+) -> dict[str, Any]:
+    """Train the PPO PD adapter; write ``OUT/ppo.pt`` (+ ``.json``) and ``OUT/resume/``.
+
+    The shipped weights are the policy with the best validation RMSE (summed over hip and knee,
+    no range-of-motion exit) seen at the periodic validations (the last one if none qualified).
+
+    Args:
+        config: Hyperparameters.
+        out_dir: Output folder (created).
+        resume: Continue the run whose state is in ``OUT/resume/`` (same ``config`` required).
+        stop_after_episodes: Stop after this many synchronised episodes in this call, as a kill
+            right after a checkpoint would (for tests); ``None`` runs to ``total_frames``.
+        progress: Show a tqdm progress bar.
+        command: The command line recorded in the checkpoint's JSON.
+
+    Returns:
+        The metrics written to the JSON sidecar (``finished`` false if stopped early).
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(config.threads)
+    torch.manual_seed(config.seed)
+    env = make_env(config)
+    actor, critic = make_actor(config), make_critic(config)
+    loss, gae = make_loss(config, actor, critic)
+    optimizer = torch.optim.Adam(loss.parameters(), lr=config.lr)
+    net: BetaActorNet = actor.module[0].module  # type: ignore[index, assignment]
+    counters: dict[str, Any] = {
+        "config": config.as_dict(),
+        "episodes": 0,
+        "iterations": 0,
+        "frames": 0,
+        "updates": 0,
+        "wall_time_s": 0.0,
+        "best_rmse_sum_deg": None,
+        "history": [],
+    }
+    if resume:
+        counters, state = _read_resume(out, config)
+        loss.load_state_dict(state["loss"])
+        optimizer.load_state_dict(state["optimizer"])
+        torch.set_rng_state(state["torch_rng"])
+    elif (out / "resume").exists():
+        raise CheckpointError(
+            f"{str(out / 'resume')!r} exists: pass resume=True (--resume) to continue that run, "
+            "or choose another output folder"
+        )
+    total_episodes = config.episodes
+    stop_at = total_episodes
+    if stop_after_episodes is not None:
+        stop_at = min(total_episodes, counters["episodes"] + stop_after_episodes)
+    pd_val = _pd_validation(config, config.eval_episodes)
+    if not counters["history"]:  # the untrained policy, the baseline of the learning curve
+        initial = validate(actor, config, config.eval_episodes)
+        counters["history"].append(
+            {"iteration": 0, "frames": 0, **{f"val_{k}": v for k, v in initial.items()}}
+        )
+    per_iteration = config.num_envs * config.rollout_steps
+    bar = tqdm(
+        total=total_episodes * config.iterations_per_episode * per_iteration,
+        initial=counters["frames"],
+        unit="step",
+        disable=not progress,
+        desc=f"ppo {config.reward} seed {config.seed}",
+    )
+    t_start, wall_before = time.perf_counter(), counters["wall_time_s"]
+    while counters["episodes"] < stop_at:
+        episode = counters["episodes"]
+        seeds = [
+            training_seed(config.seed, episode * config.num_envs + i)
+            for i in range(config.num_envs)
+        ]
+        obs, _ = env.reset(seed=seeds)
+        state = RolloutState(obs, np.zeros(config.num_envs, dtype=bool))
+        for _ in range(config.iterations_per_episode):
+            data, state = collect(env, actor, state, config.rollout_steps)
+            with torch.no_grad():
+                gae(data)
+            flat = data[data["valid"]]
+            target, value = flat["value_target"], flat["state_value"]
+            explained = 1.0 - float((target - value).var() / target.var().clamp_min(1e-12))
+            stats = _update(config, loss, optimizer, flat)
+            counters["updates"] += stats.pop("updates")
+            counters["iterations"] += 1
+            counters["frames"] += per_iteration
+            bar.update(per_iteration)
+            entry: dict[str, Any] = {
+                "iteration": counters["iterations"],
+                "frames": counters["frames"],
+                "train_reward_per_step": float(data["next", "reward"].mean()),
+                "mean_scale": data["action"].mean((0, 1)).tolist(),
+                "value_explained_variance": explained,
+                **stats,
+            }
+            last = counters["episodes"] + 1 == total_episodes and _ == (
+                config.iterations_per_episode - 1
+            )
+            if counters["iterations"] % config.eval_every == 0 or last:
+                val = validate(actor, config, config.eval_episodes)
+                entry.update({f"val_{k}": v for k, v in val.items()})
+                best = counters["best_rmse_sum_deg"]
+                if val["rom_violations"] == 0 and (best is None or val["rmse_sum_deg"] < best):
+                    counters["best_rmse_sum_deg"] = val["rmse_sum_deg"]
+                    counters["best_iteration"] = counters["iterations"]
+                    torch.save(net.state_dict(), out / "best_policy.tmp")
+                    (out / "best_policy.tmp").replace(out / "best_policy.pt")
+                bar.set_postfix(
+                    val_rmse=f"{val['rmse_sum_deg']:.3f}", pd=f"{pd_val['rmse_sum_deg']:.3f}"
+                )
+            counters["history"].append(entry)
+        counters["episodes"] += 1
+        counters["wall_time_s"] = wall_before + time.perf_counter() - t_start
+        if counters["episodes"] % config.checkpoint_every == 0 or counters["episodes"] == stop_at:
+            _write_resume(out, loss, optimizer, counters)
+    bar.close()
+    counters["wall_time_s"] = wall_before + time.perf_counter() - t_start
+    if counters["episodes"] < total_episodes:
+        return {"finished": False, **_public_metrics(counters, pd_val, config)}
+    best_file = out / "best_policy.pt"
+    if best_file.is_file():
+        net.load_state_dict(torch.load(best_file, map_location="cpu", weights_only=True))
+    final_val = validate(actor, config, config.eval_episodes)
+    metrics = {"finished": True, **_public_metrics(counters, pd_val, config), "final": final_val}
+    record = {
+        **config.as_dict(),
+        "algorithm": "ppo",
+        "policy": policy_architecture(config),
+        "bounds": list(config.bounds),
+        "command": command,
+    }
+    save_checkpoint(out / "ppo.pt", net.state_dict(), record, metrics)
+    return metrics
+
+
+def _update(
+    config: PPOConfig, loss: ClipPPOLoss, optimizer: torch.optim.Optimizer, flat: TensorDict
+) -> dict[str, Any]:
+    """``epochs`` passes of minibatch gradient steps of ``ClipPPOLoss`` over ``flat``."""
+    sums = {"loss_objective": 0.0, "loss_critic": 0.0, "loss_entropy": 0.0, "entropy": 0.0}
+    steps = 0
+    params = list(loss.parameters())
+    for _ in range(config.epochs):
+        order = torch.randperm(flat.shape[0])
+        for start in range(0, flat.shape[0], config.minibatch_size):
+            batch = flat[order[start : start + config.minibatch_size]]
+            terms = loss(batch)
+            total = terms["loss_objective"] + terms["loss_critic"]
+            if "loss_entropy" in terms.keys():  # noqa: SIM118 (a TensorDict)
+                total = total + terms["loss_entropy"]
+            optimizer.zero_grad()
+            total.backward()
+            torch.nn.utils.clip_grad_norm_(params, config.max_grad_norm)
+            optimizer.step()
+            steps += 1
+            for key in sums:
+                if key in terms.keys():  # noqa: SIM118
+                    sums[key] += float(terms[key].detach())
+    return {**{k: v / max(steps, 1) for k, v in sums.items()}, "updates": steps}
+
+
+def _public_metrics(
+    counters: dict[str, Any], pd_val: dict[str, float], config: PPOConfig
+) -> dict[str, Any]:
+    return {
+        "wall_time_s": round(float(counters["wall_time_s"]), 1),
+        "frames": counters["frames"],
+        "episodes": counters["episodes"],
+        "iterations": counters["iterations"],
+        "updates": counters["updates"],
+        "best_rmse_sum_deg": counters["best_rmse_sum_deg"],
+        "best_iteration": counters.get("best_iteration"),
+        "validation_pd": pd_val,
+        "validation_episodes": config.eval_episodes,
+        "threads": config.threads,
+        "machine": {
+            "cpu_count": __import__("os").cpu_count(),
+            "platform": platform.platform(),
+            "python": sys.version.split()[0],
+            "torch": torch.__version__,
+        },
+        "history": counters["history"],
+    }
