@@ -72,6 +72,8 @@ def evaluation_seed(seed: int, episode: int) -> int:
 
 # --- controller specifications --------------------------------------------------------------------
 _FACTORIES: dict[str, Callable[[str | None], Controller]] = {}
+#: Prefixes whose factory is registered by importing a module (imported on first use).
+PLUGINS: dict[str, str] = {"ppo": "controllers.ppo_policy"}
 
 
 def register_controller(prefix: str, factory: Callable[[str | None], Controller]) -> None:
@@ -87,8 +89,8 @@ def register_controller(prefix: str, factory: Callable[[str | None], Controller]
 
 
 def registered_controllers() -> list[str]:
-    """The registered prefixes."""
-    return sorted(_FACTORIES)
+    """The registered prefixes (and those of :data:`PLUGINS`)."""
+    return sorted(set(_FACTORIES) | set(PLUGINS))
 
 
 def _pd(arg: str | None) -> Controller:
@@ -165,6 +167,10 @@ def make_controller(spec: str) -> Controller:
     """
     text = spec.strip()
     prefix, sep, arg = text.partition(":")
+    if prefix not in _FACTORIES and prefix in PLUGINS:
+        import importlib
+
+        importlib.import_module(PLUGINS[prefix])  # registers the prefix
     if prefix not in _FACTORIES:
         raise ParameterError(
             f"unknown controller {spec!r}; expected one of {registered_controllers()} "
