@@ -31,7 +31,7 @@ import pinocchio as pin
 from .exceptions import LeaderReferenceError, ParameterError
 from .leader import DENSE_SAMPLES, LeaderMotion, leader_motion
 from .parameters import DeviceParameters
-from .smoothing import affine_rescale, fit_rescale, quasi_interpolate, soft_saturate
+from .smoothing import affine_rescale, quasi_interpolate, soft_saturate
 
 if TYPE_CHECKING:
     from .model import ExoLegModel
@@ -276,10 +276,10 @@ def _feasible(
     if config.feasibility == "soft":
         q, v, a = soft_saturate(q, v, a, lower, upper, config.soft_width)
     elif config.feasibility in ("affine", "fit"):
-        if config.feasibility == "affine":
-            q, v, a = affine_rescale(q, v, a, leader_range[0], leader_range[1], lower, upper)
-        else:
-            q, v, a = fit_rescale(q, v, a, leader_range[0], leader_range[1], lower, upper)
+        fit = config.feasibility == "fit"
+        q, v, a = affine_rescale(
+            q, v, a, leader_range[0], leader_range[1], lower, upper, fit_outside=fit
+        )
         if config.rom_margin > 0.0:  # guard against IMU noise: identity to 1e-4 rad in the band
             q, v, a = soft_saturate(q, v, a, device.lower, device.upper, config.rom_margin / 4.0)
     return q, v, a

@@ -81,31 +81,13 @@ def affine_rescale(
     cycle_max: np.ndarray,
     lower: np.ndarray,
     upper: np.ndarray,
+    *,
+    fit_outside: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Map the cycle's range ``[cycle_min, cycle_max]`` onto its intersection with the band."""
-    lo, hi = np.maximum(cycle_min, lower), np.minimum(cycle_max, upper)
-    if np.any(hi <= lo):
-        j = int(np.flatnonzero(hi <= lo)[0])
-        raise LeaderReferenceError(
-            f"the leader's {('hip', 'knee')[j]} range [{cycle_min[j]:.4g}, {cycle_max[j]:.4g}] rad "
-            f"does not overlap the feasible band [{lower[j]:.4g}, {upper[j]:.4g}] rad; an affine "
-            "rescale is meaningless (use feasibility='soft')"
-        )
-    gain = (hi - lo) / (cycle_max - cycle_min)
-    return lo + (q - cycle_min) * gain, v * gain, a * gain
+    """Map the cycle's range ``[cycle_min, cycle_max]`` onto its intersection with the band.
 
-
-def fit_rescale(
-    q: np.ndarray,
-    v: np.ndarray,
-    a: np.ndarray,
-    cycle_min: np.ndarray,
-    cycle_max: np.ndarray,
-    lower: np.ndarray,
-    upper: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`affine_rescale` per joint, except that a joint whose cycle lies wholly outside the
-    band has its whole range mapped onto the whole band (the paper's eq. 8 hip: see errata).
+    A joint whose cycle does not overlap the band at all raises, unless ``fit_outside``: then its
+    whole range is mapped onto the whole band (the paper's eq. 8 hip, see ``docs/errata.md``).
     """
     span = cycle_max - cycle_min
     if np.any(span <= 0):
@@ -116,6 +98,13 @@ def fit_rescale(
         )
     lo, hi = np.maximum(cycle_min, lower), np.minimum(cycle_max, upper)
     outside = hi <= lo
+    if np.any(outside) and not fit_outside:
+        j = int(np.flatnonzero(outside)[0])
+        raise LeaderReferenceError(
+            f"the leader's {('hip', 'knee')[j]} range [{cycle_min[j]:.4g}, {cycle_max[j]:.4g}] rad "
+            f"does not overlap the feasible band [{lower[j]:.4g}, {upper[j]:.4g}] rad; an affine "
+            "rescale is meaningless (use feasibility='fit' or 'soft')"
+        )
     lo, hi = np.where(outside, lower, lo), np.where(outside, upper, hi)
     gain = (hi - lo) / span
     return lo + (q - cycle_min) * gain, v * gain, a * gain
