@@ -198,6 +198,23 @@ class AnalyticLeg:
         self._hip_moment = p.m_t * p.l_ct + p.m_s * p.l_t
         self._shank_moment = p.m_s * p.l_cs
 
+    @property
+    def coefficients(self) -> tuple[float, float, float, float, float]:
+        """The five constants of the closed form: ``(M11_0, a, b, g h_t, g h_s)``.
+
+        ``M11 = M11_0 + 2 a cos(q_knee)``, ``M12 = -(b + a cos(q_knee))``, ``M22 = b``;
+        ``G = (g h_t sin(q_hip) + g h_s sin(q_hip - q_knee), -g h_s sin(q_hip - q_knee))`` with
+        ``a = m_s l_t l_cs``, ``b = m_s l_cs^2 + I_s``, ``h_t = m_t l_ct + m_s l_t``,
+        ``h_s = m_s l_cs`` (:mod:`exo_pin.batched` vectorises the same closed form).
+        """
+        return (
+            self._m11,
+            self._a,
+            self._b,
+            self.g * self._hip_moment,
+            self.g * self._shank_moment,
+        )
+
     def mass_matrix(self, q: object) -> np.ndarray:
         """Joint-space inertia ``M(q)`` [kg m^2], shape ``(..., 2, 2)``."""
         c = np.cos(_states("q", q)[..., 1])

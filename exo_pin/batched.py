@@ -17,6 +17,7 @@ from collections.abc import Sequence
 import numpy as np
 import pinocchio as pin
 
+from .analytic import AnalyticLeg
 from .exceptions import ModelError, ParameterError
 from .model import ExoLegModel
 from .parameters import FRICTION_SMOOTHING
@@ -62,18 +63,15 @@ class BatchedDynamics:
             self._out = np.zeros((2, self.size))
             return
         consts = np.array([self._constants(m) for m in models])
+        # (M11_0, a, b, g h_t, g h_s) of AnalyticLeg.coefficients, one row per leg
         self._a1, self._b, self._d, self._g1, self._g2 = (consts[:, i].copy() for i in range(5))
         for model in models:
             self._check(model)
 
     @staticmethod
     def _constants(model: ExoLegModel) -> tuple[float, float, float, float, float]:
-        p = model.parameters
         g = float(-model.model.gravity.linear[2])
-        a1 = p.m_t * p.l_ct**2 + p.I_t + p.m_s * (p.l_t**2 + p.l_cs**2) + p.I_s
-        b = p.m_s * p.l_t * p.l_cs
-        d = p.m_s * p.l_cs**2 + p.I_s
-        return a1, b, d, g * (p.m_t * p.l_ct + p.m_s * p.l_t), g * p.m_s * p.l_cs
+        return AnalyticLeg(model.parameters, gravity=g).coefficients
 
     def _check(self, model: ExoLegModel) -> None:
         rng = np.random.default_rng(0)
