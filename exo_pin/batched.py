@@ -64,7 +64,7 @@ class BatchedDynamics:
             return
         consts = np.array([self._constants(m) for m in models])
         # (M11_0, a, b, g h_t, g h_s) of AnalyticLeg.coefficients, one row per leg
-        self._a1, self._b, self._d, self._g1, self._g2 = (consts[:, i].copy() for i in range(5))
+        self._m11, self._a, self._b, self._gt, self._gs = (consts[:, i].copy() for i in range(5))
         for model in models:
             self._check(model)
 
@@ -78,7 +78,7 @@ class BatchedDynamics:
         q, v, tau = rng.uniform(-1, 1, (3, 2))
         expected = model.forward_dynamics(q, v, tau)
         one = BatchedDynamics.__new__(BatchedDynamics)
-        one._a1, one._b, one._d, one._g1, one._g2 = (np.array([c]) for c in self._constants(model))
+        one._m11, one._a, one._b, one._gt, one._gs = (np.array([c]) for c in self._constants(model))
         got = one._analytic(q[None], v[None], tau[None])[0]
         if not np.allclose(got, expected, rtol=1e-9, atol=1e-9):
             raise ModelError(
@@ -99,7 +99,7 @@ class BatchedDynamics:
                 )
             return
         self._check(model)
-        self._a1[index], self._b[index], self._d[index], self._g1[index], self._g2[index] = (
+        self._m11[index], self._a[index], self._b[index], self._gt[index], self._gs[index] = (
             self._constants(model)
         )
 
@@ -108,15 +108,14 @@ class BatchedDynamics:
         vh, vk = v[:, 0], v[:, 1]
         ck, sk = np.cos(qk), np.sin(qk)
         shank = np.sin(qh - qk)
-        b = self._b
-        bc = b * ck
-        m11 = self._a1 + 2.0 * bc
-        m12 = -(self._d + bc)
-        m22 = self._d
-        h = b * sk
-        g2 = self._g2 * shank
-        r1 = tau[:, 0] - (h * (vk * vk - 2.0 * vh * vk) + self._g1 * np.sin(qh) + g2)
-        r2 = tau[:, 1] - (h * vh * vh - g2)
+        ac = self._a * ck
+        m11 = self._m11 + 2.0 * ac
+        m12 = -(self._b + ac)
+        m22 = self._b
+        h = self._a * sk
+        gs = self._gs * shank
+        r1 = tau[:, 0] - (h * (vk * vk - 2.0 * vh * vk) + self._gt * np.sin(qh) + gs)
+        r2 = tau[:, 1] - (h * vh * vh - gs)
         det = m11 * m22 - m12 * m12
         out = np.empty_like(q)
         out[:, 0] = (m22 * r1 - m12 * r2) / det
