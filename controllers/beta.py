@@ -25,6 +25,8 @@ from torch.distributions import constraints
 
 from exo_pin.exceptions import ParameterError
 
+#: The empty sample shape (one draw).
+SCALAR = torch.Size()
 #: Relative margin kept between samples and the bounds (float32 rounding; see module docstring).
 EDGE = 1e-6
 
@@ -79,17 +81,21 @@ class ScaledBeta(distributions.Distribution):
         return self.base.concentration0
 
     @constraints.dependent_property(is_discrete=False, event_dim=1)
-    def support(self) -> constraints.Constraint:  # type: ignore[override]
+    def support(self) -> constraints.Constraint:
         return constraints.independent(constraints.interval(self.low, self.high), 1)
 
     def _to_unit(self, value: torch.Tensor) -> torch.Tensor:
         return ((value - self.low) / self.width).clamp(EDGE, 1.0 - EDGE)
 
-    def rsample(self, sample_shape: torch.Size | tuple[int, ...] = ()) -> torch.Tensor:
+    def rsample(
+        self, sample_shape: torch.Size | list[int] | tuple[int, ...] = SCALAR
+    ) -> torch.Tensor:
         x = self.base.rsample(torch.Size(sample_shape)).clamp(EDGE, 1.0 - EDGE)
         return self.low + self.width * x
 
-    def sample(self, sample_shape: torch.Size | tuple[int, ...] = ()) -> torch.Tensor:
+    def sample(
+        self, sample_shape: torch.Size | list[int] | tuple[int, ...] = SCALAR
+    ) -> torch.Tensor:
         with torch.no_grad():
             return self.rsample(sample_shape)
 

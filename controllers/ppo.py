@@ -230,7 +230,7 @@ class PPOConfig:
         unknown = sorted(set(data) - names)
         if unknown:
             raise ParameterError(f"unknown PPOConfig fields {unknown}")
-        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})  # type: ignore[arg-type]
 
 
 class FrameStackVectorWrapper(VectorWrapper):
@@ -261,7 +261,7 @@ class FrameStackVectorWrapper(VectorWrapper):
     def reset(
         self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        obs, info = self.env.reset(seed=seed, options=options)
+        obs, info = self.env.reset(seed=seed, options=options)  # type: ignore[arg-type]
         self._stack[:] = obs[:, None, :]
         self._restart[:] = False
         return self._stack.copy(), info
@@ -414,7 +414,7 @@ def collect(
 
 def validate(actor: ProbabilisticActor, config: PPOConfig, episodes: int) -> dict[str, float]:
     """RMSE of the deterministic (Beta mean) adapter on the validation episodes [deg]."""
-    net: BetaActorNet = actor.module[0].module  # type: ignore[index, assignment]
+    net: BetaActorNet = actor.module[0].module
     controller = PPOAdapter(StackedMeanPolicy(net, config.frames), name="ppo")
     seeds = [validation_seed(i) for i in range(episodes)]
     result = evaluate_controller(controller, config.env_config(), seeds)
@@ -518,7 +518,7 @@ def train_ppo(
     actor, critic = make_actor(config), make_critic(config)
     loss, gae = make_loss(config, actor, critic)
     optimizer = torch.optim.Adam(loss.parameters(), lr=config.lr)
-    net: BetaActorNet = actor.module[0].module  # type: ignore[index, assignment]
+    net: BetaActorNet = actor.module[0].module
     counters: dict[str, Any] = {
         "config": config.as_dict(),
         "episodes": 0,
@@ -530,10 +530,10 @@ def train_ppo(
         "history": [],
     }
     if resume:
-        counters, state = _read_resume(out, config)
-        loss.load_state_dict(state["loss"])
-        optimizer.load_state_dict(state["optimizer"])
-        torch.set_rng_state(state["torch_rng"])
+        counters, saved = _read_resume(out, config)
+        loss.load_state_dict(saved["loss"])
+        optimizer.load_state_dict(saved["optimizer"])
+        torch.set_rng_state(saved["torch_rng"])
     elif (out / "resume").exists():
         raise CheckpointError(
             f"{str(out / 'resume')!r} exists: pass resume=True (--resume) to continue that run, "

@@ -100,6 +100,9 @@ class BetaActorNet(nn.Module):
             spread ``(high - low) / (2 sqrt(2 c + 1))``.
     """
 
+    low: torch.Tensor
+    high: torch.Tensor
+
     def __init__(
         self,
         arch: dict[str, Any],

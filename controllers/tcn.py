@@ -19,6 +19,7 @@ gradients).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import cast
 
 import torch
 from torch import nn
@@ -138,7 +139,8 @@ class TCN(nn.Module):
 
     # --- the newest frame only ---------------------------------------------------------------
     def _convs(self) -> list[CausalConv1d]:
-        return [conv for block in self.blocks for conv in (block.conv1, block.conv2)]
+        blocks = [cast(ResidualBlock, block) for block in self.blocks]
+        return [conv for block in blocks for conv in (block.conv1, block.conv2)]
 
     def _plan(self, n_frames: int) -> tuple[torch.Tensor, list[tuple[torch.Tensor, torch.Tensor]]]:
         """Which frames each convolution must compute so that the newest output is exact.
@@ -200,11 +202,14 @@ class TCN(nn.Module):
             padded = torch.cat([h, h.new_zeros(batch, 1, h.shape[-1])], dim=1)
             gathered = padded[:, taps, :].reshape(batch, taps.numel() // k, k * conv.in_channels)
             weight = conv.weight.permute(2, 1, 0).reshape(k * conv.in_channels, conv.out_channels)
-            y = gathered @ weight + conv.bias
+            y = gathered @ weight
+            if conv.bias is not None:
+                y = y + conv.bias
             if i % 2 == 0:
                 h = torch.relu(y)
             else:
-                skip = self.blocks[i // 2].skip(block_input[:, skip_rows, :].transpose(1, 2))
+                block = cast(ResidualBlock, self.blocks[i // 2])
+                skip = block.skip(block_input[:, skip_rows, :].transpose(1, 2))
                 h = torch.relu(y + skip.transpose(1, 2))
                 block_input = h
         return h[:, 0, :]
