@@ -27,26 +27,20 @@ import platform
 import shutil
 import sys
 import time
-from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from gymnasium import spaces
-from gymnasium.vector import VectorWrapper
-from gymnasium.vector.utils import batch_space
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
-from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.envs.utils import ExplorationType
 from torchrl.modules import ProbabilisticActor, ValueOperator
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 from tqdm import tqdm
 
-from exo_pin.env_config import EnvConfig, SubjectDistribution
-from exo_pin.exceptions import CheckpointError, ParameterError
-from exo_pin.reference import ReferenceConfig
+from exo_pin.exceptions import CheckpointError
 from exo_pin.vector_env import ExoLeaderFollowerVectorEnv
 from exo_pin.wrappers import PDAdapterVectorWrapper
 
@@ -54,227 +48,27 @@ from .beta import ScaledBeta
 from .checkpoint import save_checkpoint
 from .evaluation import evaluate_controller, training_seed, validation_seed
 from .pd import PD
+from .ppo_config import PPOConfig
 from .ppo_policy import BetaActorNet, CriticNet, PPOAdapter, StackedMeanPolicy, architecture
+from .ppo_rollout import LOG_PROB_KEY, FrameStackVectorWrapper, RolloutState, collect
+
+__all__ = [
+    "FrameStackVectorWrapper",
+    "PPOConfig",
+    "RolloutState",
+    "collect",
+    "make_actor",
+    "make_critic",
+    "make_env",
+    "make_loss",
+    "policy_architecture",
+    "train_ppo",
+    "validate",
+]
 
 #: Files of the resume state (inside ``OUT/resume/``).
 STATE_FILE = "state.pt"
 COUNTERS_FILE = "counters.json"
-#: The log-probability key shared by the actor and the loss.
-LOG_PROB_KEY = "action_log_prob"
-
-
-@dataclass(frozen=True)
-class PPOConfig:
-    """Every hyperparameter of a PPO adapter run.
-
-    Attributes:
-        reward: ``"sparse"`` (one reward per 10 actions: the paper's setting for its PPO run) or
-            ``"dense"``.
-        seed: Run seed: network initialisation, action sampling, minibatch order and the
-            training episodes' env seeds.
-        total_frames: Control steps (over all sub-envs) of the run, rounded up to whole
-            synchronised episodes (``num_envs * steps_per_episode``).
-        num_envs: Sub-environments stepped together (batched physics).
-        rollout_steps: Steps of every sub-env per PPO iteration; must divide the episode's steps.
-        episode_duration: Length of a training episode [s].
-        reference: Leader reference source (``"gait"``, ``"eq8"`` or a CSV path).
-        cycle_duration: Gait cycle duration [s].
-        body_mass: Range of the randomised subjects' body mass [kg].
-        height: Range of the randomised subjects' height [m].
-        scatter: Relative spread of each segment parameter around the anthropometric table.
-        reward_scale: Reward per radian of tracking error (the env's ``reward_scale``).
-        bounds: ``(low, high)`` of the PD scale; the paper's PPO bound ``(0, 2)``.
-        kp: PD proportional gains (hip, knee) [N m/rad] (eq. 7).
-        kd: PD derivative gains (hip, knee) [N m s/rad].
-        frames: Stacked observations the networks read (the paper: 50).
-        channels: TCN channels per residual block (the paper: 16, 32, 64, 128).
-        dilations: TCN dilation per block (1, 2, 4, 8: receptive field 61 frames).
-        kernel_size: TCN kernel size (the paper: 3).
-        initial_concentration: Beta ``alpha = beta`` at initialisation (the initial mean is the
-            middle of the bounds, i.e. the PD controller for ``[0, 2]``).
-        gamma: Discount factor per control step.
-        lmbda: GAE's lambda.
-        clip_epsilon: PPO's clipping of the probability ratio.
-        epochs: Passes over each iteration's data.
-        minibatch_size: Transitions per gradient step.
-        lr: Adam learning rate (actor and critic).
-        entropy_coeff: Weight of the entropy bonus.
-        critic_coeff: Weight of the value loss.
-        critic_loss: ``ClipPPOLoss``'s ``loss_critic_type``: ``"l2"`` (the value must explain
-            almost all of the return's variance for the per-action signal to show; Huber's
-            linear tail learns that slowly), ``"smooth_l1"`` or ``"l1"``.
-        max_grad_norm: Gradient-norm clip per step.
-        eval_every: Validate the deterministic policy every this many iterations.
-        eval_episodes: Validation episodes per validation (randomised, unseen subjects).
-        checkpoint_every: Write the resume state every this many synchronised episodes.
-        threads: Torch intra-op threads (1 keeps runs bit-reproducible and the cost honest).
-    """
-
-    reward: str = "sparse"
-    seed: int = 0
-    total_frames: int = 140_800
-    num_envs: int = 16
-    rollout_steps: int = 275
-    episode_duration: float = 4.4
-    reference: str = "gait"
-    cycle_duration: float = 1.1
-    body_mass: tuple[float, float] = (55.0, 95.0)
-    height: tuple[float, float] = (1.55, 1.90)
-    scatter: float = 0.1
-    reward_scale: float = 10.0
-    bounds: tuple[float, float] = (0.0, 2.0)
-    kp: tuple[float, float] = (100.0, 100.0)
-    kd: tuple[float, float] = (50.0, 50.0)
-    frames: int = 50
-    channels: tuple[int, ...] = (16, 32, 64, 128)
-    dilations: tuple[int, ...] = (1, 2, 4, 8)
-    kernel_size: int = 3
-    initial_concentration: float = 3.0
-    gamma: float = 0.95
-    lmbda: float = 0.95
-    clip_epsilon: float = 0.2
-    epochs: int = 8
-    minibatch_size: int = 275
-    lr: float = 1e-3
-    entropy_coeff: float = 1e-3
-    critic_coeff: float = 0.5
-    critic_loss: str = "l2"
-    max_grad_norm: float = 1.0
-    eval_every: int = 8
-    eval_episodes: int = 4
-    checkpoint_every: int = 1
-    threads: int = 1
-
-    def __post_init__(self) -> None:
-        if self.reward not in ("dense", "sparse"):
-            raise ParameterError(f"reward={self.reward!r} must be 'dense' or 'sparse'")
-        for name in (
-            "total_frames",
-            "num_envs",
-            "rollout_steps",
-            "frames",
-            "kernel_size",
-            "epochs",
-            "minibatch_size",
-            "eval_every",
-            "eval_episodes",
-            "checkpoint_every",
-            "threads",
-        ):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ParameterError(f"{name}={value!r} must be an integer >= 1")
-        if not 0 <= self.seed < 1000:
-            raise ParameterError(f"seed={self.seed!r} must be in [0, 1000)")
-        for name in ("gamma", "lmbda"):
-            if not 0.0 < getattr(self, name) <= 1.0:
-                raise ParameterError(f"{name}={getattr(self, name)!r} must be in (0, 1]")
-        for name in ("lr", "reward_scale", "clip_epsilon", "max_grad_norm"):
-            if not getattr(self, name) > 0.0:
-                raise ParameterError(f"{name}={getattr(self, name)!r} must be > 0")
-        for name in ("entropy_coeff", "critic_coeff"):
-            if not getattr(self, name) >= 0.0:
-                raise ParameterError(f"{name}={getattr(self, name)!r} must be >= 0")
-        if self.critic_loss not in ("l2", "smooth_l1", "l1"):
-            raise ParameterError(
-                f"critic_loss={self.critic_loss!r} must be 'l2', 'smooth_l1' or 'l1'"
-            )
-        if not self.initial_concentration > 1.0:
-            raise ParameterError(
-                f"initial_concentration={self.initial_concentration!r} must be > 1"
-            )
-        lo, hi = self.bounds
-        if not lo < hi:
-            raise ParameterError(f"bounds={self.bounds!r} must satisfy low < high")
-        steps = self.steps_per_episode
-        if steps % self.rollout_steps != 0:
-            raise ParameterError(
-                f"rollout_steps={self.rollout_steps} must divide the {steps} control steps of a "
-                f"{self.episode_duration} s episode"
-            )
-
-    def env_config(self) -> EnvConfig:
-        """The training environment: default scenario, randomised subjects, this reward."""
-        return EnvConfig(
-            reference=ReferenceConfig(source=self.reference, cycle_duration=self.cycle_duration),
-            subjects=SubjectDistribution(self.body_mass, self.height, self.scatter),
-            reward_mode=self.reward,
-            reward_scale=self.reward_scale,
-            episode_duration=self.episode_duration,
-        )
-
-    @property
-    def steps_per_episode(self) -> int:
-        """Control steps of one training episode."""
-        return int(round(self.episode_duration * ReferenceConfig().control_rate))
-
-    @property
-    def iterations_per_episode(self) -> int:
-        """PPO iterations per synchronised episode."""
-        return self.steps_per_episode // self.rollout_steps
-
-    @property
-    def episodes(self) -> int:
-        """Synchronised episodes (each ``num_envs`` episodes) of the run."""
-        per_episode = self.num_envs * self.steps_per_episode
-        return -(-self.total_frames // per_episode)
-
-    def as_dict(self) -> dict[str, Any]:
-        """JSON-ready dictionary of every field."""
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> PPOConfig:
-        """Inverse of :meth:`as_dict` (unknown keys are an error)."""
-        names = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - names)
-        if unknown:
-            raise ParameterError(f"unknown PPOConfig fields {unknown}")
-        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})  # type: ignore[arg-type]
-
-
-class FrameStackVectorWrapper(VectorWrapper):
-    """The last ``frames`` observations of every sub-env, shape ``(num_envs, frames, n)``.
-
-    Oldest frame first. Per sub-env this is ``gymnasium.wrappers.FrameStackObservation(env,
-    frames, padding_type="reset")``: after a reset every frame is the first observation. It
-    follows the vector env's ``NEXT_STEP`` autoreset: the step that starts a new episode fills
-    that sub-env's frames with the new first observation (tested against the single-env
-    wrapper).
-    """
-
-    def __init__(self, env: Any, frames: int) -> None:
-        super().__init__(env)
-        if not isinstance(frames, int) or frames < 1:
-            raise ParameterError(f"frames={frames!r} must be an integer >= 1")
-        self.frames = frames
-        single = env.single_observation_space
-        self.single_observation_space = spaces.Box(
-            np.repeat(single.low[None], frames, axis=0),
-            np.repeat(single.high[None], frames, axis=0),
-            dtype=single.dtype,
-        )
-        self.observation_space = batch_space(self.single_observation_space, env.num_envs)
-        self._stack = np.zeros((env.num_envs, frames, single.shape[0]), dtype=single.dtype)
-        self._restart = np.zeros(env.num_envs, dtype=bool)
-
-    def reset(
-        self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[np.ndarray, dict[str, Any]]:
-        obs, info = self.env.reset(seed=seed, options=options)  # type: ignore[arg-type]
-        self._stack[:] = obs[:, None, :]
-        self._restart[:] = False
-        return self._stack.copy(), info
-
-    def step(
-        self, actions: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        obs, reward, terminated, truncated, info = self.env.step(actions)
-        self._stack[:, :-1] = self._stack[:, 1:].copy()
-        self._stack[:, -1] = obs
-        self._stack[self._restart] = obs[self._restart, None, :]
-        self._restart = np.logical_or(terminated, truncated)
-        return self._stack.copy(), reward, terminated, truncated, info
 
 
 # --- factories ----------------------------------------------------------------------------------
@@ -340,76 +134,6 @@ def make_loss(
     loss.set_keys(sample_log_prob=LOG_PROB_KEY)
     gae = GAE(gamma=config.gamma, lmbda=config.lmbda, value_network=critic, average_gae=False)
     return loss, gae
-
-
-# --- collection -----------------------------------------------------------------------------------
-@dataclass
-class RolloutState:
-    """What carries over between iterations inside a synchronised episode.
-
-    Attributes:
-        obs: The current stacked observations, shape ``(num_envs, frames, n)``.
-        restart: Sub-envs whose next step is the vector env's autoreset (masked out).
-    """
-
-    obs: np.ndarray
-    restart: np.ndarray
-
-
-def collect(
-    env: FrameStackVectorWrapper, actor: ProbabilisticActor, state: RolloutState, steps: int
-) -> tuple[TensorDict, RolloutState]:
-    """``steps`` steps of every sub-env with actions sampled from the Beta policy.
-
-    Returns:
-        A tensordict of batch ``[num_envs, steps]`` (time last) with ``observation``,
-        ``action``, the log-probability, ``valid`` (false on autoreset steps) and ``next``:
-        ``observation``, ``reward``, ``done``, ``terminated``, ``truncated`` (``(..., 1)``); and
-        the state to continue from.
-    """
-    n = env.num_envs
-    obs_shape = state.obs.shape[1:]
-    observation = torch.empty((steps, n, *obs_shape))
-    next_observation = torch.empty((steps, n, *obs_shape))
-    action = torch.empty((steps, n, 2))
-    log_prob = torch.empty((steps, n))
-    reward = torch.empty((steps, n, 1))
-    terminated = torch.empty((steps, n, 1), dtype=torch.bool)
-    truncated = torch.empty((steps, n, 1), dtype=torch.bool)
-    valid = torch.empty((steps, n), dtype=torch.bool)
-    obs, restart = state.obs, state.restart.copy()
-    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
-        for t in range(steps):
-            current = torch.from_numpy(obs)
-            out = actor(TensorDict({"observation": current}, batch_size=[n]))
-            act = out["action"]
-            obs, rew, term, trunc, _ = env.step(act.numpy().astype(np.float64))
-            observation[t], next_observation[t] = current, torch.from_numpy(obs)
-            action[t], log_prob[t] = act, out[LOG_PROB_KEY]
-            reward[t, :, 0] = torch.from_numpy(np.asarray(rew, dtype=np.float32))
-            terminated[t, :, 0] = torch.from_numpy(term)
-            truncated[t, :, 0] = torch.from_numpy(trunc)
-            valid[t] = torch.from_numpy(~restart)
-            restart = np.logical_or(term, trunc)
-    terminated &= valid[..., None]
-    truncated &= valid[..., None]
-    data = TensorDict(
-        {
-            "observation": observation,
-            "action": action,
-            LOG_PROB_KEY: log_prob,
-            "valid": valid,
-            "next": {
-                "observation": next_observation,
-                "reward": reward,
-                "done": terminated | truncated,
-                "terminated": terminated,
-                "truncated": truncated,
-            },
-        },
-        batch_size=[steps, n],
-    )
-    return data.transpose(0, 1).contiguous(), RolloutState(obs, restart)
 
 
 def validate(actor: ProbabilisticActor, config: PPOConfig, episodes: int) -> dict[str, float]:

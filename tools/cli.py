@@ -20,6 +20,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "train": ("tools.train", "train a learned PD adapter (exo train td3 ...)"),
     "evaluate": ("tools.evaluate", "run controllers on the same subjects and seeds; table, JSON"),
     "demo": ("tools.demo", "PD vs computed torque vs the shipped TD3 adapter (plots, JSON)"),
+    "study": ("tools.study", "the paper's comparison: PD, PPO, TD3 dense/sparse over seeds"),
 }
 
 

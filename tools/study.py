@@ -1,0 +1,362 @@
+"""``exo study``: the paper's section 4 comparison, reproducible: PD, PPO, TD3 dense, TD3 sparse.
+
+For every seed it trains (or loads, when the run folder already holds a finished checkpoint with
+the same configuration; or resumes a killed run) the PPO adapter (:func:`controllers.ppo.
+train_ppo`), the TD3 adapter with dense and with sparse reward (:func:`controllers.td3.
+train_td3`), then evaluates every policy and the PD baseline with
+:func:`controllers.evaluation.evaluate` on the same randomised subjects (evaluation seeds,
+disjoint from the training and validation seeds), and writes
+
+* ``DOCS/study.md``: the results table (mean and spread over the seeds, RMSE per joint in
+  degrees), per-seed values, the commands, wall-clock times and the comparison with the paper's
+  claims (generated from the numbers);
+* ``DOCS/study/*.png``: Fig. 4 (desired vs actual angle per controller), Fig. 5 (tracking error
+  over time and RMSE bars with the spread over seeds), and the learning curves;
+* ``DOCS/study/results.json``: every number.
+
+Examples::
+
+    exo study --seeds 0,1,2 --ppo-steps 105600 --td3-steps 17600 --out out/study
+    exo study --seeds 0,1,2 --out out/study --skip-train     # re-evaluate the saved policies
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import shlex
+import sys
+import time
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from exo_pin.exceptions import CheckpointError, ExoPinError, ParameterError
+from tools.study_report import JOINTS, LEARNED, write_markdown, write_plots
+
+
+@dataclass
+class Run:
+    """One training run of the study.
+
+    Attributes:
+        algorithm: ``"ppo"``, ``"td3_dense"`` or ``"td3_sparse"``.
+        seed: Run seed.
+        checkpoint: The policy file.
+        metrics: The checkpoint's training metrics (wall time, history, ...).
+        command: The ``exo train`` command that reproduces the run.
+        reused: Whether this call loaded it instead of training it.
+        config: The run's configuration (``as_dict`` of its config dataclass).
+    """
+
+    algorithm: str
+    seed: int
+    checkpoint: Path
+    metrics: dict[str, Any] = field(default_factory=dict)
+    command: str = ""
+    reused: bool = False
+    config: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def label(self) -> str:
+        return f"{self.algorithm}/s{self.seed}"
+
+
+def _config(algorithm: str, seed: int, args: argparse.Namespace) -> Any:
+    from tools.train_ppo import parse_set as parse_ppo
+    from tools.train_td3 import _parse_set as parse_td3
+
+    if algorithm == "ppo":
+        from controllers.ppo import PPOConfig
+
+        changes = parse_ppo(args.ppo_set)
+        changes.update(seed=seed, total_frames=args.ppo_steps, reward=args.ppo_reward)
+        return PPOConfig(**changes)
+    from controllers.td3 import TD3Config
+
+    changes = parse_td3(args.td3_set)
+    changes.update(seed=seed, total_frames=args.td3_steps, reward=algorithm.split("_")[1])
+    return TD3Config(**changes)
+
+
+def _command(algorithm: str, config: Any, folder: Path, sets: list[str]) -> str:
+    name = "ppo" if algorithm == "ppo" else "td3"
+    argv = ["exo", "train", name, "--reward", config.reward, "--seed", str(config.seed)]
+    argv += ["--steps", str(config.total_frames)]
+    for item in sets:
+        argv += ["--set", item]
+    return shlex.join([*argv, "--out", str(folder)])
+
+
+def train_or_load(algorithm: str, seed: int, args: argparse.Namespace) -> Run:
+    """Train, resume or load one run (see the module docstring)."""
+    from controllers.checkpoint import load_checkpoint
+
+    config = _config(algorithm, seed, args)
+    folder = args.out / algorithm / f"seed{seed}"
+    path = folder / ("ppo.pt" if algorithm == "ppo" else f"{algorithm}.pt")
+    sets = args.ppo_set if algorithm == "ppo" else args.td3_set
+    command = _command(algorithm, config, folder, sets)
+    if path.is_file():
+        ckpt = load_checkpoint(path)
+        saved = {k: v for k, v in ckpt.config.items() if k in config.as_dict()}
+        if saved != config.as_dict():
+            diff = sorted(k for k, v in config.as_dict().items() if saved.get(k) != v)
+            raise CheckpointError(
+                f"{str(path)!r} was trained with another configuration (fields {diff}); use "
+                "another --out or delete the run folder"
+            )
+        return Run(algorithm, seed, path, ckpt.metrics, command, True, config.as_dict())
+    if args.skip_train:
+        raise CheckpointError(f"--skip-train: {str(path)!r} does not exist; train it first")
+    resume = (folder / "resume").is_dir()
+    print(f"[study] {'resuming' if resume else 'training'} {algorithm} seed {seed}: {command}")
+    if algorithm == "ppo":
+        from controllers.ppo import train_ppo
+
+        metrics = train_ppo(config, folder, resume, progress=args.progress, command=command)
+    else:
+        from controllers.td3 import train_td3
+
+        metrics = train_td3(config, folder, resume, progress=args.progress, command=command)
+    return Run(algorithm, seed, path, metrics, command, False, config.as_dict())
+
+
+def _controller(run: Run) -> Any:
+    if run.algorithm == "ppo":
+        from controllers.ppo_policy import load_ppo_adapter
+
+        return load_ppo_adapter(run.checkpoint, name=run.label)
+    from controllers.adapter import PDAdapter, scale_policy_from_checkpoint
+
+    policy, meta = scale_policy_from_checkpoint(run.checkpoint)
+    cfg = meta["config"]
+    return PDAdapter(policy, policy.bounds, tuple(cfg["kp"]), tuple(cfg["kd"]), name=run.label)
+
+
+def inference_time_us(controller: Any, result: dict[str, Any], calls: int = 300) -> float:
+    """Median time of one controller call [us] (policy + PD), on the first subject's states."""
+    from exo_pin.env import ExoLeaderFollowerEnv
+    from exo_pin.env_config import EnvConfig
+
+    env = ExoLeaderFollowerEnv(EnvConfig())
+    obs, info = env.reset(seed=int(result["seeds"][0]))
+    controller.reset(env)
+    times = []
+    for _ in range(calls):
+        start = time.perf_counter()
+        torque = controller(obs, info)
+        times.append(time.perf_counter() - start)
+        obs, _, terminated, truncated, info = env.step(torque)
+        if terminated or truncated:
+            break
+    return float(np.median(times) * 1e6)
+
+
+# --- statistics ---------------------------------------------------------------------------------
+def _spread(values: list[float]) -> dict[str, float]:
+    arr = np.asarray(values, dtype=np.float64)
+    return {
+        "mean": float(arr.mean()),
+        "std": float(arr.std(ddof=1)) if arr.size > 1 else 0.0,
+        "min": float(arr.min()),
+        "max": float(arr.max()),
+    }
+
+
+def summarize(
+    controllers: dict[str, dict[str, Any]], runs: list[Run], references: list[str]
+) -> dict[str, Any]:
+    """Per algorithm: RMSE per joint and summed (mean, std over seeds, min, max), safety counts."""
+    groups: dict[str, list[str]] = {"pd": ["pd"]}
+    groups.update({ref: [ref] for ref in references})
+    for algorithm in LEARNED:
+        groups[algorithm] = [r.label for r in runs if r.algorithm == algorithm]
+    rows: dict[str, Any] = {}
+    pd_sum = controllers["pd"]["rmse_deg"]["hip"] + controllers["pd"]["rmse_deg"]["knee"]
+    for group, names in groups.items():
+        per_seed = {name: controllers[name]["rmse_deg"] for name in names}
+        sums = [v["hip"] + v["knee"] for v in per_seed.values()]
+        row = {
+            "controllers": names,
+            "rmse_deg": {j: _spread([v[j] for v in per_seed.values()]) for j in JOINTS},
+            "rmse_sum_deg": _spread(sums),
+            "ratio_to_pd": _spread([s / pd_sum for s in sums]),
+            "rom_violations": int(sum(controllers[n]["rom_violations"] for n in names)),
+            "velocity_clips": int(sum(controllers[n]["velocity_clips"] for n in names)),
+            "per_seed_rmse_deg": per_seed,
+        }
+        trained = [r for r in runs if r.algorithm == group]
+        if trained:
+            row["train_wall_time_s"] = _spread([float(r.metrics["wall_time_s"]) for r in trained])
+            row["train_frames"] = int(trained[0].metrics["frames"])
+        rows[group] = row
+    return rows
+
+
+# --- command line ---------------------------------------------------------------------------------
+def _seeds(text: str) -> list[int]:
+    try:
+        seeds = sorted({int(s) for s in text.split(",") if s.strip()})
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--seeds {text!r}: expected e.g. 0,1,2") from None
+    if len(seeds) < 1:
+        raise argparse.ArgumentTypeError(f"--seeds {text!r}: expected at least one seed")
+    return seeds
+
+
+def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
+    parser = parser or argparse.ArgumentParser(
+        prog="exo study", description=__doc__.splitlines()[0]
+    )
+    parser.add_argument("--seeds", type=_seeds, default=[0, 1, 2], help="run seeds (0,1,2)")
+    parser.add_argument("--out", type=Path, default=Path("out/study"), help="run folders")
+    parser.add_argument(
+        "--docs", type=Path, default=Path("docs"), help="where study.md and study/*.png go"
+    )
+    parser.add_argument(
+        "--ppo-steps", type=int, default=105_600, help="PPO control steps per run (all sub-envs)"
+    )
+    parser.add_argument(
+        "--ppo-reward",
+        choices=("sparse", "dense"),
+        default="sparse",
+        help="PPO reward (the paper: sparse)",
+    )
+    parser.add_argument("--td3-steps", type=int, default=17_600, help="TD3 control steps per run")
+    parser.add_argument(
+        "--ppo-set",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override a PPOConfig field",
+    )
+    parser.add_argument(
+        "--td3-set",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override a TD3Config field (both TD3 variants)",
+    )
+    parser.add_argument("--subjects", type=int, default=5, help="evaluation subjects")
+    parser.add_argument("--eval-seed", type=int, default=0, help="evaluation seed")
+    parser.add_argument(
+        "--reference-scale",
+        action="append",
+        default=["const:2"],
+        metavar="SPEC",
+        help="extra reference controllers (default const:2)",
+    )
+    parser.add_argument("--skip-train", action="store_true", help="only load finished runs")
+    parser.add_argument("--no-progress", dest="progress", action="store_false")
+    parser.add_argument("--min-seeds", type=int, default=3, help=argparse.SUPPRESS)
+    return parser
+
+
+def _argv(args: argparse.Namespace) -> str:
+    argv = [
+        "exo",
+        "study",
+        "--seeds",
+        ",".join(str(s) for s in args.seeds),
+        "--ppo-steps",
+        str(args.ppo_steps),
+        "--ppo-reward",
+        args.ppo_reward,
+        "--td3-steps",
+        str(args.td3_steps),
+        "--subjects",
+        str(args.subjects),
+        "--eval-seed",
+        str(args.eval_seed),
+        "--out",
+        str(args.out),
+        "--docs",
+        str(args.docs),
+    ]
+    for item in args.ppo_set:
+        argv += ["--ppo-set", item]
+    for item in args.td3_set:
+        argv += ["--td3-set", item]
+    return shlex.join(argv)
+
+
+def run(args: argparse.Namespace) -> int:
+    from controllers.evaluation import evaluate, make_controller
+
+    t_start = time.perf_counter()
+    try:
+        if len(args.seeds) < args.min_seeds:
+            raise ParameterError(
+                f"--seeds {args.seeds}: the study needs at least {args.min_seeds} seeds for a "
+                "spread"
+            )
+        runs = [
+            train_or_load(algorithm, seed, args) for seed in args.seeds for algorithm in LEARNED
+        ]
+        t_trained = time.perf_counter()
+        extra = [make_controller(spec) for spec in dict.fromkeys(args.reference_scale)]
+        references = [c.name for c in extra]
+        controllers = [make_controller("pd"), *extra, *(_controller(run) for run in runs)]
+        result = evaluate(controllers, n_subjects=args.subjects, seed=args.eval_seed)
+    except ExoPinError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    t_evaluated = time.perf_counter()
+    rows = summarize(result["controllers"], runs, references)
+    by_name = {c.name: c for c in controllers}
+    for row in rows.values():
+        row["inference_us"] = inference_time_us(by_name[row["controllers"][0]], result)
+    info = {
+        "command": _argv(args),
+        "date": datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"),
+        "machine": f"{platform.machine()}, {__import__('os').cpu_count()} CPUs, torch threads 1",
+        "seeds": args.seeds,
+        "ppo_steps": args.ppo_steps,
+        "ppo_reward": args.ppo_reward,
+        "td3_steps": args.td3_steps,
+        "subjects": args.subjects,
+        "eval_seed": args.eval_seed,
+        "eval_seeds": result["seeds"],
+        "scenario": f"{result['config']['scenario']} scenario",
+        "episode_duration_s": result["config"]["episode_duration_s"],
+        "references": references,
+        "train_time_s": t_trained - t_start,
+        "eval_time_s": t_evaluated - t_trained,
+    }
+    figures = args.docs / "study"
+    plots = write_plots(result, rows, runs, figures)
+    info["wall_time_s"] = time.perf_counter() - t_start
+    markdown = write_markdown(args.docs / "study.md", info, rows, runs, plots)
+    summary = {
+        "info": info,
+        "rows": rows,
+        "runs": [
+            {
+                "label": r.label,
+                "checkpoint": str(r.checkpoint),
+                "command": r.command,
+                "wall_time_s": r.metrics.get("wall_time_s"),
+                "reused": r.reused,
+            }
+            for r in runs
+        ],
+        "config": result["config"],
+        "controllers": result["controllers"],
+    }
+    (figures / "results.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
+    print(markdown.read_text().split("## Against")[0].split("## Results")[1].strip())
+    print(f"\nwrote {markdown}, {figures / 'results.json'} and {len(plots)} figures")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run(build_parser().parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

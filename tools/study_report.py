@@ -1,0 +1,316 @@
+"""The report of ``exo study``: the claims check, the figures and ``study.md``.
+
+Everything here is computed from the evaluation result and the runs' recorded metrics
+(:mod:`tools.study` gathers them), so the text cannot disagree with the numbers.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from tools.study import Run
+
+#: Learned algorithms of the study, in table order, with their labels.
+LEARNED = {"ppo": "PPO (TCN + Beta)", "td3_dense": "TD3 dense", "td3_sparse": "TD3 sparse"}
+JOINTS = ("hip", "knee")
+
+
+def claims(rows: dict[str, Any]) -> list[str]:
+    """The paper's claims against our numbers (sentences generated from ``rows``)."""
+    mean = {g: rows[g]["rmse_sum_deg"]["mean"] for g in ("pd", *LEARNED)}
+    best = min(LEARNED, key=lambda g: mean[g])
+    out = []
+    verdict = "agrees" if best == "td3_sparse" else "differs"
+    out.append(
+        f"**Paper: TD3 with sparse reward tracks best.** Here the best learned adapter (mean "
+        f"RMSE summed over hip and knee) is {LEARNED[best]} ({mean[best]:.2f} deg; TD3 sparse "
+        f"{mean['td3_sparse']:.2f}, TD3 dense {mean['td3_dense']:.2f}, PPO {mean['ppo']:.2f}, "
+        f"PD {mean['pd']:.2f}): our result {verdict}."
+    )
+    ppo, pd = rows["ppo"]["rmse_sum_deg"], mean["pd"]
+    if ppo["max"] < pd:
+        ppo_text = "PPO is better than PD on every seed: our result differs"
+    elif ppo["min"] > pd:
+        ppo_text = "PPO is worse than PD on every seed: our result agrees (no better)"
+    else:
+        ppo_text = "PPO is better than PD on some seeds only: our result roughly agrees"
+    out.append(
+        f"**Paper: PPO does not reduce the error significantly compared with PD.** PPO's summed "
+        f"RMSE is {ppo['mean']:.2f} deg (seeds {ppo['min']:.2f}-{ppo['max']:.2f}) against PD's "
+        f"{pd:.2f} deg (ratio {rows['ppo']['ratio_to_pd']['mean']:.2f}): {ppo_text}."
+    )
+    for group in ("td3_dense", "td3_sparse"):
+        ratio = rows[group]["ratio_to_pd"]
+        relation = "better" if ratio["max"] < 1 else ("worse" if ratio["min"] > 1 else "mixed")
+        out.append(
+            f"**Paper: {LEARNED[group]} outperforms PD.** Ratio to PD {ratio['mean']:.2f} (seeds "
+            f"{ratio['min']:.2f}-{ratio['max']:.2f}): {relation} than PD "
+            f"{'on every seed' if relation != 'mixed' else 'depending on the seed'}."
+        )
+    for ref in (g for g in rows if g not in ("pd", *LEARNED)):
+        value = rows[ref]["rmse_sum_deg"]["mean"]
+        beaten = [LEARNED[g] for g in LEARNED if rows[g]["rmse_sum_deg"]["mean"] < value]
+        out.append(
+            f"**Not in the paper: the constant scale {ref}** (PD with the gains scaled, no "
+            f"learning) gives {value:.2f} deg (ratio {rows[ref]['ratio_to_pd']['mean']:.2f}); "
+            f"learned adapters better than it on the mean: {', '.join(beaten) or 'none'}."
+        )
+    knee = {g: rows[g]["rmse_deg"]["knee"]["mean"] for g in ("td3_dense", "td3_sparse")}
+    out.append(
+        f"**Paper: sparse rewards help especially at the knee.** Knee RMSE TD3 sparse "
+        f"{knee['td3_sparse']:.2f} deg vs TD3 dense {knee['td3_dense']:.2f} deg: "
+        f"{'agrees' if knee['td3_sparse'] < knee['td3_dense'] else 'differs'}."
+    )
+    return out
+
+
+# --- figures --------------------------------------------------------------------------------------
+def write_plots(
+    result: dict[str, Any], rows: dict[str, Any], runs: list[Run], folder: Path
+) -> list[Path]:
+    """Fig. 4, Fig. 5 and the learning curves as PNG in ``folder``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from controllers.plots import plot_tracking
+
+    folder.mkdir(parents=True, exist_ok=True)
+    rollouts = result["rollouts"]
+    first_seed = min(r.seed for r in runs)
+    shown = {"PD": rollouts["pd"]}
+    for algorithm, label in LEARNED.items():
+        shown[f"{label}, seed {first_seed}"] = rollouts[f"{algorithm}/s{first_seed}"]
+    paths = [plot_tracking(shown, folder / "fig4_tracking.png")]
+
+    fig, axes = plt.subplots(1, 3, figsize=(15, 3.8), gridspec_kw={"width_ratios": [2, 2, 1.6]})
+    for j, joint in enumerate(JOINTS):
+        for name, eps in shown.items():
+            ro = eps[0]
+            axes[j].plot(ro.time, np.degrees(ro.error[:, j]), lw=0.9, label=name)
+        axes[j].axhline(0.0, color="k", lw=0.6)
+        axes[j].set(
+            title=f"{joint} error q_des - q (first subject)",
+            xlabel="time [s]",
+            ylabel="error [deg]",
+        )
+        axes[j].grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    groups = ["pd", *[g for g in rows if g not in ("pd", *LEARNED)], *LEARNED]
+    x = np.arange(len(groups))
+    for j, joint in enumerate(JOINTS):
+        means = [rows[g]["rmse_deg"][joint]["mean"] for g in groups]
+        stds = [rows[g]["rmse_deg"][joint]["std"] for g in groups]
+        axes[2].bar(x + (j - 0.5) * 0.38, means, 0.38, yerr=stds, capsize=3, label=joint)
+    names = {"pd": "PD", **LEARNED}
+    axes[2].set_xticks(x, [names.get(g, g) for g in groups], rotation=20, ha="right", fontsize=8)
+    n_seeds = len({r.seed for r in runs})
+    n_eps = result["controllers"]["pd"]["episodes"]
+    axes[2].set(
+        ylabel="RMSE [deg]", title=f"RMSE, {n_eps} subjects, mean +/- std over {n_seeds} seeds"
+    )
+    axes[2].legend(fontsize=8)
+    axes[2].grid(alpha=0.3, axis="y")
+    fig.tight_layout()
+    fig.savefig(folder / "fig5_tracking_error.png", dpi=110)
+    plt.close(fig)
+    paths.append(folder / "fig5_tracking_error.png")
+
+    fig, ax = plt.subplots(figsize=(8, 4))
+    colours = dict(zip(LEARNED, ("tab:orange", "tab:green", "tab:red"), strict=True))
+    for run in runs:
+        hist = [h for h in run.metrics.get("history", []) if "val_rmse_sum_deg" in h]
+        if hist:
+            ax.plot(
+                [h["frames"] for h in hist],
+                [h["val_rmse_sum_deg"] for h in hist],
+                "o-",
+                ms=3,
+                lw=1,
+                color=colours[run.algorithm],
+                alpha=0.8,
+                label=LEARNED[run.algorithm] if run.seed == first_seed else None,
+            )
+    pd_val = runs[0].metrics.get("validation_pd", {}).get("rmse_sum_deg")
+    if pd_val is not None:
+        ax.axhline(pd_val, color="k", ls="--", lw=1, label="PD")
+    ax.set(
+        xlabel="training control steps",
+        ylabel="validation RMSE hip + knee [deg]",
+        title="Learning curves (validation subjects; one line per seed)",
+    )
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(folder / "learning_curves.png", dpi=110)
+    plt.close(fig)
+    paths.append(folder / "learning_curves.png")
+    return paths
+
+
+# --- report ---------------------------------------------------------------------------------------
+def ppo_notes(runs: list[Run]) -> list[str]:
+    """How the PPO runs went: scale chosen, value fit, validation curve (from their histories)."""
+    from controllers.tcn import receptive_field
+
+    cfg = next(r.config for r in runs if r.algorithm == "ppo")
+    field = receptive_field(cfg["kernel_size"], cfg["dilations"])
+    lines = [
+        f"The policy and the critic read the last {cfg['frames']} observations through their "
+        f"own causal TCN ({len(cfg['channels'])} residual blocks of two convolutions, channels "
+        f"{'/'.join(map(str, cfg['channels']))}, kernel {cfg['kernel_size']}, dilations "
+        f"{'/'.join(map(str, cfg['dilations']))}: receptive field 1 + 2 (k - 1) sum(d) = "
+        f"{field} frames; the paper's is 61); the PD scale is drawn from a Beta distribution "
+        f"stretched to {list(cfg['bounds'])}, initialised at the middle of the bounds (scale 1 "
+        f"for [0, 2]: the PD controller itself). Training: torchrl `ClipPPOLoss` + `GAE` on "
+        f"{cfg['num_envs']} batched sub-envs, {cfg['reward']} reward, {cfg['epochs']} epochs "
+        f"per iteration of {cfg['num_envs'] * cfg['rollout_steps']} steps. Evaluation uses the "
+        "Beta mean.",
+        "",
+        "| run | validation RMSE hip + knee [deg]: untrained -> best | mean scale (hip, knee) "
+        "sampled in the last iteration | value explained variance, last iteration |",
+        "|---|---|---|---|",
+    ]
+    for run in (r for r in runs if r.algorithm == "ppo"):
+        hist = run.metrics.get("history", [])
+        val = [h["val_rmse_sum_deg"] for h in hist if "val_rmse_sum_deg" in h]
+        last: dict[str, Any] = next((h for h in reversed(hist) if "mean_scale" in h), {})
+        scale = last.get("mean_scale", [float("nan")] * 2)
+        explained = last.get("value_explained_variance", float("nan"))
+        best = min(val) if val else float("nan")
+        first = val[0] if val else float("nan")
+        lines.append(
+            f"| {run.label} | {first:.2f} -> {best:.2f} | {scale[0]:.2f}, {scale[1]:.2f} | "
+            f"{explained:.3f} |"
+        )
+    lines += [
+        "",
+        "Why PPO moves slowly here: one action lasts 2 ms (500 Hz) and the exploration noise "
+        "is independent from step to step, so a single action changes the return very little "
+        "compared with how much the return varies from state to state. The advantage only "
+        "carries that small signal if the critic explains almost all of the return's variance "
+        "(the table's explained variance); until it does, the policy gradient is mostly noise. "
+        "TD3 learns the same task from a replay buffer with a deterministic policy and a Q "
+        "function of the action, which does not need that precision.",
+    ]
+    return lines
+
+
+def _pm(s: dict[str, float]) -> str:
+    return f"{s['mean']:.2f} ± {s['std']:.2f} ({s['min']:.2f}-{s['max']:.2f})"
+
+
+def write_markdown(
+    path: Path, info: dict[str, Any], rows: dict[str, Any], runs: list[Run], plots: list[Path]
+) -> Path:
+    """``study.md``: setup, table, per-seed values, figures, claims, commands, times."""
+    labels = {"pd": "PD (Kp 100, Kd 50)", **LEARNED, **{r: r for r in info["references"]}}
+    lines = [
+        "# The paper's comparison, reproduced: PD vs PPO vs TD3 dense vs TD3 sparse",
+        "",
+        f"<!-- Generated by `{info['command']}` on {info['date']}; do not edit by hand. -->",
+        "",
+        f"Generated by `{info['command']}` ({info['date']}, {info['machine']}).",
+        "",
+        "## Setup",
+        "",
+        f"- Seeds: {info['seeds']} (network initialisation, exploration and training subjects).",
+        f"- Training budgets: PPO {info['ppo_steps']} control steps "
+        f"({info['ppo_reward']} reward), TD3 {info['td3_steps']} control steps per run. These are "
+        "short budgets chosen to fit a shared 2-core machine; they are flags "
+        "(`--ppo-steps`, `--td3-steps`).",
+        f"- Evaluation: {info['subjects']} randomised subjects (evaluation seeds "
+        f"{info['eval_seeds'][0]}..{info['eval_seeds'][-1]}, never used in training or "
+        f"validation), {info['scenario']}, the real gait reference, "
+        f"{info['episode_duration_s']} s episodes; every controller meets the same episodes.",
+        "- RMSE per joint [deg] is pooled over all control steps of the subjects; the spread is "
+        "over the seeds: mean ± sample std (min-max). PD has no seed. `call [us]`: median time "
+        "of one controller call (policy and PD law, one observation, CPU, 1 thread; the 500 Hz "
+        "loop has 2000 us).",
+        "",
+        "## Results",
+        "",
+        "| controller | hip RMSE [deg] | knee RMSE [deg] | hip + knee [deg] | / PD | ROM exits "
+        "| velocity clips | training [s / seed] | call [us] |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for group, row in rows.items():
+        wall = row.get("train_wall_time_s")
+        wall_text = f"{wall['mean']:.0f} ({wall['min']:.0f}-{wall['max']:.0f})" if wall else "-"
+        lines.append(
+            f"| {labels[group]} | {_pm(row['rmse_deg']['hip'])} | {_pm(row['rmse_deg']['knee'])} "
+            f"| {_pm(row['rmse_sum_deg'])} | {row['ratio_to_pd']['mean']:.2f} | "
+            f"{row['rom_violations']} | {row['velocity_clips']} | {wall_text} | "
+            f"{row['inference_us']:.0f} |"
+        )
+    lines += [
+        "",
+        "Per seed (hip / knee RMSE [deg]):",
+        "",
+        "| controller | " + " | ".join(f"seed {s}" for s in info["seeds"]) + " |",
+        "|---|" + "---|" * len(info["seeds"]),
+    ]
+    for algorithm, label in LEARNED.items():
+        cells = [rows[algorithm]["per_seed_rmse_deg"][f"{algorithm}/s{s}"] for s in info["seeds"]]
+        lines.append(
+            f"| {label} | " + " | ".join(f"{c['hip']:.2f} / {c['knee']:.2f}" for c in cells) + " |"
+        )
+    lines += ["", "## Against the paper's claims", ""]
+    lines += [f"- {text}" for text in claims(rows)]
+    lines += ["", "## Notes on the PPO adapter", ""]
+    lines += ppo_notes(runs)
+    lines += ["", "## Figures", ""]
+    for plot in plots:
+        lines.append(f"![{plot.stem}]({plot.relative_to(path.parent).as_posix()})")
+        lines.append("")
+    lines += [
+        "`fig4_tracking.png`: desired (leader, delayed half a cycle) vs actual angle, first "
+        "evaluation subject, the paper's Fig. 4. `fig5_tracking_error.png`: the tracking error "
+        "over time and the RMSE bars with the spread over seeds, the paper's Fig. 5. "
+        "`learning_curves.png`: validation RMSE during training.",
+        "",
+        "## Commands and wall-clock times",
+        "",
+        "The whole study:",
+        "",
+        "```",
+        info["command"],
+        "```",
+        "",
+        f"Wall time of this call: {info['wall_time_s']:.0f} s (training in this call "
+        f"{info['train_time_s']:.0f} s, evaluation {info['eval_time_s']:.0f} s). Each run alone:",
+        "",
+        "A run marked reused was loaded from its folder (trained earlier by the command shown; "
+        "its time is the training time recorded in its checkpoint).",
+        "",
+        "| run | command | training wall time [s] | reused |",
+        "|---|---|---|---|",
+    ]
+    for run in runs:
+        lines.append(
+            f"| {run.label} | `{run.command}` | {float(run.metrics['wall_time_s']):.0f} "
+            f"| {'yes' if run.reused else 'no'} |"
+        )
+    lines += ["", "Evaluate one seed's policies alone:", "", "```"]
+    for seed in info["seeds"]:
+        specs = [
+            "pd",
+            *(
+                f"{'ppo' if a == 'ppo' else 'td3'}:{r.checkpoint}"
+                for a in LEARNED
+                for r in runs
+                if r.algorithm == a and r.seed == seed
+            ),
+        ]
+        lines.append(
+            f"exo evaluate --controllers {','.join(specs)} --subjects "
+            f"{info['subjects']} --seed {info['eval_seed']}"
+        )
+    lines += ["```", ""]
+    path.write_text("\n".join(lines))
+    return path
