@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from collections.abc import Callable
 
 import numpy as np
 import pinocchio as pin
@@ -22,7 +23,7 @@ from exo_pin.integrate import ABA_CALLS
 from exo_pin.vector_env import ExoLeaderFollowerVectorEnv
 
 
-def _best(fn, repeats: int = 3) -> float:  # type: ignore[no-untyped-def]
+def _best(fn: Callable[[], None], repeats: int = 3) -> float:
     best = float("inf")
     for _ in range(repeats):
         t0 = time.perf_counter()
