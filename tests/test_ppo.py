@@ -323,7 +323,16 @@ def test_study_summary_spread_and_claims() -> None:
     assert rows["td3_dense"]["train_wall_time_s"]["mean"] == pytest.approx(11.0)
     text = claims(rows)
     assert "is TD3 sparse (1.60 deg" in text[0] and text[0].endswith("our result agrees.")
-    assert "better than PD on some seeds only" in text[1]
+    assert "difference 0.50 deg, larger than the seed spread of 0.10 deg" in text[0]
+    assert "no reduction on average: our result agrees" in text[1]
     assert "better than PD on every seed" in text[2] and "better than PD on every seed" in text[3]
     assert "gives 1.50 deg" in text[4] and "better than it on the mean: none" in text[4]
-    assert text[5].endswith("agrees.")  # knee: sparse 0.50 < dense 0.80
+    assert text[5].endswith("our result agrees.")  # knee: sparse 0.50 < dense 0.80
+    rows["td3_dense"]["rmse_deg"]["knee"] = {"mean": 0.52, "std": 0.05, "min": 0.5, "max": 0.6}
+    assert claims(rows)[5].endswith(
+        "cannot tell the two apart at this budget (within the seed spread)."
+    )
+    rows["ppo"]["ratio_to_pd"] = {"mean": 0.8, "min": 0.7, "max": 0.95}
+    assert (
+        "20% on average, over 10% on some seeds only: our result partly agrees" in claims(rows)[1]
+    )

@@ -249,9 +249,10 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         action="append",
         default=["const:2"],
         metavar="SPEC",
-        help="extra reference controllers (default const:2)",
+        help="extra reference controller, repeatable (const:2, PD with doubled gains, always)",
     )
     parser.add_argument("--skip-train", action="store_true", help="only load finished runs")
+    parser.add_argument("--note", default="", help="a paragraph for study.md (how it was run)")
     parser.add_argument("--no-progress", dest="progress", action="store_false")
     parser.add_argument("--min-seeds", type=int, default=3, help=argparse.SUPPRESS)
     return parser
@@ -327,6 +328,7 @@ def run(args: argparse.Namespace) -> int:
         "references": references,
         "train_time_s": t_trained - t_start,
         "eval_time_s": t_evaluated - t_trained,
+        "note": args.note,
     }
     figures = args.docs / "study"
     plots = write_plots(result, rows, runs, figures)

@@ -19,36 +19,68 @@ LEARNED = {"ppo": "PPO (TCN + Beta)", "td3_dense": "TD3 dense", "td3_sparse": "T
 JOINTS = ("hip", "knee")
 
 
+#: A mean RMSE ratio to PD at or above this counts as "no significant reduction" (< 10 %).
+NOT_SIGNIFICANT_RATIO = 0.9
+
+
+def _gap(a: dict[str, float], b: dict[str, float]) -> tuple[str, bool]:
+    """Two spread summaries' difference as text, and whether it exceeds their seed spread."""
+    diff, spread = abs(a["mean"] - b["mean"]), max(a["std"], b["std"])
+    size = "larger than" if diff > spread else "within"
+    return f"difference {diff:.2f} deg, {size} the seed spread of {spread:.2f} deg", diff > spread
+
+
+def _verdict(agrees: bool, resolved: bool) -> str:
+    if not resolved:
+        return "cannot tell the two apart at this budget (within the seed spread)"
+    return "agrees" if agrees else "differs"
+
+
 def claims(rows: dict[str, Any]) -> list[str]:
     """The paper's claims against our numbers (sentences generated from ``rows``)."""
     mean = {g: rows[g]["rmse_sum_deg"]["mean"] for g in ("pd", *LEARNED)}
     best = min(LEARNED, key=lambda g: mean[g])
     out = []
-    verdict = "agrees" if best == "td3_sparse" else "differs"
+    runner_up = "td3_dense" if best == "td3_sparse" else "td3_sparse"
+    gap, resolved = _gap(rows[best]["rmse_sum_deg"], rows[runner_up]["rmse_sum_deg"])
+    verdict = _verdict(best == "td3_sparse", resolved)
     out.append(
         f"**Paper: TD3 with sparse reward tracks best.** Here the best learned adapter (mean "
         f"RMSE summed over hip and knee) is {LEARNED[best]} ({mean[best]:.2f} deg; TD3 sparse "
         f"{mean['td3_sparse']:.2f}, TD3 dense {mean['td3_dense']:.2f}, PPO {mean['ppo']:.2f}, "
-        f"PD {mean['pd']:.2f}): our result {verdict}."
+        f"PD {mean['pd']:.2f}; {LEARNED[best]} vs {LEARNED[runner_up]}: {gap}): our result "
+        f"{verdict}."
     )
     ppo, pd = rows["ppo"]["rmse_sum_deg"], mean["pd"]
-    if ppo["max"] < pd:
-        ppo_text = "PPO is better than PD on every seed: our result differs"
-    elif ppo["min"] > pd:
-        ppo_text = "PPO is worse than PD on every seed: our result agrees (no better)"
+    ratio = rows["ppo"]["ratio_to_pd"]
+    if ratio["mean"] >= 1.0:
+        ppo_text = "no reduction on average: our result agrees"
+    elif ratio["mean"] >= NOT_SIGNIFICANT_RATIO:
+        ppo_text = (
+            f"a reduction of {1 - ratio['mean']:.0%} on average (best seed "
+            f"{1 - ratio['min']:.0%}), under {1 - NOT_SIGNIFICANT_RATIO:.0%}: our result agrees"
+        )
+    elif ratio["max"] < NOT_SIGNIFICANT_RATIO:
+        ppo_text = (
+            f"a reduction of {1 - ratio['mean']:.0%} on average, over "
+            f"{1 - NOT_SIGNIFICANT_RATIO:.0%} on every seed: our result differs"
+        )
     else:
-        ppo_text = "PPO is better than PD on some seeds only: our result roughly agrees"
+        ppo_text = (
+            f"a reduction of {1 - ratio['mean']:.0%} on average, over "
+            f"{1 - NOT_SIGNIFICANT_RATIO:.0%} on some seeds only: our result partly agrees"
+        )
     out.append(
         f"**Paper: PPO does not reduce the error significantly compared with PD.** PPO's summed "
         f"RMSE is {ppo['mean']:.2f} deg (seeds {ppo['min']:.2f}-{ppo['max']:.2f}) against PD's "
-        f"{pd:.2f} deg (ratio {rows['ppo']['ratio_to_pd']['mean']:.2f}): {ppo_text}."
+        f"{pd:.2f} deg (ratio {ratio['mean']:.2f}): {ppo_text}."
     )
     for group in ("td3_dense", "td3_sparse"):
-        ratio = rows[group]["ratio_to_pd"]
-        relation = "better" if ratio["max"] < 1 else ("worse" if ratio["min"] > 1 else "mixed")
+        g_ratio = rows[group]["ratio_to_pd"]
+        relation = "better" if g_ratio["max"] < 1 else ("worse" if g_ratio["min"] > 1 else "mixed")
         out.append(
-            f"**Paper: {LEARNED[group]} outperforms PD.** Ratio to PD {ratio['mean']:.2f} (seeds "
-            f"{ratio['min']:.2f}-{ratio['max']:.2f}): {relation} than PD "
+            f"**Paper: {LEARNED[group]} outperforms PD.** Ratio to PD {g_ratio['mean']:.2f} "
+            f"(seeds {g_ratio['min']:.2f}-{g_ratio['max']:.2f}): {relation} than PD "
             f"{'on every seed' if relation != 'mixed' else 'depending on the seed'}."
         )
     for ref in (g for g in rows if g not in ("pd", *LEARNED)):
@@ -59,11 +91,12 @@ def claims(rows: dict[str, Any]) -> list[str]:
             f"learning) gives {value:.2f} deg (ratio {rows[ref]['ratio_to_pd']['mean']:.2f}); "
             f"learned adapters better than it on the mean: {', '.join(beaten) or 'none'}."
         )
-    knee = {g: rows[g]["rmse_deg"]["knee"]["mean"] for g in ("td3_dense", "td3_sparse")}
+    knee_s, knee_d = (rows[g]["rmse_deg"]["knee"] for g in ("td3_sparse", "td3_dense"))
+    gap, resolved = _gap(knee_s, knee_d)
     out.append(
         f"**Paper: sparse rewards help especially at the knee.** Knee RMSE TD3 sparse "
-        f"{knee['td3_sparse']:.2f} deg vs TD3 dense {knee['td3_dense']:.2f} deg: "
-        f"{'agrees' if knee['td3_sparse'] < knee['td3_dense'] else 'differs'}."
+        f"{knee_s['mean']:.2f} deg vs TD3 dense {knee_d['mean']:.2f} deg ({gap}): our result "
+        f"{_verdict(knee_s['mean'] < knee_d['mean'], resolved)}."
     )
     return out
 
@@ -144,7 +177,8 @@ def write_plots(
         ylabel="validation RMSE hip + knee [deg]",
         title="Learning curves (validation subjects; one line per seed)",
     )
-    ax.grid(alpha=0.3)
+    ax.set_yscale("log")  # early TD3 validations can be 10x worse than PD
+    ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(folder / "learning_curves.png", dpi=110)
@@ -276,6 +310,7 @@ def write_markdown(
         "",
         "## Commands and wall-clock times",
         "",
+        *([info["note"], ""] if info.get("note") else []),
         "The whole study:",
         "",
         "```",
