@@ -336,3 +336,16 @@ def test_study_summary_spread_and_claims() -> None:
     assert (
         "20% on average, over 10% on some seeds only: our result partly agrees" in claims(rows)[1]
     )
+
+
+def test_shipped_checkpoint_loads_and_acts() -> None:
+    controller = make_controller("ppo")
+    assert isinstance(controller, PPOAdapter) and controller.bounds == (0.0, 2.0)
+    env = ExoLeaderFollowerEnv(EnvConfig())
+    obs, info = env.reset(seed=validation_seed(0))
+    controller.reset(env)
+    for _ in range(3):
+        torque = controller(obs, info)
+        assert controller.last_scale is not None
+        assert np.all((controller.last_scale >= 0.0) & (controller.last_scale <= 2.0))
+        obs, _, _, _, info = env.step(torque)
