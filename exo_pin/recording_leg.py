@@ -139,6 +139,7 @@ class RerunLeg:
                 )
             )
         self.geometry = pin.buildGeomFromUrdfString(model, leg.urdf, pin.GeometryType.VISUAL)
+        self._archetypes: dict[tuple[int, ...] | None, dict[int, list[Any]]] = {}
 
     def log_geometry(
         self,
@@ -158,6 +159,18 @@ class RerunLeg:
             tint: RGB(A) 0-255 colour for every part; default the URDF's material colours.
             root_transform: Static pose of the leg's root, logged with the root link's shapes.
         """
+        key = None if tint is None else tuple(int(c) for c in tint)
+        archetypes = self._archetypes.get(key)
+        if archetypes is None:
+            archetypes = self._archetypes[key] = self._build_archetypes(tint)
+        for j, shapes in archetypes.items():
+            parts: list[Any] = [root_transform] if j == 0 and root_transform is not None else []
+            parts += shapes
+            if parts:
+                rec.log("/".join(p for p in (root, self.paths[j]) if p), *parts, static=True)
+
+    def _build_archetypes(self, tint: tuple[int, ...] | None) -> dict[int, list[Any]]:
+        """The shape archetypes of each link (built once per tint: they do not change)."""
         shapes: dict[int, dict[str, _Shapes]] = {j: {} for j in self.paths}
         for obj in self.geometry.geometryObjects:
             kind = _KINDS.get(type(obj.geometry))
@@ -165,17 +178,16 @@ class RerunLeg:
                 warnings.warn(
                     f"geometry {obj.name!r} ({type(obj.geometry).__name__}) is not drawn in "
                     "Rerun (cylinders, spheres and boxes are)",
-                    stacklevel=2,
+                    stacklevel=3,
                 )
                 continue
             rgba = np.clip(np.asarray(obj.meshColor, dtype=float), 0.0, 1.0)
             color = (rgba * 255).round().astype(np.uint8) if tint is None else np.array(tint)
             shapes[obj.parentJoint].setdefault(kind, _Shapes()).add(obj, color)
-        for j, kinds in shapes.items():
-            parts: list[Any] = [root_transform] if j == 0 and root_transform is not None else []
-            parts += [group.archetype(kind) for kind, group in kinds.items()]
-            if parts:
-                rec.log("/".join(p for p in (root, self.paths[j]) if p), *parts, static=True)
+        return {
+            j: [group.archetype(kind) for kind, group in kinds.items()]
+            for j, kinds in shapes.items()
+        }
 
     def send(self, rec: rr.RecordingStream, root: str, index: rr.TimeColumn, q: np.ndarray) -> None:
         """Send every link's pose for all samples of ``q`` (T, nq) [rad] on ``index``."""
