@@ -171,3 +171,22 @@ def test_demo_writes_table_plots_json_and_recording(tmp_path: Path, capsys) -> N
     assert set(data["controllers"]) == {"pd", "ct", "td3"}
     assert (tmp_path / "fig4_tracking.png").is_file()
     assert (tmp_path / "demo.rrd").stat().st_size > 0
+
+
+def test_rmse_recomputed_from_the_evaluation_recording_equals_the_reported_one(
+    tmp_path: Path,
+) -> None:
+    """`exo evaluate --rrd` records every episode; Rerun's reader gives back the reported RMSE."""
+    from exo_pin.recording_read import recorded_rmse_deg
+    from tools.evaluate import main
+
+    out_json, rrd = tmp_path / "eval.json", tmp_path / "eval.rrd"
+    args = ["--controllers", "pd,ct", "--subjects", "2", "--duration", "0.4"]
+    assert main([*args, "--json", str(out_json), "--rrd", str(rrd)]) == 0
+    reported = json.loads(out_json.read_text())["controllers"]
+    for name in ("pd", "ct"):
+        recorded = recorded_rmse_deg(rrd, [f"{name}_ep00", f"{name}_ep01"])
+        expected = [reported[name]["rmse_deg"]["hip"], reported[name]["rmse_deg"]["knee"]]
+        np.testing.assert_allclose(recorded, expected, rtol=1e-9)
+    # one episode alone is not the pooled figure: the test can tell them apart
+    assert abs(recorded_rmse_deg(rrd, "ct_ep00")[0] - reported["ct"]["rmse_deg"]["hip"]) > 1e-6

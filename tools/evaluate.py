@@ -73,6 +73,13 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     out.add_argument("--json", type=Path, default=None, help="write the metrics as JSON")
     out.add_argument("--plots", type=Path, default=None, help="write Fig. 4/5 PNGs here")
     out.add_argument("--rrd", type=Path, default=None, help="write a Rerun recording")
+    out.add_argument(
+        "--rrd-episodes",
+        choices=("all", "first"),
+        default="all",
+        help="record every episode (default; the RMSE can be recomputed from the recording) "
+        "or each controller's first",
+    )
     out.add_argument("--rollouts", type=Path, default=None, help="save every rollout as NPZ")
     return parser
 
@@ -134,16 +141,30 @@ def _safe(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.\-]+", "_", name)
 
 
-def record(result: dict[str, Any], path: Path) -> Path | None:
-    """Write the first episode of every controller to a Rerun ``.rrd`` (if recording exists)."""
-    try:
-        from exo_pin.recording import record_rollouts
-    except ImportError as exc:  # the recording module is another issue's
-        print(f"warning: --rrd skipped, exo_pin.recording unavailable ({exc})", file=sys.stderr)
-        return None
-    first = {_safe(name): eps[0] for name, eps in result["rollouts"].items()}
-    model = result["models"][0] if result.get("models") else None
-    return record_rollouts(first, path, model=model)
+def recording_names(result: dict[str, Any], episodes: str = "all") -> dict[str, list[str]]:
+    """The entity name of each recorded episode, per controller (``pd_ep00``, ``pd_ep01``, ...)."""
+    return {
+        name: [f"{_safe(name)}_ep{i:02d}" for i in range(len(eps) if episodes == "all" else 1)]
+        for name, eps in result["rollouts"].items()
+    }
+
+
+def record(result: dict[str, Any], path: Path, episodes: str = "all") -> Path:
+    """Write the episodes of every controller to a Rerun ``.rrd``, each on its own subject.
+
+    With ``episodes="all"`` the recording holds every episode, so the evaluation's pooled RMSE
+    can be recomputed from it (``exo_pin.recording_read.recorded_rmse_deg(path, names)`` with the
+    names of :func:`recording_names`); ``"first"`` records each controller's first episode.
+    """
+    from exo_pin.recording import record_rollouts
+
+    rollouts, models = {}, []
+    names = recording_names(result, episodes)
+    for name, eps in result["rollouts"].items():
+        for i, entity in enumerate(names[name]):
+            rollouts[entity] = eps[i]
+            models.append(result["models"][i])
+    return record_rollouts(rollouts, path, model=models)
 
 
 def save_rollouts(result: dict[str, Any], folder: Path) -> list[Path]:
@@ -175,9 +196,7 @@ def write_outputs(result: dict[str, Any], args: argparse.Namespace) -> list[Path
         written += write_figures(result["rollouts"], result["controllers"], args.plots)
     if args.rrd is not None:
         args.rrd.parent.mkdir(parents=True, exist_ok=True)
-        path = record(result, args.rrd)
-        if path is not None:
-            written.append(path)
+        written.append(record(result, args.rrd, getattr(args, "rrd_episodes", "all")))
     if args.rollouts is not None:
         written += save_rollouts(result, args.rollouts)
     return written
