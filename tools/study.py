@@ -67,18 +67,17 @@ class Run:
 
 
 def _config(algorithm: str, seed: int, args: argparse.Namespace) -> Any:
-    from tools.train_ppo import parse_set as parse_ppo
-    from tools.train_td3 import _parse_set as parse_td3
+    from tools.train_common import parse_set
 
     if algorithm == "ppo":
         from controllers.ppo import PPOConfig
 
-        changes = parse_ppo(args.ppo_set)
+        changes = parse_set(args.ppo_set, PPOConfig)
         changes.update(seed=seed, total_frames=args.ppo_steps, reward=args.ppo_reward)
         return PPOConfig(**changes)
     from controllers.td3 import TD3Config
 
-    changes = parse_td3(args.td3_set)
+    changes = parse_set(args.td3_set, TD3Config)
     changes.update(seed=seed, total_frames=args.td3_steps, reward=algorithm.split("_")[1])
     return TD3Config(**changes)
 
