@@ -283,6 +283,26 @@ def evaluate_controller(
     return {**metrics_from_rollouts(rollouts), "rollouts": rollouts, "models": models}
 
 
+def validation_metrics(
+    controller: Controller, config: EnvConfig, episodes: int
+) -> dict[str, float]:
+    """Tracking on the first ``episodes`` validation episodes (:func:`validation_seed`).
+
+    Returns ``rmse_hip_deg``, ``rmse_knee_deg``, ``rmse_sum_deg`` [deg], ``return_mean`` and
+    ``rom_violations``: what the trainers record for model selection and learning curves.
+    """
+    seeds = [validation_seed(i) for i in range(episodes)]
+    result = evaluate_controller(controller, config, seeds)
+    hip, knee = result["rmse_deg"]["hip"], result["rmse_deg"]["knee"]
+    return {
+        "rmse_hip_deg": hip,
+        "rmse_knee_deg": knee,
+        "rmse_sum_deg": hip + knee,
+        "return_mean": result["return_mean"],
+        "rom_violations": result["rom_violations"],
+    }
+
+
 def evaluation_config(
     reference: str = "gait",
     *,

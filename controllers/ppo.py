@@ -22,9 +22,7 @@ the loss.
 
 from __future__ import annotations
 
-import json
 import platform
-import shutil
 import sys
 import time
 from pathlib import Path
@@ -46,11 +44,12 @@ from exo_pin.wrappers import PDAdapterVectorWrapper
 
 from .beta import ScaledBeta
 from .checkpoint import save_checkpoint
-from .evaluation import evaluate_controller, training_seed, validation_seed
+from .evaluation import training_seed, validation_metrics
 from .pd import PD
 from .ppo_config import PPOConfig
 from .ppo_policy import BetaActorNet, CriticNet, PPOAdapter, StackedMeanPolicy, architecture
 from .ppo_rollout import LOG_PROB_KEY, FrameStackVectorWrapper, RolloutState, collect
+from .resume import read_resume, write_resume
 
 __all__ = [
     "FrameStackVectorWrapper",
@@ -65,10 +64,6 @@ __all__ = [
     "train_ppo",
     "validate",
 ]
-
-#: Files of the resume state (inside ``OUT/resume/``).
-STATE_FILE = "state.pt"
-COUNTERS_FILE = "counters.json"
 
 
 # --- factories ----------------------------------------------------------------------------------
@@ -140,71 +135,9 @@ def validate(actor: ProbabilisticActor, config: PPOConfig, episodes: int) -> dic
     """RMSE of the deterministic (Beta mean) adapter on the validation episodes [deg]."""
     net: BetaActorNet = actor.module[0].module
     controller = PPOAdapter(StackedMeanPolicy(net, config.frames), name="ppo")
-    seeds = [validation_seed(i) for i in range(episodes)]
-    result = evaluate_controller(controller, config.env_config(), seeds)
+    metrics = validation_metrics(controller, config.env_config(), episodes)
     net.train()
-    return {
-        "rmse_hip_deg": result["rmse_deg"]["hip"],
-        "rmse_knee_deg": result["rmse_deg"]["knee"],
-        "rmse_sum_deg": result["rmse_deg"]["hip"] + result["rmse_deg"]["knee"],
-        "return_mean": result["return_mean"],
-        "rom_violations": result["rom_violations"],
-    }
-
-
-def _pd_validation(config: PPOConfig, episodes: int) -> dict[str, float]:
-    seeds = [validation_seed(i) for i in range(episodes)]
-    result = evaluate_controller(PD(config.kp, config.kd), config.env_config(), seeds)
-    return {
-        "rmse_hip_deg": result["rmse_deg"]["hip"],
-        "rmse_knee_deg": result["rmse_deg"]["knee"],
-        "rmse_sum_deg": result["rmse_deg"]["hip"] + result["rmse_deg"]["knee"],
-        "return_mean": result["return_mean"],
-    }
-
-
-# --- resume state ---------------------------------------------------------------------------------
-def _write_resume(
-    out: Path, loss: ClipPPOLoss, optimizer: torch.optim.Optimizer, counters: dict[str, Any]
-) -> None:
-    final, tmp, old = out / "resume", out / "resume.tmp", out / "resume.old"
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.mkdir()
-    state = {
-        "loss": loss.state_dict(),
-        "optimizer": optimizer.state_dict(),
-        "torch_rng": torch.get_rng_state(),
-    }
-    torch.save(state, tmp / STATE_FILE)
-    (tmp / COUNTERS_FILE).write_text(json.dumps(counters, indent=2) + "\n")
-    if final.exists():
-        final.replace(old)
-    tmp.replace(final)
-    if old.exists():
-        shutil.rmtree(old)
-
-
-def _read_resume(out: Path, config: PPOConfig) -> tuple[dict[str, Any], dict[str, Any]]:
-    folder = out / "resume"
-    if not folder.is_dir() and (out / "resume.old").is_dir():
-        folder = out / "resume.old"  # killed between the two renames
-    counters_file = folder / COUNTERS_FILE
-    if not counters_file.is_file():
-        raise CheckpointError(f"nothing to resume: {str(counters_file)!r} does not exist")
-    try:
-        counters = json.loads(counters_file.read_text())
-        state = torch.load(folder / STATE_FILE, map_location="cpu", weights_only=True)
-    except (OSError, RuntimeError, EOFError, ValueError) as exc:
-        raise CheckpointError(f"resume state in {str(folder)!r} is unreadable: {exc}") from exc
-    saved = counters.get("config") or {}
-    if saved != config.as_dict():
-        diff = sorted(k for k, v in config.as_dict().items() if saved.get(k) != v)
-        raise CheckpointError(
-            f"resume state in {str(folder)!r} was written with another configuration "
-            f"(fields differ: {diff}); resume with the same options"
-        )
-    return counters, state
+    return metrics
 
 
 # --- training -------------------------------------------------------------------------------------
@@ -254,7 +187,8 @@ def train_ppo(
         "history": [],
     }
     if resume:
-        counters, saved = _read_resume(out, config)
+        counters, saved = read_resume(out, config.as_dict())
+        counters.pop("_folder")
         loss.load_state_dict(saved["loss"])
         optimizer.load_state_dict(saved["optimizer"])
         torch.set_rng_state(saved["torch_rng"])
@@ -267,7 +201,7 @@ def train_ppo(
     stop_at = total_episodes
     if stop_after_episodes is not None:
         stop_at = min(total_episodes, counters["episodes"] + stop_after_episodes)
-    pd_val = _pd_validation(config, config.eval_episodes)
+    pd_val = validation_metrics(PD(config.kp, config.kd), config.env_config(), config.eval_episodes)
     if not counters["history"]:  # the untrained policy, the baseline of the learning curve
         initial = validate(actor, config, config.eval_episodes)
         counters["history"].append(
@@ -329,7 +263,7 @@ def train_ppo(
         counters["episodes"] += 1
         counters["wall_time_s"] = wall_before + time.perf_counter() - t_start
         if counters["episodes"] % config.checkpoint_every == 0 or counters["episodes"] == stop_at:
-            _write_resume(out, loss, optimizer, counters)
+            write_resume(out, {"loss": loss, "optimizer": optimizer}, None, counters)
     bar.close()
     counters["wall_time_s"] = wall_before + time.perf_counter() - t_start
     if counters["episodes"] < total_episodes:

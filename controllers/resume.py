@@ -1,10 +1,10 @@
-"""The resume state of an off-policy run: tensors, replay buffer and counters, written atomically.
+"""The resume state of a training run: tensors, replay buffer and counters, written atomically.
 
 ``OUT/resume/`` holds ``state.pt`` (a ``torch.save`` of plain tensors and optimiser states, read
-with ``weights_only=True``), ``buffer/`` (``TensorDictReplayBuffer.dumps``: memory-mapped
-tensors and JSON) and ``counters.json`` (progress, history and the run's configuration). It is
-written to ``resume.tmp/`` and renamed into place, so a kill at any moment leaves either the
-previous state or the new one, never a mixture.
+with ``weights_only=True``), ``buffer/`` for an off-policy run (``TensorDictReplayBuffer.dumps``:
+memory-mapped tensors and JSON; TD3) and ``counters.json`` (progress, history and the run's
+configuration). It is written to ``resume.tmp/`` and renamed into place, so a kill at any
+moment leaves either the previous state or the new one, never a mixture.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ BUFFER_DIR = "buffer"
 def write_resume(
     out: Path,
     stateful: Mapping[str, Any],
-    buffer: TensorDictReplayBuffer,
+    buffer: TensorDictReplayBuffer | None,
     counters: dict[str, Any],
 ) -> None:
     """Write the resume state into ``out/resume/`` (atomically).
@@ -39,7 +39,7 @@ def write_resume(
         stateful: Objects with ``state_dict()`` (loss module with its target networks,
             optimisers), saved under their keys, plus torch's global RNG state as
             ``"torch_rng"``.
-        buffer: The replay buffer (dumped in full).
+        buffer: The replay buffer (dumped in full), or ``None`` (an on-policy run has none).
         counters: JSON-serialisable progress, history and ``"config"``.
     """
     final = out / "resume"
@@ -50,7 +50,8 @@ def write_resume(
     state = {name: obj.state_dict() for name, obj in stateful.items()}
     state["torch_rng"] = torch.get_rng_state()
     torch.save(state, tmp / STATE_FILE)
-    buffer.dumps(tmp / BUFFER_DIR)
+    if buffer is not None:
+        buffer.dumps(tmp / BUFFER_DIR)
     (tmp / COUNTERS_FILE).write_text(json.dumps(counters, indent=2) + "\n")
     old = out / "resume.old"
     if final.exists():

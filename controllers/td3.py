@@ -45,7 +45,7 @@ from exo_pin.wrappers import PDAdapterWrapper
 
 from .adapter import PDAdapter
 from .checkpoint import save_checkpoint
-from .evaluation import evaluate_controller, training_seed, validation_seed
+from .evaluation import training_seed, validation_metrics
 from .networks import QNetwork, ScalePolicy
 from .pd import PD
 from .resume import BUFFER_DIR, read_resume, write_resume
@@ -189,25 +189,7 @@ def validate(policy: ScalePolicy, config: TD3Config, episodes: int) -> dict[str,
     controller = PDAdapter(
         policy, config.bounds, config.kp, config.kd, name="td3", hold_steps=config.action_repeat
     )
-    seeds = [validation_seed(i) for i in range(episodes)]
-    result = evaluate_controller(controller, config.env_config(), seeds)
-    return {
-        "rmse_hip_deg": result["rmse_deg"]["hip"],
-        "rmse_knee_deg": result["rmse_deg"]["knee"],
-        "rmse_sum_deg": result["rmse_deg"]["hip"] + result["rmse_deg"]["knee"],
-        "return_mean": result["return_mean"],
-        "rom_violations": result["rom_violations"],
-    }
-
-
-def _pd_validation(config: TD3Config, episodes: int) -> dict[str, float]:
-    seeds = [validation_seed(i) for i in range(episodes)]
-    result = evaluate_controller(PD(config.kp, config.kd), config.env_config(), seeds)
-    return {
-        "rmse_hip_deg": result["rmse_deg"]["hip"],
-        "rmse_knee_deg": result["rmse_deg"]["knee"],
-        "rmse_sum_deg": result["rmse_deg"]["hip"] + result["rmse_deg"]["knee"],
-    }
+    return validation_metrics(controller, config.env_config(), episodes)
 
 
 def train_td3(
@@ -301,7 +283,7 @@ def train_td3(
     if resume:
         torch.set_rng_state(rng_state)
 
-    pd_val = _pd_validation(config, config.eval_episodes)
+    pd_val = validation_metrics(PD(config.kp, config.kd), config.env_config(), config.eval_episodes)
     policy = cast(ScalePolicy, actor.module)
     updates_per_batch = max(1, int(round(config.updates_per_frame * frames_per_batch)))
     bar = tqdm(
