@@ -2,16 +2,16 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
-from typing import Any
+from dataclasses import dataclass
 
-from exo_pin.env_config import EnvConfig, SubjectDistribution
 from exo_pin.exceptions import ParameterError
 from exo_pin.reference import ReferenceConfig
 
+from .task_config import TaskConfigMixin
+
 
 @dataclass(frozen=True)
-class PPOConfig:
+class PPOConfig(TaskConfigMixin):
     """Every hyperparameter of a PPO adapter run.
 
     Attributes:
@@ -140,16 +140,6 @@ class PPOConfig:
                 f"{self.episode_duration} s episode"
             )
 
-    def env_config(self) -> EnvConfig:
-        """The training environment: default scenario, randomised subjects, this reward."""
-        return EnvConfig(
-            reference=ReferenceConfig(source=self.reference, cycle_duration=self.cycle_duration),
-            subjects=SubjectDistribution(self.body_mass, self.height, self.scatter),
-            reward_mode=self.reward,
-            reward_scale=self.reward_scale,
-            episode_duration=self.episode_duration,
-        )
-
     @property
     def steps_per_episode(self) -> int:
         """Control steps of one training episode."""
@@ -165,16 +155,3 @@ class PPOConfig:
         """Synchronised episodes (each ``num_envs`` episodes) of the run."""
         per_episode = self.num_envs * self.steps_per_episode
         return -(-self.total_frames // per_episode)
-
-    def as_dict(self) -> dict[str, Any]:
-        """JSON-ready dictionary of every field."""
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> PPOConfig:
-        """Inverse of :meth:`as_dict` (unknown keys are an error)."""
-        names = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - names)
-        if unknown:
-            raise ParameterError(f"unknown PPOConfig fields {unknown}")
-        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})  # type: ignore[arg-type]

@@ -2,16 +2,15 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
-from typing import Any
+from dataclasses import dataclass
 
-from exo_pin.env_config import EnvConfig, SubjectDistribution
 from exo_pin.exceptions import ParameterError
-from exo_pin.reference import ReferenceConfig
+
+from .task_config import TaskConfigMixin
 
 
 @dataclass(frozen=True)
-class TD3Config:
+class TD3Config(TaskConfigMixin):
     """Every hyperparameter of a TD3 adapter run.
 
     Attributes:
@@ -135,31 +134,7 @@ class TD3Config:
         if not lo < hi:
             raise ParameterError(f"bounds={self.bounds!r} must satisfy low < high")
 
-    def env_config(self) -> EnvConfig:
-        """The training environment: default scenario, randomised subjects, this reward."""
-        return EnvConfig(
-            reference=ReferenceConfig(source=self.reference, cycle_duration=self.cycle_duration),
-            subjects=SubjectDistribution(self.body_mass, self.height, self.scatter),
-            reward_mode=self.reward,
-            reward_scale=self.reward_scale,
-            episode_duration=self.episode_duration,
-        )
-
     @property
     def frames_per_batch(self) -> int:
         """Transitions per collector batch: one full episode of decisions."""
         return -(-self.env_config().max_episode_steps // self.action_repeat)
-
-    def as_dict(self) -> dict[str, Any]:
-        """JSON-ready dictionary of every field."""
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> TD3Config:
-        """Inverse of :meth:`as_dict` (unknown keys are an error)."""
-        names = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - names)
-        if unknown:
-            raise ParameterError(f"unknown TD3Config fields {unknown}")
-        values = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
-        return cls(**values)  # type: ignore[arg-type]
