@@ -109,6 +109,7 @@ def test_rom_min_not_below_max():
         ({"transmission_ratio": (4.9,)}, r"transmission_ratio=\(4\.9,\) must have exactly 2"),
         ({"max_torque": "ab"}, r"max_torque='ab' must be a \(hip, knee\) pair"),
         ({"damping": (0.1, -0.2)}, r"damping\[knee\]=-0\.2 must be >= 0"),
+        ({"friction": (-0.5, 0.2)}, r"friction\[hip\]=-0\.5 must be >= 0"),
         ({"rom_lower": (math.nan, 0.0)}, r"rom_lower\[hip\]=nan must be finite"),
         ({"exo_thigh_mass": -1.0}, r"exo_thigh_mass=-1\.0 must be a number >= 0"),
         ({"link_radius": 0.0}, r"link_radius=0\.0 must be finite and > 0"),
