@@ -49,7 +49,7 @@ from .pd import PD
 from .ppo_config import PPOConfig
 from .ppo_policy import BetaActorNet, CriticNet, PPOAdapter, StackedMeanPolicy, architecture
 from .ppo_rollout import LOG_PROB_KEY, FrameStackVectorWrapper, RolloutState, collect
-from .resume import read_resume, write_resume
+from .resume import keep_best_policy, read_resume, restore_best_policy, write_resume
 
 __all__ = [
     "FrameStackVectorWrapper",
@@ -254,8 +254,7 @@ def train_ppo(
                 if val["rom_violations"] == 0 and (best is None or val["rmse_sum_deg"] < best):
                     counters["best_rmse_sum_deg"] = val["rmse_sum_deg"]
                     counters["best_iteration"] = counters["iterations"]
-                    torch.save(net.state_dict(), out / "best_policy.tmp")
-                    (out / "best_policy.tmp").replace(out / "best_policy.pt")
+                    keep_best_policy(out, net)
                 bar.set_postfix(
                     val_rmse=f"{val['rmse_sum_deg']:.3f}", pd=f"{pd_val['rmse_sum_deg']:.3f}"
                 )
@@ -268,9 +267,7 @@ def train_ppo(
     counters["wall_time_s"] = wall_before + time.perf_counter() - t_start
     if counters["episodes"] < total_episodes:
         return {"finished": False, **_public_metrics(counters, pd_val, config)}
-    best_file = out / "best_policy.pt"
-    if best_file.is_file():
-        net.load_state_dict(torch.load(best_file, map_location="cpu", weights_only=True))
+    restore_best_policy(out, net)
     final_val = validate(actor, config, config.eval_episodes)
     metrics = {"finished": True, **_public_metrics(counters, pd_val, config), "final": final_val}
     record = {

@@ -93,3 +93,21 @@ def read_resume(out: Path, config: Mapping[str, Any]) -> tuple[dict[str, Any], d
         )
     counters["_folder"] = str(folder)
     return counters, state
+
+
+#: The best validated policy's weights during a run (``OUT/best_policy.pt``).
+BEST_POLICY_FILE = "best_policy.pt"
+
+
+def keep_best_policy(out: Path, module: torch.nn.Module) -> None:
+    """Write ``module``'s weights as the run's best policy so far (atomically)."""
+    tmp = out / "best_policy.tmp"
+    torch.save(module.state_dict(), tmp)
+    tmp.replace(out / BEST_POLICY_FILE)
+
+
+def restore_best_policy(out: Path, module: torch.nn.Module) -> None:
+    """Load the run's best validated policy into ``module`` (kept as is if none was stored)."""
+    best = out / BEST_POLICY_FILE
+    if best.is_file():
+        module.load_state_dict(torch.load(best, map_location="cpu", weights_only=True))

@@ -48,7 +48,7 @@ from .checkpoint import save_checkpoint
 from .evaluation import training_seed, validation_metrics
 from .networks import QNetwork, ScalePolicy
 from .pd import PD
-from .resume import BUFFER_DIR, read_resume, write_resume
+from .resume import BUFFER_DIR, keep_best_policy, read_resume, restore_best_policy, write_resume
 from .td3_config import TD3Config
 
 __all__ = [
@@ -337,8 +337,7 @@ def train_td3(
             if val["rom_violations"] == 0 and (best is None or val["rmse_sum_deg"] < best):
                 counters["best_rmse_sum_deg"] = val["rmse_sum_deg"]
                 counters["best_batch"] = counters["batches"]
-                torch.save(policy.state_dict(), out / "best_policy.tmp")
-                (out / "best_policy.tmp").replace(out / "best_policy.pt")
+                keep_best_policy(out, policy)
             bar.set_postfix(
                 val_rmse=f"{val['rmse_sum_deg']:.3f}", pd=f"{pd_val['rmse_sum_deg']:.3f}"
             )
@@ -370,9 +369,7 @@ def train_td3(
     if counters["batches"] < total_batches:
         return {"finished": False, **_public_metrics(counters, pd_val, config)}
     # Final: the best validated policy (or the last one if none was validated without ROM exits).
-    best_file = out / "best_policy.pt"
-    if best_file.is_file():
-        policy.load_state_dict(torch.load(best_file, map_location="cpu", weights_only=True))
+    restore_best_policy(out, policy)
     final_val = validate(policy, config, config.eval_episodes)
     metrics = {"finished": True, **_public_metrics(counters, pd_val, config), "final": final_val}
     record = {
