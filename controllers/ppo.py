@@ -43,13 +43,18 @@ from exo_pin.vector_env import ExoLeaderFollowerVectorEnv
 from exo_pin.wrappers import PDAdapterVectorWrapper
 
 from .beta import ScaledBeta
-from .checkpoint import save_checkpoint
 from .evaluation import training_seed, validation_metrics
 from .pd import PD
 from .ppo_config import PPOConfig
 from .ppo_policy import BetaActorNet, CriticNet, PPOAdapter, StackedMeanPolicy, architecture
 from .ppo_rollout import LOG_PROB_KEY, FrameStackVectorWrapper, RolloutState, collect
-from .resume import keep_best_policy, read_resume, restore_best_policy, write_resume
+from .resume import (
+    keep_best_policy,
+    read_resume,
+    restore_best_policy,
+    save_trained_policy,
+    write_resume,
+)
 
 __all__ = [
     "FrameStackVectorWrapper",
@@ -270,14 +275,9 @@ def train_ppo(
     restore_best_policy(out, net)
     final_val = validate(actor, config, config.eval_episodes)
     metrics = {"finished": True, **_public_metrics(counters, pd_val, config), "final": final_val}
-    record = {
-        **config.as_dict(),
-        "algorithm": "ppo",
-        "policy": policy_architecture(config),
-        "bounds": list(config.bounds),
-        "command": command,
-    }
-    save_checkpoint(out / "ppo.pt", net.state_dict(), record, metrics)
+    save_trained_policy(
+        out / "ppo.pt", net, config, "ppo", policy_architecture(config), command, metrics
+    )
     return metrics
 
 

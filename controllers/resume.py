@@ -111,3 +111,29 @@ def restore_best_policy(out: Path, module: torch.nn.Module) -> None:
     best = out / BEST_POLICY_FILE
     if best.is_file():
         module.load_state_dict(torch.load(best, map_location="cpu", weights_only=True))
+
+
+def save_trained_policy(
+    path: Path,
+    module: torch.nn.Module,
+    config: Any,
+    algorithm: str,
+    architecture: Mapping[str, Any],
+    command: str | None,
+    metrics: Mapping[str, Any],
+) -> None:
+    """Write a finished run's policy checkpoint: weights plus the record every trainer stores.
+
+    The JSON record is the run's configuration (``config.as_dict()``) with ``algorithm``, the
+    policy ``architecture``, the scale ``bounds`` and the ``command`` that trained it.
+    """
+    from .checkpoint import save_checkpoint
+
+    record = {
+        **config.as_dict(),
+        "algorithm": algorithm,
+        "policy": dict(architecture),
+        "bounds": list(config.bounds),
+        "command": command,
+    }
+    save_checkpoint(path, module.state_dict(), record, metrics)

@@ -44,11 +44,17 @@ from exo_pin.exceptions import CheckpointError
 from exo_pin.wrappers import PDAdapterWrapper
 
 from .adapter import PDAdapter
-from .checkpoint import save_checkpoint
 from .evaluation import training_seed, validation_metrics
 from .networks import QNetwork, ScalePolicy
 from .pd import PD
-from .resume import BUFFER_DIR, keep_best_policy, read_resume, restore_best_policy, write_resume
+from .resume import (
+    BUFFER_DIR,
+    keep_best_policy,
+    read_resume,
+    restore_best_policy,
+    save_trained_policy,
+    write_resume,
+)
 from .td3_config import TD3Config
 
 __all__ = [
@@ -372,14 +378,8 @@ def train_td3(
     restore_best_policy(out, policy)
     final_val = validate(policy, config, config.eval_episodes)
     metrics = {"finished": True, **_public_metrics(counters, pd_val, config), "final": final_val}
-    record = {
-        **config.as_dict(),
-        "algorithm": "td3",
-        "policy": policy_architecture(config),
-        "bounds": list(config.bounds),
-        "command": command,
-    }
-    save_checkpoint(out / f"td3_{config.reward}.pt", policy.state_dict(), record, metrics)
+    path = out / f"td3_{config.reward}.pt"
+    save_trained_policy(path, policy, config, "td3", policy_architecture(config), command, metrics)
     return metrics
 
 
