@@ -1,14 +1,13 @@
 """Controllers of the exoskeleton leg on one interface, checkpoints, and their evaluation.
 
-``controllers.td3`` (torchrl training) is not imported here, to keep ``import controllers``
+``controllers.learning.td3`` (torchrl training) is not imported here, to keep ``import controllers``
 light; import it explicitly.
 """
 
-from .adapter import PDAdapter, scale_policy_from_checkpoint
-from .base import Controller
-from .checkpoint import Checkpoint, load_checkpoint, save_checkpoint
-from .computed_torque import ComputedTorque
-from .evaluation import (
+from controllers.adapter import PDAdapter, scale_policy_from_checkpoint
+from controllers.base import Controller
+from controllers.computed_torque import ComputedTorque
+from controllers.evaluation import (
     evaluate,
     evaluate_controller,
     make_controller,
@@ -16,7 +15,8 @@ from .evaluation import (
     register_controller,
     run_episode,
 )
-from .pd import PD
+from controllers.learning.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
+from controllers.pd import PD
 
 __all__ = [
     "Checkpoint",

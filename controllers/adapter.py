@@ -2,11 +2,11 @@
 
 ``policy`` is any callable mapping a flat observation to the scale ``a`` (hip, knee): a torch
 module (run on the CPU in inference mode, float32, no gradients), or a plain function. A
-:class:`~controllers.networks.ScalePolicy` is run through its NumPy snapshot
-(:class:`~controllers.networks.NumpyScalePolicy`, taken when the adapter is built), which is
-about four times faster for one observation. A scale
+:class:`~controllers.learning.networks.ScalePolicy` is run through its NumPy snapshot
+(:class:`~controllers.learning.networks.NumpyScalePolicy`, taken when the adapter is built), which
+is about four times faster for one observation. A scale
 outside the bounds is an error, never clipped: a policy must respect the bounds it was trained
-with (:class:`~controllers.networks.ScalePolicy` does by construction).
+with (:class:`~controllers.learning.networks.ScalePolicy` does by construction).
 """
 
 from __future__ import annotations
@@ -18,15 +18,15 @@ from typing import TYPE_CHECKING, Any, cast
 import numpy as np
 import torch
 
+from controllers.base import Controller, gain_pair
+from controllers.learning.checkpoint import load_checkpoint
+from controllers.learning.networks import NumpyScalePolicy, ScalePolicy
+from exo_pin.conventions import PAPER_KD, PAPER_KP, TD3_BOUNDS
 from exo_pin.exceptions import CheckpointError, ParameterError, ShapeError
-from exo_pin.wrappers import PAPER_KD, PAPER_KP, TD3_BOUNDS, pd_torque
-
-from .base import Controller, gain_pair
-from .checkpoint import load_checkpoint
-from .networks import NumpyScalePolicy, ScalePolicy
+from exo_pin.sim.wrappers import pd_torque
 
 if TYPE_CHECKING:
-    from exo_pin.env import ExoLeaderFollowerEnv
+    from exo_pin.sim.env import ExoLeaderFollowerEnv
 
 #: Margin allowed on the bounds for float32 rounding.
 BOUND_TOLERANCE = 1e-5
@@ -43,7 +43,7 @@ class PDAdapter(Controller):
         name: Label for reports.
         hold_steps: Query the policy every this many control steps (from the episode's first)
             and hold its scale in between, as the policy was trained
-            (:attr:`controllers.td3.TD3Config.action_repeat`); the PD torque is recomputed
+            (:attr:`controllers.learning.td3.TD3Config.action_repeat`); the PD torque is recomputed
             every step.
     """
 
@@ -127,10 +127,11 @@ class PDAdapter(Controller):
 
 
 def scale_policy_from_checkpoint(path: str | Path) -> tuple[ScalePolicy, dict[str, Any]]:
-    """Rebuild a :class:`~controllers.networks.ScalePolicy` from a checkpoint.
+    """Rebuild a :class:`~controllers.learning.networks.ScalePolicy` from a checkpoint.
 
     The checkpoint's configuration must carry ``"policy"`` (``preview_points``, ``hidden``,
-    ``kp``, ``kd``, ``torque_limit``) and ``"bounds"``, as :func:`controllers.td3.train_td3`
+    ``kp``, ``kd``, ``torque_limit``) and ``"bounds"``, as
+    :func:`controllers.learning.td3.train_td3`
     writes them; the weights are checked against the rebuilt network's shapes and bounds.
 
     Returns:
@@ -139,7 +140,7 @@ def scale_policy_from_checkpoint(path: str | Path) -> tuple[ScalePolicy, dict[st
     Raises:
         CheckpointError: missing or inconsistent file, configuration or tensors.
     """
-    from .checkpoint import _read_sidecar
+    from controllers.learning.checkpoint import _read_sidecar
 
     path = Path(path)
     if not path.is_file():

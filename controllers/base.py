@@ -1,7 +1,7 @@
 """The controller interface: every controller maps an observation to joint torques [N m].
 
 A controller is reset after each ``env.reset`` with the *unwrapped*
-:class:`~exo_pin.env.ExoLeaderFollowerEnv` (so it can read the preview layout, the episode's
+:class:`~exo_pin.sim.env.ExoLeaderFollowerEnv` (so it can read the preview layout, the episode's
 model and the device limits), then called once per control step with the flat observation and
 the env's ``info``. The PD baseline, computed torque and the learned adapters all implement it,
 so one evaluation loop (:func:`controllers.evaluation.run_episode`) runs them all.
@@ -17,7 +17,7 @@ import numpy as np
 from exo_pin.exceptions import ParameterError, ShapeError
 
 if TYPE_CHECKING:
-    from exo_pin.env import ExoLeaderFollowerEnv
+    from exo_pin.sim.env import ExoLeaderFollowerEnv
 
 
 def gain_pair(name: str, gains: object) -> np.ndarray:

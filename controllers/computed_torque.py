@@ -23,15 +23,14 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pinocchio as pin
 
+from controllers.base import Controller, gain_pair
+from exo_pin.conventions import PAPER_KD, PAPER_KP
 from exo_pin.exceptions import ParameterError
-from exo_pin.model import ExoLegModel, load_model
-from exo_pin.parameters import FRICTION_SMOOTHING, DeviceParameters, LegParameters
-from exo_pin.wrappers import PAPER_KD, PAPER_KP
-
-from .base import Controller, gain_pair
+from exo_pin.model.leg import ExoLegModel, load_model
+from exo_pin.model.parameters import FRICTION_SMOOTHING, DeviceParameters, LegParameters
 
 if TYPE_CHECKING:
-    from exo_pin.env import ExoLeaderFollowerEnv
+    from exo_pin.sim.env import ExoLeaderFollowerEnv
 
 
 def scaled_parameters(leg: LegParameters, model_error: float) -> LegParameters:
@@ -51,8 +50,8 @@ class ComputedTorque(Controller):
 
     Args:
         nominal: The nominal model: ``None`` uses the true model of each episode (read at
-            :meth:`reset`); an :class:`~exo_pin.model.ExoLegModel` or
-            :class:`~exo_pin.parameters.LegParameters` is used for every episode, whatever the
+            :meth:`reset`); an :class:`~exo_pin.model.leg.ExoLegModel` or
+            :class:`~exo_pin.model.parameters.LegParameters` is used for every episode, whatever the
             simulated subject.
         kp: Feedback proportional gains (hip, knee) [N m/rad]; default the paper's PD gains.
         kd: Feedback derivative gains (hip, knee) [N m s/rad].

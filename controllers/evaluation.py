@@ -26,18 +26,17 @@ from typing import Any
 
 import numpy as np
 
-from exo_pin.env import ExoLeaderFollowerEnv
-from exo_pin.env_config import EnvConfig, SubjectDistribution
+from controllers.base import Controller
+from exo_pin.conventions import CYCLE_DURATION, EPISODE_DURATION, JOINTS
 from exo_pin.exceptions import ParameterError
-from exo_pin.human import DisturbanceConfig, HumanConfig
-from exo_pin.model import JOINT_NAMES
-from exo_pin.reference import ReferenceConfig
-from exo_pin.rollout import Rollout
-
-from .base import Controller
+from exo_pin.gait.reference import ReferenceConfig
+from exo_pin.model.leg import JOINT_NAMES
+from exo_pin.record.rollout import Rollout
+from exo_pin.sim.config import EnvConfig, SubjectDistribution
+from exo_pin.sim.env import ExoLeaderFollowerEnv
+from exo_pin.sim.wearer import DisturbanceConfig, HumanConfig
 
 #: Joint keys of the metrics.
-JOINTS = ("hip", "knee")
 #: The shipped TD3 adapter.
 SHIPPED_TD3 = Path(__file__).resolve().parent / "checkpoints" / "td3_sparse.pt"
 TRAIN_SEED_STRIDE = 1_000_000
@@ -73,7 +72,7 @@ def evaluation_seed(seed: int, episode: int) -> int:
 # --- controller specifications --------------------------------------------------------------------
 _FACTORIES: dict[str, Callable[[str | None], Controller]] = {}
 #: Prefixes whose factory is registered by importing a module (imported on first use).
-PLUGINS: dict[str, str] = {"ppo": "controllers.ppo_policy"}
+PLUGINS: dict[str, str] = {"ppo": "controllers.learning.ppo_policy"}
 
 
 def register_controller(prefix: str, factory: Callable[[str | None], Controller]) -> None:
@@ -94,7 +93,7 @@ def registered_controllers() -> list[str]:
 
 
 def _pd(arg: str | None) -> Controller:
-    from .pd import PD
+    from controllers.pd import PD
 
     if arg is not None:
         raise ParameterError(f"'pd' takes no argument; got 'pd:{arg}'")
@@ -102,7 +101,7 @@ def _pd(arg: str | None) -> Controller:
 
 
 def _ct(arg: str | None) -> Controller:
-    from .computed_torque import ComputedTorque
+    from controllers.computed_torque import ComputedTorque
 
     if arg is None:
         return ComputedTorque()
@@ -116,7 +115,7 @@ def _ct(arg: str | None) -> Controller:
 
 
 def _td3(arg: str | None) -> Controller:
-    from .adapter import PDAdapter, scale_policy_from_checkpoint
+    from controllers.adapter import PDAdapter, scale_policy_from_checkpoint
 
     path = SHIPPED_TD3 if arg is None else Path(arg)
     policy, meta = scale_policy_from_checkpoint(path)
@@ -133,7 +132,7 @@ def _td3(arg: str | None) -> Controller:
 
 
 def _constant(arg: str | None) -> Controller:
-    from .adapter import PDAdapter
+    from controllers.adapter import PDAdapter
 
     try:
         values = [float(x) for x in (arg or "").split("/")]
@@ -310,8 +309,8 @@ def evaluation_config(
     clean: bool = False,
     human: HumanConfig | None = None,
     disturbance: DisturbanceConfig | None = None,
-    episode_duration: float = 4.4,
-    cycle_duration: float = 1.1,
+    episode_duration: float = EPISODE_DURATION,
+    cycle_duration: float = CYCLE_DURATION,
     subjects: SubjectDistribution | None = None,
     feasibility: str | None = None,
 ) -> EnvConfig:
@@ -357,8 +356,8 @@ def evaluate(
     clean: bool = False,
     human: HumanConfig | None = None,
     disturbance: DisturbanceConfig | None = None,
-    episode_duration: float = 4.4,
-    cycle_duration: float = 1.1,
+    episode_duration: float = EPISODE_DURATION,
+    cycle_duration: float = CYCLE_DURATION,
     feasibility: str | None = None,
 ) -> dict[str, Any]:
     """Run every controller on the same ``n_subjects`` episodes (same seeds, same subjects).

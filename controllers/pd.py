@@ -6,17 +6,17 @@ from typing import Any
 
 import numpy as np
 
-from exo_pin.wrappers import PAPER_KD, PAPER_KP, pd_torque
-
-from .base import Controller, gain_pair
+from controllers.base import Controller, gain_pair
+from exo_pin.conventions import PAPER_KD, PAPER_KP
+from exo_pin.sim.wrappers import pd_torque
 
 
 class PD(Controller):
     """PD tracking of the current desired sample, from the measured angles and velocities.
 
     The goal is the first preview sample of the observation (the desired angle and velocity at
-    the current control step), exactly as :class:`exo_pin.wrappers.PDAdapterWrapper` computes the
-    torque it scales.
+    the current control step), exactly as :class:`exo_pin.sim.wrappers.PDAdapterWrapper` computes
+    the torque it scales.
 
     Args:
         kp: Proportional gains ``Kp`` (hip, knee) [N m/rad]; the paper's ``diag(100, 100)``.

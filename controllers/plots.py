@@ -18,10 +18,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from exo_pin.conventions import JOINTS
 from exo_pin.exceptions import ParameterError  # noqa: E402
-from exo_pin.rollout import Rollout  # noqa: E402
+from exo_pin.record.rollout import Rollout  # noqa: E402
 
-JOINT_LABELS = ("hip", "knee")
+JOINT_LABELS = JOINTS
 TRACKING_PNG = "fig4_tracking.png"
 ERROR_PNG = "fig5_tracking_error.png"
 

@@ -1,11 +1,6 @@
 """exo-pin: a verified simulation and control stack for a single-side lower-limb exoskeleton."""
 
-from .analytic import AnalyticLeg
-from .base_parameters import JointFriction
-from .device_log import DeviceLog, SensorNoise
-from .env import ExoLeaderFollowerEnv
-from .env_config import EnvConfig, SubjectDistribution
-from .exceptions import (
+from exo_pin.exceptions import (
     CheckpointError,
     ExoPinError,
     IdentificationError,
@@ -14,11 +9,10 @@ from .exceptions import (
     ParameterError,
     ShapeError,
 )
-from .excitation import FourierTrajectory, design_excitation, simulate_excitation
-from .human import DisturbanceConfig, HumanConfig, HumanTorque, disturbance_torques
-from .identification import IdentificationResult, identify
-from .model import DEFAULT_URDF, JOINT_NAMES, ExoLegModel, JointLimits, load_model
-from .parameters import (
+from exo_pin.gait.reference import ReferenceConfig, ReferenceTrajectory, build_reference
+from exo_pin.model.analytic import AnalyticLeg
+from exo_pin.model.leg import DEFAULT_URDF, JOINT_NAMES, ExoLegModel, JointLimits, load_model
+from exo_pin.model.parameters import (
     GRAVITY,
     DeviceParameters,
     LegParameters,
@@ -29,11 +23,17 @@ from .parameters import (
     subject_from_anthropometry,
     subject_from_example_robot_data,
 )
-from .reference import ReferenceConfig, ReferenceTrajectory, build_reference
-from .registration import ENV_ID, register
-from .urdf_gen import generate_urdf
-from .vector_env import ExoLeaderFollowerVectorEnv
-from .wrappers import PDAdapterVectorWrapper, PDAdapterWrapper, pd_torque
+from exo_pin.model.urdf_gen import generate_urdf
+from exo_pin.sim.config import EnvConfig, SubjectDistribution
+from exo_pin.sim.env import ExoLeaderFollowerEnv
+from exo_pin.sim.registration import ENV_ID, register
+from exo_pin.sim.vector_env import ExoLeaderFollowerVectorEnv
+from exo_pin.sim.wearer import DisturbanceConfig, HumanConfig, HumanTorque, disturbance_torques
+from exo_pin.sim.wrappers import PDAdapterVectorWrapper, PDAdapterWrapper, pd_torque
+from exo_pin.sysid.base_parameters import JointFriction
+from exo_pin.sysid.device_log import DeviceLog, SensorNoise
+from exo_pin.sysid.excitation import FourierTrajectory, design_excitation, simulate_excitation
+from exo_pin.sysid.identification import IdentificationResult, identify
 
 register()
 

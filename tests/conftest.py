@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import exo_pin
-from exo_pin.parameters import LegParameters
+from exo_pin.model.parameters import LegParameters
 
 
 def assert_close(

@@ -39,10 +39,11 @@ from controllers.evaluation import (
     evaluation_seed,
     make_controller,
 )
-from exo_pin.env import ExoLeaderFollowerEnv
-from exo_pin.env_config import EnvConfig
-from exo_pin.vector_env import ExoLeaderFollowerVectorEnv
-from exo_pin.wrappers import TD3_BOUNDS, PDAdapterVectorWrapper
+from exo_pin.conventions import TD3_BOUNDS
+from exo_pin.sim.config import EnvConfig
+from exo_pin.sim.env import ExoLeaderFollowerEnv
+from exo_pin.sim.vector_env import ExoLeaderFollowerVectorEnv
+from exo_pin.sim.wrappers import PDAdapterVectorWrapper
 
 
 def constant_scale_rmse(config: EnvConfig, seeds: list[int], scales: np.ndarray) -> np.ndarray:

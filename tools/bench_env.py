@@ -17,10 +17,10 @@ from collections.abc import Callable
 import numpy as np
 import pinocchio as pin
 
-from exo_pin.env import ExoLeaderFollowerEnv
-from exo_pin.env_config import EnvConfig, SubjectDistribution
-from exo_pin.integrate import ABA_CALLS
-from exo_pin.vector_env import ExoLeaderFollowerVectorEnv
+from exo_pin.model.integrate import ABA_CALLS
+from exo_pin.sim.config import EnvConfig, SubjectDistribution
+from exo_pin.sim.env import ExoLeaderFollowerEnv
+from exo_pin.sim.vector_env import ExoLeaderFollowerVectorEnv
 
 
 def _best(fn: Callable[[], None], repeats: int = 3) -> float:

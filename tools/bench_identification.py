@@ -22,12 +22,17 @@ from typing import Any
 
 import numpy as np
 
-from exo_pin.base_parameters import AXIAL_NAMES, JointFriction, base_parameters, perturbed_subject
-from exo_pin.device_log import SensorNoise
-from exo_pin.excitation import design_excitation, simulate_excitation
-from exo_pin.identification import identify, relative_rms, validate
-from exo_pin.model import ExoLegModel, load_model
-from exo_pin.parameters import DeviceParameters, LegParameters, default_subject
+from exo_pin.model.leg import ExoLegModel, load_model
+from exo_pin.model.parameters import DeviceParameters, LegParameters, default_subject
+from exo_pin.sysid.base_parameters import (
+    AXIAL_NAMES,
+    JointFriction,
+    base_parameters,
+    perturbed_subject,
+)
+from exo_pin.sysid.device_log import SensorNoise
+from exo_pin.sysid.excitation import design_excitation, simulate_excitation
+from exo_pin.sysid.identification import identify, relative_rms, validate
 
 #: Joint friction of the simulated subjects (viscous [N m s/rad], Coulomb [N m]).
 FRICTION = JointFriction((0.3, 0.2), (0.4, 0.3))
@@ -52,7 +57,7 @@ def tracking_rmse(
         seeds: Episodes run, one per seed.
     """
     from controllers import ComputedTorque, evaluate_controller
-    from exo_pin.env_config import EnvConfig
+    from exo_pin.sim.config import EnvConfig
 
     config = EnvConfig.clean(device=device) if clean else EnvConfig(device=device)
     metrics = evaluate_controller(ComputedTorque(nominal), config, seeds, subject)

@@ -21,8 +21,8 @@ import torch
 
 from controllers.adapter import PDAdapter, scale_policy_from_checkpoint
 from controllers.evaluation import SHIPPED_TD3
-from exo_pin.env import ExoLeaderFollowerEnv
-from exo_pin.env_config import EnvConfig
+from exo_pin.sim.config import EnvConfig
+from exo_pin.sim.env import ExoLeaderFollowerEnv
 
 TARGET_US = 100.0
 

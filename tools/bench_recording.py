@@ -27,12 +27,12 @@ from typing import cast
 import numpy as np
 import pinocchio as pin
 
-from exo_pin.integrate import rk4_step
-from exo_pin.model import ExoLegModel, load_model
-from exo_pin.recording import record_rollouts
-from exo_pin.rollout import Rollout
+from exo_pin.conventions import CYCLE_DURATION, EPISODE_DURATION
+from exo_pin.model.integrate import rk4_step
+from exo_pin.model.leg import ExoLegModel, load_model
+from exo_pin.record.rerun_log import record_rollouts
+from exo_pin.record.rollout import Rollout
 
-_HAS_ENV = (Path(__file__).resolve().parent.parent / "exo_pin" / "env.py").is_file()
 _SOURCES = {
     "env": "ExoLeaderFollowerEnv episode (RK4 at 2 kHz) under the paper's PD, eq. 7",
     "rk4": "simulate_pd_rollout: rk4_step at 2 kHz + PD with inverse-dynamics feedforward",
@@ -42,7 +42,7 @@ _SOURCES = {
 _MEAN = np.array([0.30, 0.70])
 _AMPLITUDE = np.array([0.35, 0.50])
 _PHASE = np.array([0.0, -1.2])
-_PERIOD = 1.1
+_PERIOD = CYCLE_DURATION
 
 
 def simulate_pd_rollout(
@@ -142,8 +142,10 @@ def simulate_pd_rollout(
     )
 
 
-def env_rollout(duration: float = 4.4, *, seed: int = 0, controller: str = "pd") -> Rollout:
-    """One episode of :class:`~exo_pin.env.ExoLeaderFollowerEnv` under the paper's PD (eq. 7).
+def env_rollout(
+    duration: float = EPISODE_DURATION, *, seed: int = 0, controller: str = "pd"
+) -> Rollout:
+    """One episode of :class:`~exo_pin.sim.env.ExoLeaderFollowerEnv` under the paper's PD (eq. 7).
 
     Row ``k`` holds the state and desired sample at the start of control step ``k`` and what the
     step applied and returned (torques, reward, limit flags).
@@ -153,9 +155,9 @@ def env_rollout(duration: float = 4.4, *, seed: int = 0, controller: str = "pd")
         seed: Seed of ``env.reset``.
         controller: Name stored in ``meta["controller"]``.
     """
-    from exo_pin.env import ExoLeaderFollowerEnv
-    from exo_pin.env_config import EnvConfig
-    from exo_pin.wrappers import PAPER_KD, PAPER_KP
+    from exo_pin.conventions import PAPER_KD, PAPER_KP
+    from exo_pin.sim.config import EnvConfig
+    from exo_pin.sim.env import ExoLeaderFollowerEnv
 
     env = ExoLeaderFollowerEnv(EnvConfig(episode_duration=duration))
     _, info = env.reset(seed=seed)
@@ -190,7 +192,9 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     parser = parser or argparse.ArgumentParser(
         prog="bench_recording", description=__doc__.splitlines()[0]
     )
-    parser.add_argument("--duration", type=float, default=4.4, help="simulated s per rollout")
+    parser.add_argument(
+        "--duration", type=float, default=EPISODE_DURATION, help="simulated s per rollout"
+    )
     parser.add_argument(
         "--rollouts", type=int, default=15, help="rollouts in one recording (default: 3 x 5)"
     )
@@ -199,7 +203,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     parser.add_argument(
         "--source",
         choices=("env", "rk4"),
-        default="env" if _HAS_ENV else "rk4",
+        default="env",
         help="rollouts from the Gymnasium env (PD, eq. 7) or from simulate_pd_rollout",
     )
     return parser

@@ -21,8 +21,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from exo_pin.conventions import CYCLE_DURATION, EPISODE_DURATION
 from exo_pin.exceptions import ExoPinError
-from exo_pin.human import DisturbanceConfig, HumanConfig
+from exo_pin.sim.wearer import DisturbanceConfig, HumanConfig
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
@@ -35,7 +36,9 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     parser.add_argument(
         "--reference", default="gait", help="gait (bundled real cycle), eq8, or a CSV path"
     )
-    parser.add_argument("--cycle", type=float, default=1.1, help="gait cycle duration [s]")
+    parser.add_argument(
+        "--cycle", type=float, default=CYCLE_DURATION, help="gait cycle duration [s]"
+    )
     parser.add_argument(
         "--feasibility",
         default=None,
@@ -46,7 +49,9 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         "--subjects", type=int, default=5, help="episodes (randomised subjects unless --subject)"
     )
     parser.add_argument("--seed", type=int, default=0, help="evaluation seed (>= 0)")
-    parser.add_argument("--duration", type=float, default=4.4, help="episode length [s]")
+    parser.add_argument(
+        "--duration", type=float, default=EPISODE_DURATION, help="episode length [s]"
+    )
     scenario = parser.add_argument_group("scenario (default: the default scenario)")
     scenario.add_argument("--clean", action="store_true", help="no wearer torque, no disturbance")
     scenario.add_argument(
@@ -153,10 +158,10 @@ def record(result: dict[str, Any], path: Path, episodes: str = "all") -> Path:
     """Write the episodes of every controller to a Rerun ``.rrd``, each on its own subject.
 
     With ``episodes="all"`` the recording holds every episode, so the evaluation's pooled RMSE
-    can be recomputed from it (``exo_pin.recording_read.recorded_rmse_deg(path, names)`` with the
+    can be recomputed from it (``exo_pin.record.rerun_read.recorded_rmse_deg(path, names)`` with the
     names of :func:`recording_names`); ``"first"`` records each controller's first episode.
     """
-    from exo_pin.recording import record_rollouts
+    from exo_pin.record.rerun_log import record_rollouts
 
     rollouts, models = {}, []
     names = recording_names(result, episodes)

@@ -20,19 +20,24 @@ import json
 import sys
 from pathlib import Path
 
-from exo_pin.base_parameters import (
+from exo_pin.exceptions import ExoPinError
+from exo_pin.model.leg import ExoLegModel, load_model
+from exo_pin.model.parameters import (
+    DeviceParameters,
+    LegParameters,
+    default_subject,
+    load_parameters,
+)
+from exo_pin.sysid.base_parameters import (
     AXIAL_NAMES,
     JointFriction,
     base_parameters,
     perturbed_subject,
     with_lengths,
 )
-from exo_pin.device_log import DeviceLog, SensorNoise
-from exo_pin.exceptions import ExoPinError
-from exo_pin.excitation import design_excitation, simulate_excitation
-from exo_pin.identification import FilterSettings, identify, validate
-from exo_pin.model import ExoLegModel, load_model
-from exo_pin.parameters import DeviceParameters, LegParameters, default_subject, load_parameters
+from exo_pin.sysid.device_log import DeviceLog, SensorNoise
+from exo_pin.sysid.excitation import design_excitation, simulate_excitation
+from exo_pin.sysid.identification import FilterSettings, identify, validate
 
 
 def _leg_and_device(path: Path) -> tuple[LegParameters, DeviceParameters]:

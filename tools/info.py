@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from exo_pin.exceptions import ExoPinError
-from exo_pin.model import load_model
+from exo_pin.model.leg import load_model
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:

@@ -28,9 +28,9 @@ from collections.abc import Mapping
 from pathlib import Path
 
 from exo_pin.exceptions import CheckpointError, ExoPinError
-from exo_pin.model import ExoLegModel, load_model
-from exo_pin.recording import APPLICATION_ID, build_blueprint, log_rollouts, record_rollouts
-from exo_pin.rollout import Rollout
+from exo_pin.model.leg import ExoLegModel, load_model
+from exo_pin.record.rerun_log import APPLICATION_ID, build_blueprint, log_rollouts, record_rollouts
+from exo_pin.record.rollout import Rollout
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:

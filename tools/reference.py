@@ -22,14 +22,15 @@ from pathlib import Path
 
 import numpy as np
 
+from exo_pin.conventions import CYCLE_DURATION, JOINTS
 from exo_pin.exceptions import ExoPinError
-from exo_pin.model import ExoLegModel, load_model
-from exo_pin.reference import (
+from exo_pin.gait.reference import (
     FEASIBILITY_MODES,
     ReferenceConfig,
     ReferenceTrajectory,
     build_reference,
 )
+from exo_pin.model.leg import ExoLegModel, load_model
 
 
 def clipped_torque(config: ReferenceConfig, model: ExoLegModel) -> np.ndarray:
@@ -78,16 +79,15 @@ def reference_info(config: ReferenceConfig, model: ExoLegModel) -> dict:
             "knee": float(model.device.max_torque[1]),
         },
         "peak_velocity_rad_s": {
-            j: round(float(x), 3)
-            for j, x in zip(("hip", "knee"), np.abs(ref.v).max(axis=0), strict=True)
+            j: round(float(x), 3) for j, x in zip(JOINTS, np.abs(ref.v).max(axis=0), strict=True)
         },
         "range_deg": {
             j: [round(math.degrees(lo), 2), round(math.degrees(hi), 2)]
-            for j, lo, hi in zip(("hip", "knee"), ref.q.min(axis=0), ref.q.max(axis=0), strict=True)
+            for j, lo, hi in zip(JOINTS, ref.q.min(axis=0), ref.q.max(axis=0), strict=True)
         },
         "naive_clip_peak_torque_nm": {
             j: round(float(x), 1)
-            for j, x in zip(("hip", "knee"), clipped_torque(config, model), strict=True)
+            for j, x in zip(JOINTS, clipped_torque(config, model), strict=True)
         },
     }
 
@@ -100,7 +100,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     parser = parser or argparse.ArgumentParser(prog="exo reference", description=__doc__)
     parser.add_argument("--urdf", type=Path, default=None, help="subject URDF (default: committed)")
     parser.add_argument("--source", default="gait", help="'gait', 'eq8' or a CSV path")
-    parser.add_argument("--cycle", type=float, default=1.1, help="cycle duration [s]")
+    parser.add_argument("--cycle", type=float, default=CYCLE_DURATION, help="cycle duration [s]")
     parser.add_argument("--feasibility", choices=FEASIBILITY_MODES, default="affine")
     parser.add_argument(
         "--harmonics", type=_harmonics, default=6, help="low-pass harmonics, or 'none' (default 6)"
@@ -130,7 +130,7 @@ def run(args: argparse.Namespace) -> int:
     )  # fmt: skip
     print(f"reference {info['source']!r}, cycle {info['cycle_duration_s']} s, "
           f"feasibility {info['feasibility']!r}, subject {info['subject']}")  # fmt: skip
-    for joint in ("hip", "knee"):
+    for joint in JOINTS:
         lo, hi = info["range_deg"][joint]
         print(
             f"  {joint}: peak inverse-dynamics torque {peak[joint]:.1f} N m "

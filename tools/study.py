@@ -1,8 +1,8 @@
 """``exo study``: the paper's section 4 comparison, reproducible: PD, PPO, TD3 dense, TD3 sparse.
 
 For every seed it trains (or loads, when the run folder already holds a finished checkpoint with
-the same configuration; or resumes a killed run) the PPO adapter (:func:`controllers.ppo.
-train_ppo`), the TD3 adapter with dense and with sparse reward (:func:`controllers.td3.
+the same configuration; or resumes a killed run) the PPO adapter (:func:`controllers.learning.ppo.
+train_ppo`), the TD3 adapter with dense and with sparse reward (:func:`controllers.learning.td3.
 train_td3`), then evaluates every policy and the PD baseline with
 :func:`controllers.evaluation.evaluate` on the same randomised subjects (evaluation seeds,
 disjoint from the training and validation seeds), and writes
@@ -70,12 +70,12 @@ def _config(algorithm: str, seed: int, args: argparse.Namespace) -> Any:
     from tools.train_common import parse_set
 
     if algorithm == "ppo":
-        from controllers.ppo import PPOConfig
+        from controllers.learning.ppo import PPOConfig
 
         changes = parse_set(args.ppo_set, PPOConfig)
         changes.update(seed=seed, total_frames=args.ppo_steps, reward=args.ppo_reward)
         return PPOConfig(**changes)
-    from controllers.td3 import TD3Config
+    from controllers.learning.td3 import TD3Config
 
     changes = parse_set(args.td3_set, TD3Config)
     changes.update(seed=seed, total_frames=args.td3_steps, reward=algorithm.split("_")[1])
@@ -93,7 +93,7 @@ def _command(algorithm: str, config: Any, folder: Path, sets: list[str]) -> str:
 
 def train_or_load(algorithm: str, seed: int, args: argparse.Namespace) -> Run:
     """Train, resume or load one run (see the module docstring)."""
-    from controllers.checkpoint import load_checkpoint
+    from controllers.learning.checkpoint import load_checkpoint
 
     config = _config(algorithm, seed, args)
     folder = args.out / algorithm / f"seed{seed}"
@@ -115,11 +115,11 @@ def train_or_load(algorithm: str, seed: int, args: argparse.Namespace) -> Run:
     resume = (folder / "resume").is_dir()
     print(f"[study] {'resuming' if resume else 'training'} {algorithm} seed {seed}: {command}")
     if algorithm == "ppo":
-        from controllers.ppo import train_ppo
+        from controllers.learning.ppo import train_ppo
 
         metrics = train_ppo(config, folder, resume, progress=args.progress, command=command)
     else:
-        from controllers.td3 import train_td3
+        from controllers.learning.td3 import train_td3
 
         metrics = train_td3(config, folder, resume, progress=args.progress, command=command)
     return Run(algorithm, seed, path, metrics, command, False, config.as_dict())
@@ -127,7 +127,7 @@ def train_or_load(algorithm: str, seed: int, args: argparse.Namespace) -> Run:
 
 def _controller(run: Run) -> Any:
     if run.algorithm == "ppo":
-        from controllers.ppo_policy import load_ppo_adapter
+        from controllers.learning.ppo_policy import load_ppo_adapter
 
         return load_ppo_adapter(run.checkpoint, name=run.label)
     from controllers.adapter import PDAdapter, scale_policy_from_checkpoint
@@ -139,8 +139,8 @@ def _controller(run: Run) -> Any:
 
 def inference_time_us(controller: Any, result: dict[str, Any], calls: int = 300) -> float:
     """Median time of one controller call [us] (policy + PD), on the first subject's states."""
-    from exo_pin.env import ExoLeaderFollowerEnv
-    from exo_pin.env_config import EnvConfig
+    from exo_pin.sim.config import EnvConfig
+    from exo_pin.sim.env import ExoLeaderFollowerEnv
 
     env = ExoLeaderFollowerEnv(EnvConfig())
     obs, info = env.reset(seed=int(result["seeds"][0]))

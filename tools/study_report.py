@@ -11,12 +11,13 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from exo_pin.conventions import JOINTS
+
 if TYPE_CHECKING:
     from tools.study import Run
 
 #: Learned algorithms of the study, in table order, with their labels.
 LEARNED = {"ppo": "PPO (TCN + Beta)", "td3_dense": "TD3 dense", "td3_sparse": "TD3 sparse"}
-JOINTS = ("hip", "knee")
 
 
 #: A mean RMSE ratio to PD at or above this counts as "no significant reduction" (< 10 %).
@@ -190,7 +191,7 @@ def write_plots(
 # --- report ---------------------------------------------------------------------------------------
 def ppo_notes(runs: list[Run]) -> list[str]:
     """How the PPO runs went: scale chosen, value fit, validation curve (from their histories)."""
-    from controllers.tcn import receptive_field
+    from controllers.learning.tcn import receptive_field
 
     cfg = next(r.config for r in runs if r.algorithm == "ppo")
     field = receptive_field(cfg["kernel_size"], cfg["dilations"])

@@ -1,4 +1,4 @@
-"""``exo train ppo``: train the PPO PD adapter (:func:`controllers.ppo.train_ppo`).
+"""``exo train ppo``: train the PPO PD adapter (:func:`controllers.learning.ppo.train_ppo`).
 
 The paper's PPO adapter: the last 50 frames of the state through a causal TCN (16/32/64/128
 channels, kernel 3, receptive field 61), the PD scale in ``[0, 2]`` drawn from a Beta
@@ -29,7 +29,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
 
 
 def run(args: argparse.Namespace) -> int:
-    from controllers.ppo import PPOConfig, train_ppo
+    from controllers.learning.ppo import PPOConfig, train_ppo
 
     return run_training(args, "ppo", PPOConfig, train_ppo, lambda config: "ppo.pt")
 

@@ -1,4 +1,4 @@
-"""``exo train td3``: train the TD3 PD adapter (:func:`controllers.td3.train_td3`).
+"""``exo train td3``: train the TD3 PD adapter (:func:`controllers.learning.td3.train_td3`).
 
 Writes ``OUT/td3_<reward>.pt`` and its JSON (configuration, seed, command, wall time, metrics),
 the resume state ``OUT/resume/`` and a per-episode log ``OUT/log.jsonl``. ``--resume`` continues
@@ -25,7 +25,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
 
 
 def run(args: argparse.Namespace) -> int:
-    from controllers.td3 import TD3Config, train_td3
+    from controllers.learning.td3 import TD3Config, train_td3
 
     return run_training(args, "td3", TD3Config, train_td3, lambda config: f"td3_{config.reward}.pt")
 

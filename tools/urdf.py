@@ -14,9 +14,9 @@ import sys
 from pathlib import Path
 
 from exo_pin.exceptions import ExoPinError
-from exo_pin.model import DEFAULT_PARAMETERS, DEFAULT_URDF, load_model
-from exo_pin.parameters import load_parameters
-from exo_pin.urdf_gen import generate_urdf
+from exo_pin.model.leg import DEFAULT_PARAMETERS, DEFAULT_URDF, load_model
+from exo_pin.model.parameters import load_parameters
+from exo_pin.model.urdf_gen import generate_urdf
 
 
 def _relative(path: Path) -> str:

@@ -25,9 +25,8 @@ from pathlib import Path
 import numpy as np
 
 from exo_pin.exceptions import ExoPinError
-from exo_pin.model import load_model
-from exo_pin.rollout import Rollout
-from exo_pin.viewer import (
+from exo_pin.model.leg import load_model
+from exo_pin.record.meshcat_view import (
     DEFAULT_FPS,
     DEFAULT_TIMEOUT,
     LegViewer,
@@ -35,6 +34,7 @@ from exo_pin.viewer import (
     ViewerError,
     export_html,
 )
+from exo_pin.record.rollout import Rollout
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:

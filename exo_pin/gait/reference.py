@@ -1,0 +1,408 @@
+"""The leader reference: what the follower (exoskeleton) leg is asked to track.
+
+Pipeline (documented in ``docs/reference.md``):
+
+1. The leader's true motion ``L(t)`` (:mod:`exo_pin.gait.leader`) is a smooth periodic function of
+   time: the bundled gait cycle or a user's CSV (periodic cubic spline, low-passed to 6 harmonics by
+   default), or the paper's eq. (8), with period the cycle duration ``T``. The leader has been
+   walking before the episode starts, so ``L`` exists for t < 0.
+2. The leader's IMU samples ``L`` at 50 Hz (optional Gaussian noise); sample ``j``, measured at
+   ``t_j = j / imu_rate``, arrives at ``t_j + imu_latency``.
+3. The samples are reconstructed at 500 Hz by a cubic B-spline quasi-interpolant
+   (:mod:`exo_pin.gait.smoothing`; C2, exact on cubic polynomials, local: a value at time s uses
+   samples up to ``s + 3 / imu_rate``).
+4. The follower's desired motion is the reconstruction delayed by half a cycle (``T/2``, rounded to
+   the control grid), so a preview of up to ``T/2 - latency - 3 / imu_rate`` is causal.
+5. An affine rescale of each joint's cycle range (or a smooth soft saturation) maps it into the
+   device's range of motion minus a margin; velocity and acceleration follow by the chain rule.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pinocchio as pin
+
+from exo_pin.conventions import CONTROL_RATE, CYCLE_DURATION, IMU_RATE
+from exo_pin.exceptions import LeaderReferenceError, ParameterError
+from exo_pin.gait.leader import DENSE_SAMPLES, LeaderMotion, leader_motion
+from exo_pin.gait.smoothing import affine_rescale, quasi_interpolate, soft_saturate
+from exo_pin.model.parameters import DeviceParameters
+
+if TYPE_CHECKING:
+    from exo_pin.model.leg import ExoLegModel
+
+#: Feasibility maps (see :func:`build_reference`).
+FEASIBILITY_MODES = ("soft", "affine", "fit", "none")
+#: Look-ahead of the quasi-interpolant, in IMU periods.
+LOOKAHEAD_SAMPLES = 3
+
+
+def _finite(name: str, value: object, *, positive: bool = False, nonneg: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        raise ParameterError(f"{name}={value!r} must be a real number")
+    x = float(value)
+    if not math.isfinite(x) or (positive and x <= 0.0) or (nonneg and x < 0.0):
+        need = "> 0" if positive else ">= 0" if nonneg else "finite"
+        raise ParameterError(f"{name}={value!r} must be finite and {need}")
+    return x
+
+
+@dataclass(frozen=True)
+class ReferenceConfig:
+    """How the leader reference is built.
+
+    Attributes:
+        source: ``"gait"`` (bundled cycle), ``"eq8"`` (the paper's eq. 8) or a CSV path with
+            columns ``time_s,hip_rad,knee_rad``.
+        cycle_duration: Gait cycle (stride) duration ``T`` [s]; the period of ``"gait"`` and
+            ``"eq8"``. A CSV keeps its own time and must span a whole number of cycles of about
+            this length (within 5 %); its exact cycle length is then used.
+        imu_rate: Leader IMU sampling rate [Hz].
+        control_rate: Control rate [Hz]; an integer multiple of ``imu_rate``.
+        imu_noise_std: Standard deviation of Gaussian IMU noise [rad].
+        imu_latency: Delay between an IMU sample's measurement and its arrival [s].
+        harmonics: Low-pass of the leader's motion: harmonics of the cycle frequency kept
+            (6: about 5.5 Hz at 1.1 s, the customary ~6 Hz filter of gait kinematics); ``None``
+            keeps the periodic cubic spline through the samples unfiltered. Ignored for ``"eq8"``.
+        feasibility: ``"affine"`` (rescale the cycle's range into the band, then a soft guard
+            into the ROM against noise), ``"fit"`` (rescale the cycle's whole range onto the whole
+            band, the only map that makes the paper's eq. 8 feasible: its hip lies entirely above
+            the range of motion), ``"soft"`` (smooth saturation into the band) or
+            ``"none"`` (raise if the reference leaves the range of motion).
+        rom_margin: Distance kept from each end of the range of motion [rad].
+        soft_width: Width of the soft saturation's knee [rad] (larger: smoother, less exact).
+        check_velocity: Raise if the desired velocity exceeds the device's limit.
+    """
+
+    source: str = "gait"
+    cycle_duration: float = CYCLE_DURATION
+    imu_rate: float = IMU_RATE
+    control_rate: float = CONTROL_RATE
+    imu_noise_std: float = 0.0
+    imu_latency: float = 0.0
+    harmonics: int | None = 6
+    feasibility: str = "affine"
+    rom_margin: float = math.radians(3.0)
+    soft_width: float = math.radians(4.0)
+    check_velocity: bool = True
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.source, str | os.PathLike):
+            raise ParameterError(f"source={self.source!r} must be 'gait', 'eq8' or a CSV path")
+        source = os.fspath(self.source)
+        if source not in ("gait", "eq8") and not Path(source).is_file():
+            raise LeaderReferenceError(
+                f"source={source!r} is neither 'gait', 'eq8' nor an existing CSV file"
+            )
+        object.__setattr__(self, "source", source)
+        _finite("cycle_duration", self.cycle_duration, positive=True)
+        _finite("imu_rate", self.imu_rate, positive=True)
+        _finite("control_rate", self.control_rate, positive=True)
+        _finite("imu_noise_std", self.imu_noise_std, nonneg=True)
+        _finite("imu_latency", self.imu_latency, nonneg=True)
+        _finite("rom_margin", self.rom_margin, nonneg=True)
+        _finite("soft_width", self.soft_width, positive=True)
+        ratio = self.control_rate / self.imu_rate
+        if ratio < 1.0 or abs(ratio - round(ratio)) > 1e-9 * ratio:
+            raise ParameterError(
+                f"control_rate={self.control_rate!r} Hz must be an integer multiple of "
+                f"imu_rate={self.imu_rate!r} Hz (ratio {ratio:.6g})"
+            )
+        if self.harmonics is not None and (
+            isinstance(self.harmonics, bool)
+            or not isinstance(self.harmonics, int | np.integer)
+            or self.harmonics < 1
+        ):
+            raise ParameterError(f"harmonics={self.harmonics!r} must be None or an integer >= 1")
+        if self.feasibility not in FEASIBILITY_MODES:
+            raise ParameterError(
+                f"feasibility={self.feasibility!r}; expected one of {list(FEASIBILITY_MODES)}"
+            )
+
+    @property
+    def steps_per_sample(self) -> int:
+        """Control steps per IMU period (10 for 500 Hz / 50 Hz)."""
+        return round(self.control_rate / self.imu_rate)
+
+
+# --- the trajectory ------------------------------------------------------------------------------
+def _frozen(x: object, dtype: type = np.float64) -> np.ndarray:
+    arr: np.ndarray = np.array(x, dtype=dtype)
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True, eq=False)
+class ReferenceTrajectory:
+    """The follower's desired trajectory on the control grid, and the IMU samples it came from.
+
+    Attributes:
+        control_dt: Control period [s].
+        time: Control grid (N,) [s], from 0, covering at least ``duration + preview``.
+        q: Desired angles (N, 2) [rad], inside ``[lower, upper]``.
+        v: Desired velocities (N, 2) [rad/s].
+        a: Desired accelerations (N, 2) [rad/s^2].
+        imu_time: Measurement time of each IMU sample (M,) [s] (negative: recorded before t = 0).
+        imu_q: IMU samples as measured (noise included) (M, 2) [rad].
+        imu_steps: Control step at which each sample arrives (``imu_time + latency``) (M,).
+        cycle_duration: Gait cycle ``T`` [s].
+        delay: Delay of the desired behind the leader [s] (``T/2`` rounded to the control grid).
+        delay_steps: ``delay`` in control steps.
+        imu_target_steps: Control step at which the desired trajectory passes (up to the
+            quasi-interpolant's O(h^4) error and the feasibility map) through each sample (M,).
+        lookahead: How far past a time the reconstruction reads samples [s] (3 IMU periods).
+        max_preview_steps: Longest causal preview [control steps].
+        preview_steps: The preview this trajectory was built for [control steps].
+        lower: Lower end of the feasible band (ROM + margin) [rad].
+        upper: Upper end of the feasible band (ROM - margin) [rad].
+        leader_min: The leader's smallest angle over a cycle, before the map [rad].
+        leader_max: The leader's largest angle over a cycle, before the map [rad].
+        source: Name of the leader source.
+    """
+
+    control_dt: float
+    time: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    imu_time: np.ndarray
+    imu_q: np.ndarray
+    imu_steps: np.ndarray
+    cycle_duration: float
+    delay: float
+    delay_steps: int = 0
+    imu_target_steps: np.ndarray = field(default_factory=lambda: _frozen([], np.int64))
+    lookahead: float = 0.0
+    max_preview_steps: int = 0
+    preview_steps: int = 0
+    lower: np.ndarray = field(default_factory=lambda: _frozen([-np.inf, -np.inf]))
+    upper: np.ndarray = field(default_factory=lambda: _frozen([np.inf, np.inf]))
+    leader_min: np.ndarray = field(default_factory=lambda: _frozen([np.nan, np.nan]))
+    leader_max: np.ndarray = field(default_factory=lambda: _frozen([np.nan, np.nan]))
+    source: str = ""
+
+    def __post_init__(self) -> None:
+        arrays = ("time", "q", "v", "a", "imu_time", "imu_q", "lower", "upper")
+        for name in (*arrays, "leader_min", "leader_max"):
+            object.__setattr__(self, name, _frozen(getattr(self, name)))
+        for name in ("imu_steps", "imu_target_steps"):
+            object.__setattr__(self, name, _frozen(getattr(self, name), np.int64))
+
+    @property
+    def n_steps(self) -> int:
+        """Number of control-grid points N."""
+        return len(self.time)
+
+    @property
+    def cycle_steps(self) -> int:
+        """One gait cycle in control steps (rounded)."""
+        return round(self.cycle_duration / self.control_dt)
+
+    def inverse_dynamics(self, model: ExoLegModel) -> np.ndarray:
+        """Torque ``M a + C v + G`` [N m] (RNEA) the desired trajectory needs, shape (N, 2)."""
+        data = model.model.createData()
+        return np.array(
+            [
+                pin.rnea(model.model, data, q, v, a)
+                for q, v, a in zip(self.q, self.v, self.a, strict=True)
+            ]
+        )
+
+    def peak_torque(self, model: ExoLegModel) -> np.ndarray:
+        """Peak ``|RNEA|`` per joint [N m] over the first gait cycle of the desired trajectory."""
+        n = self.cycle_steps
+        if self.n_steps < n:
+            raise LeaderReferenceError(
+                f"the trajectory has {self.n_steps} steps, less than one cycle ({n} steps)"
+            )
+        head = ReferenceTrajectory(
+            self.control_dt, self.time[:n], self.q[:n], self.v[:n], self.a[:n],
+            self.imu_time, self.imu_q, self.imu_steps, self.cycle_duration, self.delay,
+        )  # fmt: skip
+        return np.abs(head.inverse_dynamics(model)).max(axis=0)
+
+
+def desired_from_samples(
+    config: ReferenceConfig,
+    imu_q: np.ndarray,
+    first_index: int,
+    n_steps: int,
+    delay_steps: int,
+    *,
+    device: DeviceParameters,
+    leader_range: tuple[np.ndarray, np.ndarray],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The desired (q, v, a) on the control grid from IMU samples (steps 3 to 5 of the pipeline).
+
+    Args:
+        config: Rates and feasibility map.
+        imu_q: IMU samples (M, 2) [rad], sample ``first_index + m`` measured at
+            ``(first_index + m) / imu_rate``.
+        first_index: Index of ``imu_q[0]``.
+        n_steps: Points of the control grid ``k / control_rate``, k = 0 .. n_steps - 1.
+        delay_steps: Delay of the desired behind the leader [control steps].
+        device: Range of motion.
+        leader_range: The leader's (min, max) angle over a cycle [rad] (for the affine map).
+
+    Returns:
+        Desired angle [rad], velocity [rad/s] and acceleration [rad/s^2], each (n_steps, 2).
+    """
+    dt, h = 1.0 / config.control_rate, 1.0 / config.imu_rate
+    s = (np.arange(n_steps) - delay_steps) * dt
+    q, v, a = quasi_interpolate(imu_q, first_index, h, s)
+    return _feasible(config, q, v, a, device, leader_range)
+
+
+def _feasible(
+    config: ReferenceConfig,
+    q: np.ndarray,
+    v: np.ndarray,
+    a: np.ndarray,
+    device: DeviceParameters,
+    leader_range: tuple[np.ndarray, np.ndarray],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    lower = device.lower + config.rom_margin
+    upper = device.upper - config.rom_margin
+    if np.any(upper <= lower):
+        raise ParameterError(
+            f"rom_margin={config.rom_margin!r} rad leaves no room in the range of motion "
+            f"[{device.lower.tolist()}, {device.upper.tolist()}] rad"
+        )
+    if config.feasibility == "soft":
+        q, v, a = soft_saturate(q, v, a, lower, upper, config.soft_width)
+    elif config.feasibility in ("affine", "fit"):
+        fit = config.feasibility == "fit"
+        q, v, a = affine_rescale(
+            q, v, a, leader_range[0], leader_range[1], lower, upper, fit_outside=fit
+        )
+        if config.rom_margin > 0.0:  # guard against IMU noise: identity to 1e-4 rad in the band
+            q, v, a = soft_saturate(q, v, a, device.lower, device.upper, config.rom_margin / 4.0)
+    return q, v, a
+
+
+def _dense_times(leader: LeaderMotion) -> np.ndarray:
+    cycles = max(1, round(leader.period / leader.cycle_duration))
+    return np.linspace(0.0, leader.period, DENSE_SAMPLES * cycles, endpoint=False)
+
+
+def _check_velocity(
+    config: ReferenceConfig,
+    leader: LeaderMotion,
+    leader_range: tuple[np.ndarray, np.ndarray],
+    device: DeviceParameters,
+) -> None:
+    t = _dense_times(leader)
+    _, v, _ = _feasible(config, leader(t), leader(t, 1), leader(t, 2), device, leader_range)
+    fast = np.abs(v) > device.velocity_limit
+    if np.any(fast):
+        k, joint = (int(x[0]) for x in np.nonzero(fast))
+        raise LeaderReferenceError(
+            f"the desired {('hip', 'knee')[joint]} velocity {v[k, joint]:.3f} rad/s (at "
+            f"t={t[k]:.4g} s of the leader's period) exceeds the device limit "
+            f"{float(device.velocity_limit[joint])!r} rad/s: cycle_duration="
+            f"{leader.cycle_duration!r} s is too fast (lengthen it, or set check_velocity=False)"
+        )
+
+
+def build_reference(
+    config: ReferenceConfig,
+    duration: float,
+    preview: float,
+    rng: np.random.Generator | None,
+    device: DeviceParameters | None = None,
+) -> ReferenceTrajectory:
+    """Build the follower's desired trajectory for one episode.
+
+    Args:
+        config: Source, rates, IMU noise and latency, feasibility map.
+        duration: Episode length [s].
+        preview: Longest preview of the desired future the controller will read [s]; must be
+            causal: at most ``T/2 - imu_latency - 3 / imu_rate`` (on the control grid).
+        rng: Generator for the IMU noise; may be ``None`` only when ``imu_noise_std == 0``.
+        device: Range of motion to stay inside (default: Table 1).
+
+    Returns:
+        The trajectory on the control grid ``0, dt, ..`` covering ``duration + preview``.
+
+    Raises:
+        ParameterError: bad duration, preview or missing rng.
+        LeaderReferenceError: bad source, or a preview that would need future IMU samples.
+    """
+    duration = _finite("duration", duration, positive=True)
+    preview = _finite("preview", preview, nonneg=True)
+    if config.imu_noise_std > 0.0 and rng is None:
+        raise ParameterError(
+            f"imu_noise_std={config.imu_noise_std!r} rad > 0 needs a seeded rng, got rng=None"
+        )
+    device = device or DeviceParameters()
+    leader = leader_motion(config.source, config.cycle_duration, config.harmonics)
+    T = leader.cycle_duration
+    dt = 1.0 / config.control_rate
+    h = 1.0 / config.imu_rate
+    ratio = config.steps_per_sample
+    delay_steps = round(T / 2.0 / dt)
+    latency_steps = math.ceil(config.imu_latency / dt - 1e-9)
+    max_preview_steps = delay_steps - LOOKAHEAD_SAMPLES * ratio - latency_steps
+    preview_steps = math.ceil(preview / dt - 1e-9)
+    if preview_steps > max_preview_steps:
+        raise LeaderReferenceError(
+            f"preview={preview!r} s ({preview_steps} steps) is not causal: with the half-cycle "
+            f"delay {delay_steps * dt:.4g} s, imu_latency={config.imu_latency!r} s and the "
+            f"interpolator's look-ahead {LOOKAHEAD_SAMPLES * h:.4g} s, at most "
+            f"{max(max_preview_steps, 0) * dt:.4g} s ({max(max_preview_steps, 0)} steps) is known"
+        )
+    n = math.ceil((duration + preview) / dt - 1e-9) + 1
+    steps = np.arange(n)
+    # The IMU samples the reconstruction of leader times (k - delay_steps) dt reads.
+    j0 = (-delay_steps) // ratio - 2
+    j1 = (n - 1 - delay_steps) // ratio + LOOKAHEAD_SAMPLES
+    j = np.arange(j0, j1 + 1)
+    imu_time = j * h
+    imu_q = leader(imu_time)
+    if config.imu_noise_std > 0.0:
+        if rng is None:  # checked above; repeated so the type checker sees it
+            raise ParameterError("imu_noise_std > 0 needs a seeded rng, got rng=None")
+        imu_q = imu_q + rng.normal(0.0, config.imu_noise_std, imu_q.shape)
+    dense = leader(_dense_times(leader))
+    leader_range = (dense.min(axis=0), dense.max(axis=0))
+    if config.check_velocity:  # on the noise-free leader: a property of source and cadence
+        _check_velocity(config, leader, leader_range, device)
+    q, v, a = desired_from_samples(
+        config, imu_q, j0, n, delay_steps, device=device, leader_range=leader_range
+    )
+    outside = np.any((q < device.lower) | (q > device.upper), axis=1)
+    if np.any(outside):
+        k = int(np.flatnonzero(outside)[0])
+        raise LeaderReferenceError(
+            f"the desired angle {q[k].tolist()} rad at t={k * dt:.4g} s leaves the range of motion "
+            f"[{device.lower.tolist()}, {device.upper.tolist()}] rad "
+            f"(feasibility={config.feasibility!r}, imu_noise_std={config.imu_noise_std!r})"
+        )
+    return ReferenceTrajectory(
+        control_dt=dt,
+        time=steps * dt,
+        q=q,
+        v=v,
+        a=a,
+        imu_time=imu_time,
+        imu_q=imu_q,
+        imu_steps=j * ratio + latency_steps,
+        cycle_duration=T,
+        delay=delay_steps * dt,
+        delay_steps=delay_steps,
+        imu_target_steps=j * ratio + delay_steps,
+        lookahead=LOOKAHEAD_SAMPLES * h,
+        max_preview_steps=max_preview_steps,
+        preview_steps=preview_steps,
+        lower=device.lower + config.rom_margin,
+        upper=device.upper - config.rom_margin,
+        leader_min=leader_range[0],
+        leader_max=leader_range[1],
+        source=leader.name,
+    )

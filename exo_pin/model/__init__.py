@@ -1,0 +1,35 @@
+"""The leg: wearer and device parameters, URDF generation and editing, Pinocchio, closed forms."""
+
+from exo_pin.model.analytic import AnalyticLeg
+from exo_pin.model.leg import DEFAULT_URDF, JOINT_NAMES, ExoLegModel, JointLimits, load_model
+from exo_pin.model.parameters import (
+    GRAVITY,
+    DeviceParameters,
+    LegParameters,
+    ParameterFile,
+    default_subject,
+    load_parameters,
+    parameters_from_mapping,
+    subject_from_anthropometry,
+    subject_from_example_robot_data,
+)
+from exo_pin.model.urdf_gen import generate_urdf
+
+__all__ = [
+    "AnalyticLeg",
+    "DEFAULT_URDF",
+    "DeviceParameters",
+    "ExoLegModel",
+    "GRAVITY",
+    "JOINT_NAMES",
+    "JointLimits",
+    "LegParameters",
+    "ParameterFile",
+    "default_subject",
+    "generate_urdf",
+    "load_model",
+    "load_parameters",
+    "parameters_from_mapping",
+    "subject_from_anthropometry",
+    "subject_from_example_robot_data",
+]

@@ -1,0 +1,27 @@
+"""The simulation: configuration, episodes, the wearer, the reward, single and vector envs."""
+
+from exo_pin.sim.config import EnvConfig, SubjectDistribution
+from exo_pin.sim.env import ExoLeaderFollowerEnv
+from exo_pin.sim.registration import ENV_ID, register
+from exo_pin.sim.reward import RewardTerms, reward_terms
+from exo_pin.sim.vector_env import ExoLeaderFollowerVectorEnv
+from exo_pin.sim.wearer import DisturbanceConfig, HumanConfig, HumanTorque, disturbance_torques
+from exo_pin.sim.wrappers import PDAdapterVectorWrapper, PDAdapterWrapper, pd_torque
+
+__all__ = [
+    "DisturbanceConfig",
+    "ENV_ID",
+    "EnvConfig",
+    "ExoLeaderFollowerEnv",
+    "ExoLeaderFollowerVectorEnv",
+    "HumanConfig",
+    "HumanTorque",
+    "PDAdapterVectorWrapper",
+    "PDAdapterWrapper",
+    "RewardTerms",
+    "SubjectDistribution",
+    "disturbance_torques",
+    "pd_torque",
+    "register",
+    "reward_terms",
+]

@@ -1,0 +1,226 @@
+"""Many leader-follower environments stepped at once (``gymnasium.vector.VectorEnv``)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from exo_pin.exceptions import ParameterError, ShapeError
+from exo_pin.model.batched import BatchedDynamics
+from exo_pin.sim.config import EnvConfig
+from exo_pin.sim.episode import Episode, EpisodeFactory
+from exo_pin.sim.reward import RewardTerms, reward_terms
+from exo_pin.sim.spaces import action_bounds, measure, observation_bounds, observation_layout
+
+
+class ExoLeaderFollowerVectorEnv(VectorEnv):
+    """``num_envs`` copies of :class:`~exo_pin.sim.env.ExoLeaderFollowerEnv`, physics batched.
+
+    Each sub-environment draws its episodes exactly as a single env does (same random stream for
+    the same seed: ``reset(seed=s)`` seeds sub-env ``i`` with ``s + i``), so a sub-environment and a
+    single env with the same seed and actions follow the same trajectory (to the rounding of the
+    batched dynamics, 1e-9). Episodes end by termination (range of motion) or truncation after
+    ``max_episode_steps`` (this class applies the time limit itself); finished sub-envs reset on the
+    next step (``AutoresetMode.NEXT_STEP``: that step returns the first observation of the new
+    episode with zero reward).
+
+    Args:
+        num_envs: Number of sub-environments.
+        config: Environment configuration (the same for all sub-envs).
+        backend: ``"analytic"`` (vectorised closed-form dynamics, per-env subjects) or
+            ``"pinocchio"`` (``pin.abaInParallel``; one subject for all).
+        num_threads: Threads for the ``"pinocchio"`` backend.
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+
+    def __init__(
+        self,
+        num_envs: int,
+        config: EnvConfig | None = None,
+        backend: str = "analytic",
+        num_threads: int = 1,
+    ) -> None:
+        if not isinstance(num_envs, int) or num_envs < 1:
+            raise ParameterError(f"num_envs={num_envs!r} must be an integer >= 1")
+        self.config = config = config if config is not None else EnvConfig()
+        self.num_envs = num_envs
+        self._factory = EpisodeFactory(config)
+        device = self._factory.device
+        self.single_action_space = action_bounds(config, device)
+        self.single_observation_space = observation_bounds(config, device)
+        self.action_space = batch_space(self.single_action_space, num_envs)
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        self._backend = backend
+        self._num_threads = num_threads
+        self._layout = observation_layout(config)
+        self._slices = self._layout.slices
+        self._n = self._factory.n_steps
+        self._rngs: list[np.random.Generator] = []
+        self._dyn: BatchedDynamics | None = None
+
+    # --- episodes ----------------------------------------------------------------------------
+    def _allocate(self, episodes: list[Episode]) -> None:
+        n, length = self.num_envs, episodes[0].reference.time.shape[0]
+        self._ref_q = np.zeros((n, length, 2))
+        self._ref_v = np.zeros((n, length, 2))
+        self._residual = np.zeros((n, self._n, 2))
+        self._dist = np.zeros((n, self._n, 2))
+        self._sparse = np.zeros((n, self._n + 1), dtype=bool)
+        self._stiff = np.zeros((n, 2))
+        self._rest = np.zeros((n, 2))
+        self._hdamp = np.zeros((n, 2))
+        self._tau_lim = np.zeros((n, 2))
+        self._vel_lim = np.zeros((n, 2))
+        self._lower = np.zeros((n, 2))
+        self._upper = np.zeros((n, 2))
+        self._noise = None if episodes[0].obs_noise is None else np.zeros((n, self._n + 1, 6))
+        self._q = np.zeros((n, 2))
+        self._v = np.zeros((n, 2))
+        self._a = np.zeros((n, 2))
+        self._k = np.zeros(n, dtype=np.int64)
+        self._done = np.zeros(n, dtype=bool)
+        self._dyn = BatchedDynamics([e.model for e in episodes], self._backend, self._num_threads)
+
+    def _install(self, i: int, ep: Episode) -> None:
+        self._ref_q[i] = ep.reference.q
+        self._ref_v[i] = ep.reference.v
+        self._residual[i] = ep.human.residual[: self._n]
+        self._dist[i] = ep.tau_dist
+        self._sparse[i] = ep.sparse_mask
+        hc = ep.human.config
+        self._stiff[i], self._rest[i], self._hdamp[i] = hc.stiffness, hc.rest_angle, hc.damping
+        dev = ep.model.device
+        self._tau_lim[i], self._vel_lim[i] = dev.torque_limit, dev.velocity_limit
+        self._lower[i], self._upper[i] = dev.lower, dev.upper
+        if self._noise is not None:
+            assert ep.obs_noise is not None
+            self._noise[i] = ep.obs_noise
+        self._q[i], self._v[i], self._a[i] = ep.q0, ep.v0, 0.0
+        self._k[i] = 0
+        self._done[i] = False
+        assert self._dyn is not None
+        self._dyn.set_leg(i, ep.model)
+
+    def reset(
+        self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        if seed is None:
+            seeds: list[int | None] = [None] * self.num_envs
+        elif isinstance(seed, int):
+            seeds = [seed + i for i in range(self.num_envs)]
+        else:
+            if len(seed) != self.num_envs:
+                raise ParameterError(f"seed has {len(seed)} entries; expected {self.num_envs}")
+            seeds = list(seed)
+        self._rngs = [seeding.np_random(s)[0] for s in seeds]
+        subject = (options or {}).get("subject")
+        episodes = [self._factory.sample(rng, subject) for rng in self._rngs]
+        self._allocate(episodes)
+        for i, ep in enumerate(episodes):
+            self._install(i, ep)
+        self._last_applied = np.zeros((self.num_envs, 2))
+        self._last_clip = np.zeros((self.num_envs, 2), dtype=bool)
+        self._terms = RewardTerms(*(np.zeros(self.num_envs) for _ in RewardTerms._fields))
+        return self._observation(), self._info()
+
+    # --- stepping ----------------------------------------------------------------------------
+    def step(
+        self, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        if self._dyn is None:
+            raise RuntimeError("call reset() before step()")
+        act = np.asarray(actions, dtype=np.float64)
+        if act.shape != (self.num_envs, 2):
+            raise ShapeError(f"actions has shape {act.shape}; expected ({self.num_envs}, 2) [N m]")
+        if not np.all(np.isfinite(act)):
+            raise ShapeError("actions contain non-finite values")
+        cfg = self.config
+        if cfg.action_mode == "normalized":
+            act = act * self._tau_lim
+        resetting = self._done.copy()
+        for i in np.flatnonzero(resetting).tolist():
+            self._install(i, self._factory.sample(self._rngs[i]))
+        active = ~resetting
+        rows = np.arange(self.num_envs)
+        k = np.minimum(self._k, self._n - 1)
+        applied = np.clip(act, -self._tau_lim, self._tau_lim)
+        human = (
+            self._residual[rows, k] - self._stiff * (self._q - self._rest) - self._hdamp * self._v
+        )
+        tau = applied + human + self._dist[rows, k]
+        q, v = self._q.copy(), self._v.copy()
+        v_start = v.copy()
+        clip = np.zeros((self.num_envs, 2), dtype=bool)
+        exited = np.zeros(self.num_envs, dtype=bool)
+        running = active.copy()
+        dt = cfg.physics_dt
+        h, s = 0.5 * dt, dt / 6.0
+        acc = self._dyn.accelerations
+        for _ in range(cfg.physics_substeps):
+            a1 = acc(q, v, tau)
+            w = v + h * a1
+            a2 = acc(q + h * v, w, tau)
+            x = v + h * a2
+            a3 = acc(q + h * w, x, tau)
+            y = v + dt * a3
+            a4 = acc(q + dt * x, y, tau)
+            q_new = q + s * (v + 2.0 * (w + x) + y)
+            v_new = v + s * (a1 + 2.0 * (a2 + a3) + a4)
+            over = np.abs(v_new) > self._vel_lim
+            v_new = np.where(over, np.sign(v_new) * self._vel_lim, v_new)
+            run = running[:, None]
+            clip |= over & run
+            q = np.where(run, q_new, q)
+            v = np.where(run, v_new, v)
+            out = np.any((q < self._lower) | (q > self._upper), axis=1) & running
+            exited |= out
+            running &= ~out
+        self._q = np.where(active[:, None], q, self._q)
+        self._v = np.where(active[:, None], v, self._v)
+        self._a = np.where(active[:, None], (v - v_start) / cfg.control_dt, self._a)
+        self._k = np.where(active, self._k + 1, self._k)
+        kk = self._k
+        err = np.abs(self._ref_q[rows, kk] - self._q).sum(axis=1)
+        terms = reward_terms(cfg, err, self._sparse[rows, kk], clip.sum(axis=1), exited)
+        self._terms = RewardTerms(*(np.where(active, term, 0.0) for term in terms))
+        reward = np.where(active, terms.total, 0.0)
+        terminated = exited & active
+        truncated = (self._k >= self._n) & active & ~terminated
+        self._done = terminated | truncated
+        self._last_applied = np.where(active[:, None], applied, 0.0)
+        self._last_clip = clip
+        return self._observation(), reward, terminated, truncated, self._info()
+
+    # --- observation -------------------------------------------------------------------------
+    def _observation(self) -> np.ndarray:
+        cfg = self.config
+        rows = np.arange(self.num_envs)
+        meas = np.concatenate([self._q, self._v, self._a], axis=1)
+        noise = None if self._noise is None else self._noise[rows, self._k]
+        meas = measure(meas, noise, cfg)
+        idx = self._k[:, None] + self._factory.preview_offsets[None, :]
+        obs = np.empty((self.num_envs, self._layout.size), dtype=np.float32)
+        obs[:, : self._layout.measured_size] = meas
+        obs[:, self._slices["q_des"]] = self._ref_q[rows[:, None], idx].reshape(self.num_envs, -1)
+        obs[:, self._slices["v_des"]] = self._ref_v[rows[:, None], idx].reshape(self.num_envs, -1)
+        return obs
+
+    def _info(self) -> dict[str, Any]:
+        rows = np.arange(self.num_envs)
+        values = {
+            "q": self._q.copy(),
+            "v": self._v.copy(),
+            "q_des": self._ref_q[rows, self._k].copy(),
+            "error": self._ref_q[rows, self._k] - self._q,
+            "tau_applied": self._last_applied.copy(),
+            "velocity_clip": self._last_clip.copy(),
+            "step": self._k.copy(),
+            **{key: np.array(value) for key, value in self._terms.info().items()},
+        }
+        mask = np.ones(self.num_envs, dtype=bool)
+        return {**values, **{f"_{key}": mask for key in values}}
