@@ -42,8 +42,15 @@ SPARSE_PERIOD = int(round(CONTROL_RATE / IMU_RATE))
 
 #: Default stride (gait cycle) duration [s].
 CYCLE_DURATION = 1.1
+#: Stride durations accepted [s]: a walking stride lasts about 0.8 s (brisk) to 3 s (slow
+#: hemiparetic gait); 0.5 s is running cadence, and the upper end admits the paper's eq. (8) as
+#: printed (period 2 pi = 6.28 s, ``docs/errata.md``). Outside this a cycle is a unit mistake.
+CYCLE_DURATION_RANGE = (0.5, 7.0)
 #: Default episode duration [s] (four strides at the default cadence).
 EPISODE_DURATION = 4.4
+#: Longest episode accepted [s]: 10 minutes, 300,000 control steps at 500 Hz (a rollout of that
+#: length holds about 70 MB); longer runs are split into episodes.
+MAX_EPISODE_DURATION = 600.0
 
 #: The paper's penalties: per joint per velocity-limit hit, and for leaving the range of motion.
 VELOCITY_PENALTY = -100.0

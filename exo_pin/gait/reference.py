@@ -28,7 +28,13 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pinocchio as pin
 
-from exo_pin.conventions import CONTROL_RATE, CYCLE_DURATION, IMU_RATE
+from exo_pin.conventions import (
+    CONTROL_RATE,
+    CYCLE_DURATION,
+    CYCLE_DURATION_RANGE,
+    IMU_RATE,
+    MAX_EPISODE_DURATION,
+)
 from exo_pin.exceptions import LeaderReferenceError, ParameterError
 from exo_pin.gait.leader import DENSE_SAMPLES, LeaderMotion, leader_motion
 from exo_pin.gait.smoothing import affine_rescale, quasi_interpolate, soft_saturate
@@ -41,6 +47,9 @@ if TYPE_CHECKING:
 FEASIBILITY_MODES = ("soft", "affine", "fit", "none")
 #: Look-ahead of the quasi-interpolant, in IMU periods.
 LOOKAHEAD_SAMPLES = 3
+#: Most low-pass harmonics per cycle accepted: 50 harmonics of a 1.1 s stride reach 45 Hz, past
+#: the 25 Hz a 50 Hz IMU can carry (gait kinematics hold almost nothing above ~10 Hz).
+MAX_HARMONICS = 50
 
 
 def _finite(name: str, value: object, *, positive: bool = False, nonneg: bool = False) -> float:
@@ -60,15 +69,17 @@ class ReferenceConfig:
     Attributes:
         source: ``"gait"`` (bundled cycle), ``"eq8"`` (the paper's eq. 8) or a CSV path with
             columns ``time_s,hip_rad,knee_rad``.
-        cycle_duration: Gait cycle (stride) duration ``T`` [s]; the period of ``"gait"`` and
+        cycle_duration: Gait cycle (stride) duration ``T`` [s], within ``CYCLE_DURATION_RANGE``
+            (0.5 to 7 s: walking, and the paper's eq. 8 as printed); the period of ``"gait"`` and
             ``"eq8"``. A CSV keeps its own time and must span a whole number of cycles of about
             this length (within 5 %); its exact cycle length is then used.
         imu_rate: Leader IMU sampling rate [Hz].
         control_rate: Control rate [Hz]; an integer multiple of ``imu_rate``.
         imu_noise_std: Standard deviation of Gaussian IMU noise [rad].
         imu_latency: Delay between an IMU sample's measurement and its arrival [s].
-        harmonics: Low-pass of the leader's motion: harmonics of the cycle frequency kept
-            (6: about 5.5 Hz at 1.1 s, the customary ~6 Hz filter of gait kinematics); ``None``
+        harmonics: Low-pass of the leader's motion: harmonics of the cycle frequency kept, 1 to
+            ``MAX_HARMONICS`` (50) (6: about 5.5 Hz at 1.1 s, the customary ~6 Hz filter of gait
+            kinematics); ``None``
             keeps the periodic cubic spline through the samples unfiltered. Ignored for ``"eq8"``.
         feasibility: ``"affine"`` (rescale the cycle's range into the band, then a soft guard
             into the ROM against noise), ``"fit"`` (rescale the cycle's whole range onto the whole
@@ -101,7 +112,14 @@ class ReferenceConfig:
                 f"source={source!r} is neither 'gait', 'eq8' nor an existing CSV file"
             )
         object.__setattr__(self, "source", source)
-        _finite("cycle_duration", self.cycle_duration, positive=True)
+        cycle = _finite("cycle_duration", self.cycle_duration, positive=True)
+        lo, hi = CYCLE_DURATION_RANGE
+        if not lo <= cycle <= hi:
+            raise ParameterError(
+                f"cycle_duration={self.cycle_duration!r} s is not a walking stride: expected "
+                f"{lo:g} to {hi:g} s (CYCLE_DURATION_RANGE; a stride lasts about 0.8 s brisk to "
+                "3 s slow, 6.28 s is the paper's eq. 8 as printed)"
+            )
         _finite("imu_rate", self.imu_rate, positive=True)
         _finite("control_rate", self.control_rate, positive=True)
         _finite("imu_noise_std", self.imu_noise_std, nonneg=True)
@@ -117,9 +135,13 @@ class ReferenceConfig:
         if self.harmonics is not None and (
             isinstance(self.harmonics, bool)
             or not isinstance(self.harmonics, int | np.integer)
-            or self.harmonics < 1
+            or not 1 <= self.harmonics <= MAX_HARMONICS
         ):
-            raise ParameterError(f"harmonics={self.harmonics!r} must be None or an integer >= 1")
+            raise ParameterError(
+                f"harmonics={self.harmonics!r} must be None or an integer in [1, {MAX_HARMONICS}] "
+                f"(MAX_HARMONICS: {MAX_HARMONICS} harmonics of a 1.1 s stride reach 45 Hz, past "
+                "what a 50 Hz IMU carries)"
+            )
         if self.feasibility not in FEASIBILITY_MODES:
             raise ParameterError(
                 f"feasibility={self.feasibility!r}; expected one of {list(FEASIBILITY_MODES)}"
@@ -321,7 +343,7 @@ def build_reference(
 
     Args:
         config: Source, rates, IMU noise and latency, feasibility map.
-        duration: Episode length [s].
+        duration: Episode length [s], at most ``MAX_EPISODE_DURATION`` (600 s).
         preview: Longest preview of the desired future the controller will read [s]; must be
             causal: at most ``T/2 - imu_latency - 3 / imu_rate`` (on the control grid).
         rng: Generator for the IMU noise; may be ``None`` only when ``imu_noise_std == 0``.
@@ -335,6 +357,11 @@ def build_reference(
         LeaderReferenceError: bad source, or a preview that would need future IMU samples.
     """
     duration = _finite("duration", duration, positive=True)
+    if duration > MAX_EPISODE_DURATION:
+        raise ParameterError(
+            f"duration={duration!r} s is longer than MAX_EPISODE_DURATION="
+            f"{MAX_EPISODE_DURATION:g} s; split a longer run into episodes"
+        )
     preview = _finite("preview", preview, nonneg=True)
     if config.imu_noise_std > 0.0 and rng is None:
         raise ParameterError(

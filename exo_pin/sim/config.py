@@ -10,6 +10,7 @@ import numpy as np
 
 from exo_pin.conventions import (
     EPISODE_DURATION,
+    MAX_EPISODE_DURATION,
     PHYSICS_SUBSTEPS,
     PREVIEW_HORIZON,
     PREVIEW_POINTS,
@@ -92,8 +93,8 @@ class EnvConfig:
         subjects: Draw a subject per episode from this distribution (domain randomisation).
         device: Device limits used for parameter subjects and drawn subjects (a URDF carries its
             own).
-        episode_duration: Length of an episode [s]; ``max_episode_steps`` is this over
-            ``control_dt``.
+        episode_duration: Length of an episode [s], in (0, ``MAX_EPISODE_DURATION``] (600 s);
+            ``max_episode_steps`` is this over ``control_dt``.
         physics_substeps: RK4 physics steps per control step (4 gives 2 kHz at 500 Hz control).
         action_mode: ``"torque"`` (the action is the torque command [N m]) or ``"normalized"``
             (the fraction of the device's maximum torque, in [-1, 1]).
@@ -140,9 +141,15 @@ class EnvConfig:
             raise ParameterError(f"action_mode={self.action_mode!r} must be one of {ACTION_MODES}")
         if self.reward_mode not in REWARD_MODES:
             raise ParameterError(f"reward_mode={self.reward_mode!r} must be one of {REWARD_MODES}")
-        for name in ("episode_duration",):
-            if not getattr(self, name) > 0:
-                raise ParameterError(f"{name}={getattr(self, name)!r} must be > 0 [s]")
+        duration = self.episode_duration
+        if isinstance(duration, bool) or not isinstance(duration, int | float | np.number):
+            raise ParameterError(f"episode_duration={duration!r} must be a number of seconds")
+        if not 0 < duration <= MAX_EPISODE_DURATION:  # also refuses NaN and inf
+            raise ParameterError(
+                f"episode_duration={duration!r} s must be in (0, {MAX_EPISODE_DURATION:g}] s "
+                f"(MAX_EPISODE_DURATION, {MAX_EPISODE_DURATION / 60:g} minutes); split a longer "
+                "run into episodes"
+            )
         for name in ("physics_substeps", "sparse_period", "preview_points"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:

@@ -379,7 +379,7 @@ def test_eq8_is_periodic_min_max_normalised():
         ({"imu_noise_std": -0.1}, r"imu_noise_std=-0.1 must be finite and >= 0"),
         ({"imu_latency": float("nan")}, r"imu_latency=nan"),
         ({"feasibility": "clip"}, r"feasibility='clip'; expected one of"),
-        ({"harmonics": 0}, r"harmonics=0 must be None or an integer >= 1"),
+        ({"harmonics": 0}, r"harmonics=0 must be None or an integer in \[1, 50\]"),
         ({"rom_margin": 2.0}, r"rom_margin=2.0 rad leaves no room"),
     ],
 )
