@@ -22,17 +22,18 @@ Schema (version 1). ``T`` is the number of control steps; joint arrays are ``(T,
 ``subject_parameters`` (the :class:`~exo_pin.model.parameters.LegParameters` fields of the simulated
 subject, read back by :meth:`Rollout.subject`).
 
-The tracking error is ``q_des - q`` (:attr:`Rollout.error`). :meth:`Rollout.load` ignores arrays it
-does not know, so files with extra arrays still load; a file that lacks an array, has another
-``schema_version``, a wrong shape or an unreadable (truncated) body raises
-:class:`~exo_pin.exceptions.CheckpointError` naming the file. ``exo playback`` turns these files
-into a Rerun recording (``docs/recording.md``).
+The tracking error is ``q_des - q`` (:attr:`Rollout.error`). :meth:`Rollout.load` reads only the
+arrays of the schema, lazily (others are never decompressed), so files with extra arrays still load;
+a file that lacks an array, has another ``schema_version``, a wrong shape or dtype, an unreadable
+(truncated) body, an array larger than :data:`MAX_ARRAY_BYTES`, or values no rollout can have (NaN,
+time not increasing, beyond the physical bounds of :mod:`exo_pin.record.rollout_io`) raises
+:class:`~exo_pin.exceptions.CheckpointError` naming the file and the array. ``exo playback`` turns
+these files into a Rerun recording (``docs/recording.md``).
 """
 
 from __future__ import annotations
 
 import json
-import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -41,6 +42,7 @@ import numpy as np
 
 from exo_pin.exceptions import CheckpointError
 from exo_pin.model.parameters import LegParameters
+from exo_pin.record.rollout_io import check_rollout_values, read_npz_members
 
 SCHEMA_VERSION = 1
 JOINT_ARRAYS = (
@@ -57,6 +59,9 @@ JOINT_ARRAYS = (
 )
 SCALAR_ARRAYS = ("time", "reward")
 FLAG_ARRAYS = ("velocity_clip", "rom_exit")
+#: Largest uncompressed array :meth:`Rollout.load` reads [bytes]: 256 MiB, a (T, 2) float64 array
+#: of 16.7 million steps (9.3 h at 500 Hz; an episode has at most 300,000).
+MAX_ARRAY_BYTES = 256 * 2**20
 
 
 @dataclass
@@ -123,7 +128,7 @@ class Rollout:
         label = str(self.meta.get("subject", "subject"))
         try:
             return LegParameters(**dict(params), name=label)
-        except (TypeError, ValueError) as exc:
+        except (TypeError, ValueError, ArithmeticError) as exc:
             raise CheckpointError(
                 f"rollout meta['subject_parameters'] is not a leg: {exc}"
             ) from exc
@@ -143,26 +148,30 @@ class Rollout:
         return path
 
     @classmethod
-    def load(cls, path: str | Path) -> Rollout:
-        """Read a rollout written by :meth:`save`.
+    def load(cls, path: str | Path, *, max_array_bytes: int | None = None) -> Rollout:
+        """Read a rollout written by :meth:`save`, checking it before trusting it.
+
+        Only the arrays of the schema are read, one at a time (others are never decompressed);
+        each member's uncompressed size, declared in the zip header, and its ``.npy`` header are
+        checked before its data are read. The values are then checked (see :data:`SIGNAL_BOUNDS`):
+        finite (``scale`` may be NaN), strictly increasing time, no value beyond any physical
+        range, and a ``meta["subject_parameters"]`` that is a valid leg.
+
+        Args:
+            path: The ``.npz`` file.
+            max_array_bytes: Largest uncompressed array accepted [bytes]; default
+                :data:`MAX_ARRAY_BYTES`.
 
         Raises:
-            CheckpointError: the file is missing, truncated, or does not follow the schema.
+            CheckpointError: the file is missing, truncated, not an NPZ, too large, does not follow
+                the schema, or holds values no rollout can have; the message names the array.
         """
         path = Path(path)
         if not path.is_file():
             raise CheckpointError(f"rollout file {str(path)!r} does not exist")
-        try:
-            with np.load(path, allow_pickle=False) as npz:
-                contents = {k: npz[k] for k in npz.files}
-        except (zipfile.BadZipFile, EOFError, OSError, ValueError) as exc:
-            raise CheckpointError(
-                f"rollout file {str(path)!r} is truncated or not an NPZ: {exc}"
-            ) from exc
-        required = {"meta", *SCALAR_ARRAYS, *JOINT_ARRAYS, *FLAG_ARRAYS}
-        missing = sorted(required - set(contents))
-        if missing:
-            raise CheckpointError(f"rollout file {str(path)!r} lacks arrays {missing} (schema v1)")
+        limit = MAX_ARRAY_BYTES if max_array_bytes is None else int(max_array_bytes)
+        required = ("meta", *SCALAR_ARRAYS, *JOINT_ARRAYS, *FLAG_ARRAYS)
+        contents = read_npz_members(path, required, limit)
         try:
             meta = json.loads(str(contents.pop("meta")))
         except json.JSONDecodeError as exc:
@@ -179,6 +188,8 @@ class Rollout:
                 f"expected {SCHEMA_VERSION}"
             )
         try:
-            return cls(**{k: contents[k] for k in required - {"meta"}}, meta=meta)
+            rollout = cls(**contents, meta=meta)
         except (CheckpointError, TypeError, ValueError) as exc:
             raise CheckpointError(f"rollout file {str(path)!r}: {exc}") from exc
+        check_rollout_values(rollout, f"rollout file {str(path)!r}")
+        return rollout
