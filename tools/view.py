@@ -32,6 +32,7 @@ from exo_pin.record.meshcat_view import (
     LegViewer,
     MeshcatServer,
     ViewerError,
+    check_pose,
     export_html,
 )
 from exo_pin.record.rollout import Rollout
@@ -97,6 +98,8 @@ def run(args: argparse.Namespace) -> int:
             model = load_model(args.urdf)
         else:
             model = load_model(subject) if subject is not None else load_model()
+        if q is not None:
+            q = check_pose(model, q)
         if args.html is not None:
             export_html(args.html, rollout, q=q, model=model, fps=args.fps, timeout=args.timeout)
             what = f"animation of {args.rollout}" if rollout is not None else "still leg"

@@ -18,6 +18,7 @@ import pinocchio as pin
 
 from exo_pin.conventions import JOINTS
 from exo_pin.exceptions import ModelError, ParameterError, ShapeError
+from exo_pin.model.meshes import confine_meshes
 from exo_pin.model.parameters import DeviceParameters, LegParameters, default_subject
 from exo_pin.model.urdf_gen import (
     ANKLE_FRAME,
@@ -161,12 +162,18 @@ class ExoLegModel:
         model: The Pinocchio model (2 revolute joints, fixed base).
         data: A Pinocchio data buffer owned by this object.
         urdf: The URDF text the model was built from.
+        urdf_dir: The URDF file's folder (``None`` for text): meshes resolve relative to it and
+            must lie in it or in the package's folders (:mod:`exo_pin.model.meshes`).
         device: Limits, damping and transmission ratios read from the URDF.
         parameters: Leg parameters read back from the URDF's inertials and joint placements.
     """
 
-    def __init__(self, urdf_text: str, source: str = "<text>") -> None:
-        _, device = _parse_urdf(urdf_text)
+    def __init__(
+        self, urdf_text: str, source: str = "<text>", urdf_dir: str | Path | None = None
+    ) -> None:
+        root, device = _parse_urdf(urdf_text)
+        self.urdf_dir = None if urdf_dir is None else Path(urdf_dir)
+        confine_meshes(root, self.urdf_dir, source)  # refuse meshes outside the allowed folders
         try:
             model = pin.buildModelFromXML(urdf_text)
         except (RuntimeError, ValueError) as exc:
@@ -371,7 +378,7 @@ def load_model(
     """
     if source is None:
         if DEFAULT_URDF.is_file():
-            return ExoLegModel(DEFAULT_URDF.read_text(), source=str(DEFAULT_URDF))
+            return ExoLegModel(DEFAULT_URDF.read_text(), str(DEFAULT_URDF), DEFAULT_URDF.parent)
         return ExoLegModel(generate_urdf(default_subject(), device), source="default subject")
     if isinstance(source, LegParameters):
         return ExoLegModel(generate_urdf(source, device), source=f"parameters ({source.name})")
@@ -381,7 +388,7 @@ def load_model(
         path = Path(source)
         if not path.is_file():
             raise ModelError(f"URDF file {str(path)!r} does not exist")
-        return ExoLegModel(path.read_text(), source=str(path))
+        return ExoLegModel(path.read_text(), source=str(path), urdf_dir=path.parent)
     raise ModelError(
         f"source={source!r} ({type(source).__name__}) must be None, a URDF path, URDF text, or "
         "LegParameters"

@@ -3,7 +3,8 @@
 :class:`MeshcatServer` starts its own meshcat server (``python -m meshcat.servers.zmqserver``,
 loopback only) as a subprocess and always stops it (context manager). Every request to the server
 has a timeout, so an unreachable or dead server gives a :class:`ViewerError` instead of a hang.
-:class:`LegViewer` loads the URDF's geometry (``pin.buildGeomFromUrdfString``) into a
+:class:`LegViewer` loads the URDF's geometry (Pinocchio's, with mesh paths confined to the URDF's
+folder and the package's: :func:`~exo_pin.model.meshes.visual_geometry`) into a
 ``MeshcatVisualizer``, shows a configuration, turns a rollout's ``q`` into a meshcat animation and
 exports the scene as one standalone HTML page (``static_html()``).
 
@@ -33,6 +34,7 @@ import zmq
 
 from exo_pin.exceptions import ExoPinError, ParameterError, ShapeError
 from exo_pin.model.leg import ExoLegModel, load_model
+from exo_pin.model.meshes import visual_geometry
 from exo_pin.record.rollout import Rollout
 
 with warnings.catch_warnings():
@@ -229,8 +231,8 @@ class LegViewer:
         root: str = "exo_leg",
     ) -> None:
         self.leg = model if model is not None else load_model()
-        model_, urdf = self.leg.model, self.leg.urdf
-        self.visual_model = pin.buildGeomFromUrdfString(model_, urdf, pin.GeometryType.VISUAL)
+        model_ = self.leg.model
+        self.visual_model = visual_geometry(self.leg)  # meshes confined to the allowed folders
         self.visualizer = visualizer
         # Only the visual geometry is drawn (the collision shapes would be hidden duplicates).
         self.pin_viz = MeshcatVisualizer(model_, None, self.visual_model)
@@ -297,6 +299,26 @@ class LegViewer:
         return str(self.visualizer.static_html())
 
 
+def check_pose(leg: ExoLegModel, q: object) -> np.ndarray:
+    """``q`` (hip, knee) [rad] as an array, checked to lie inside ``leg``'s range of motion.
+
+    Raises:
+        ShapeError: not two finite angles.
+        ParameterError: a joint outside its range of motion (the message gives degrees).
+    """
+    q = np.asarray(q, dtype=np.float64)
+    if q.shape != (leg.model.nq,) or not np.all(np.isfinite(q)):
+        raise ShapeError(f"q={q.tolist()} must be {leg.model.nq} finite angles [rad]")
+    lower, upper = leg.device.lower, leg.device.upper
+    if np.any((q < lower) | (q > upper)):
+        deg, lo, hi = np.degrees(q), np.degrees(lower), np.degrees(upper)
+        raise ParameterError(
+            f"pose (hip, knee) = ({deg[0]:.4g}, {deg[1]:.4g}) deg is outside the leg's range of "
+            f"motion: hip [{lo[0]:.4g}, {hi[0]:.4g}] deg, knee [{lo[1]:.4g}, {hi[1]:.4g}] deg"
+        )
+    return q
+
+
 def export_html(
     path: str | Path,
     rollout: Rollout | None = None,
@@ -314,7 +336,8 @@ def export_html(
     Args:
         path: The ``.html`` file to write.
         rollout: Rollout to animate (its ``q``); if ``None`` the leg is still, at ``q``.
-        q: Joint angles of a still leg [rad]; default all zero (hanging down).
+        q: Joint angles of a still leg [rad], inside the range of motion; default all zero
+            (hanging down).
         model: The leg; default the committed URDF.
         fps: Frames per second of the animation.
         timeout: Seconds to wait for the server [s].
@@ -324,6 +347,9 @@ def export_html(
         raise ParameterError(f"cannot write {str(path)!r}: {str(path.parent)!r} does not exist")
     if rollout is not None and q is not None:
         raise ParameterError("give rollout= or q=, not both")
+    model = model if model is not None else load_model()
+    if q is not None:
+        q = check_pose(model, q)
     with MeshcatServer(timeout=timeout) as server:
         viewer = LegViewer(server.connect(), model=model)
         if rollout is not None:

@@ -1,6 +1,7 @@
 """The 3D leg in a Rerun recording: URDF geometry logged once, link poses as time columns.
 
-The visual geometry is read from the URDF with Pinocchio (``pin.buildGeomFromUrdfString``):
+The visual geometry is read from the URDF with Pinocchio, mesh paths confined to the URDF's folder
+and the package's (:func:`~exo_pin.model.meshes.visual_geometry`):
 cylinders, spheres and boxes become ``rr.Cylinders3D`` / ``rr.Ellipsoids3D`` / ``rr.Boxes3D``,
 logged once (static) on the entity of the link they belong to. Links form an entity tree
 following the kinematic tree (``leg/thigh/shank``); each link's pose relative to its parent is a
@@ -22,6 +23,7 @@ import rerun as rr
 
 from exo_pin.exceptions import ModelError
 from exo_pin.model.leg import ExoLegModel
+from exo_pin.model.meshes import visual_geometry
 
 
 @dataclass(frozen=True)
@@ -138,7 +140,7 @@ class RerunLeg:
                     index=int(joint.idx_q),
                 )
             )
-        self.geometry = pin.buildGeomFromUrdfString(model, leg.urdf, pin.GeometryType.VISUAL)
+        self.geometry = visual_geometry(leg)  # meshes confined to the allowed folders
         self._archetypes: dict[tuple[int, ...] | None, dict[int, list[Any]]] = {}
 
     def log_geometry(
