@@ -15,6 +15,8 @@ noise.
 from __future__ import annotations
 
 import math
+import warnings
+from array import array
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -144,19 +146,69 @@ class DeviceLog:
         """Read a device log CSV (format in ``docs/identification.md``).
 
         Lines starting with ``#`` are comments. The first other line is the header, exactly the
-        columns :data:`CSV_COLUMNS`; each following line holds five numbers.
+        columns :data:`CSV_COLUMNS`; each following line holds five numbers. Time and memory are
+        linear in the number of lines: numpy parses the numbers in one pass into one float64
+        array; a file it cannot parse at once is read again line by line (streamed, 8 bytes per
+        value), which gives the exact line, column and value of the first error.
 
         Raises:
-            IdentificationError: the file is missing, empty, has another header, a line with the
-                wrong number of fields, a non-numeric or non-finite value, an angle beyond
-                ``2 pi`` (degrees?), or non-increasing or non-uniform time.
+            IdentificationError: the file is missing, empty, not UTF-8 text, has another header,
+                a line with the wrong number of fields, a non-numeric or non-finite value, an angle
+                beyond ``2 pi`` (degrees?), or non-increasing or non-uniform time.
         """
         path = Path(path)
         if not path.is_file():
             raise IdentificationError(f"log file {str(path)!r} does not exist")
-        rows: list[list[float]] = []
-        header_seen = False
-        for number, raw in enumerate(path.read_text().splitlines(), start=1):
+        data = _read_numbers(path)
+        if data is None or not _values_ok(data):
+            data = _read_lines(path)  # raises at the first bad line
+        return cls(data[:, 0], data[:, 1:3], data[:, 3:5], source=str(path))
+
+
+def _values_ok(data: np.ndarray) -> bool:
+    """Whether every value is finite and every angle within ``2 pi`` (the line reader's checks)."""
+    return bool(np.all(np.isfinite(data)) and np.all(np.abs(data[:, 1:3]) <= 2.0 * math.pi))
+
+
+def _read_numbers(path: Path) -> np.ndarray | None:
+    """The log's numbers (N, 5) parsed by numpy in one pass, or ``None`` where it cannot (a comment
+    or blank-with-spaces line among the data, a bad field, another encoding, ...)."""
+    try:
+        with path.open(encoding="utf-8") as handle:
+            while True:
+                raw = handle.readline()
+                if not raw:
+                    return None  # no header: the line reader says so
+                line = raw.strip()
+                if line and not line.startswith("#"):
+                    break
+            if tuple(f.strip() for f in line.split(",")) != CSV_COLUMNS:
+                return None
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)  # "input contained no data"
+                data = np.loadtxt(
+                    handle, delimiter=",", dtype=np.float64, comments=None, ndmin=2, encoding=None
+                )
+    except (ValueError, UnicodeDecodeError):
+        return None
+    if data.size == 0:
+        return np.empty((0, len(CSV_COLUMNS)))
+    return data if data.shape[1] == len(CSV_COLUMNS) else None
+
+
+def _read_lines(path: Path) -> np.ndarray:
+    """Read the log line by line, raising at the first bad line (line, column and value named)."""
+    values = array("d")
+    header_seen = False
+    # Undecodable bytes become lone surrogates (U+DC80..U+DCFF), found and reported per line.
+    with path.open(encoding="utf-8", errors="surrogateescape") as handle:
+        for number, raw in enumerate(handle, start=1):
+            bad = next((i for i, c in enumerate(raw) if "\udc80" <= c <= "\udcff"), None)
+            if bad is not None:
+                raise IdentificationError(
+                    f"{path}:{number}: not UTF-8 text (byte {ord(raw[bad]) - 0xDC00:#04x} at "
+                    f"column {bad + 1}); is this a device log CSV?"
+                )
             line = raw.strip()
             if not line or line.startswith("#"):
                 continue
@@ -173,26 +225,25 @@ class DeviceLog:
                     f"{path}:{number}: {len(fields)} fields in {line!r}; expected "
                     f"{len(CSV_COLUMNS)} ({','.join(CSV_COLUMNS)})"
                 )
-            values = []
             for column, text in zip(CSV_COLUMNS, fields, strict=True):
-                try:
-                    value = float(text)
-                except ValueError:
-                    raise IdentificationError(
-                        f"{path}:{number}: {column}={text!r} is not a number"
-                    ) from None
-                if not math.isfinite(value):
-                    raise IdentificationError(f"{path}:{number}: {column}={text!r} is not finite")
-                if column.endswith("_rad") and abs(value) > 2.0 * math.pi:
-                    raise IdentificationError(
-                        f"{path}:{number}: {column}={value!r} exceeds 2 pi; angles must be in "
-                        "radians (is the column in degrees?)"
-                    )
-                values.append(value)
-            rows.append(values)
-        if not header_seen:
-            raise IdentificationError(
-                f"{path}: empty log; expected the header {','.join(CSV_COLUMNS)} and data lines"
-            )
-        data = np.array(rows, dtype=np.float64).reshape(-1, len(CSV_COLUMNS))
-        return cls(data[:, 0], data[:, 1:3], data[:, 3:5], source=str(path))
+                values.append(_parse_field(path, number, column, text))
+    if not header_seen:
+        raise IdentificationError(
+            f"{path}: empty log; expected the header {','.join(CSV_COLUMNS)} and data lines"
+        )
+    return np.frombuffer(values, dtype=np.float64).reshape(-1, len(CSV_COLUMNS)).copy()
+
+
+def _parse_field(path: Path, number: int, column: str, text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise IdentificationError(f"{path}:{number}: {column}={text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise IdentificationError(f"{path}:{number}: {column}={text!r} is not finite")
+    if column.endswith("_rad") and abs(value) > 2.0 * math.pi:
+        raise IdentificationError(
+            f"{path}:{number}: {column}={value!r} exceeds 2 pi; angles must be in "
+            "radians (is the column in degrees?)"
+        )
+    return value
