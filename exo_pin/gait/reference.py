@@ -43,13 +43,13 @@ from exo_pin.model.parameters import DeviceParameters
 if TYPE_CHECKING:
     from exo_pin.model.leg import ExoLegModel
 
+#: Most low-pass harmonics per cycle accepted: 50 harmonics of a 1.1 s stride reach 45 Hz, past
+#: the 25 Hz a 50 Hz IMU can carry (gait kinematics hold almost nothing above ~10 Hz).
+MAX_HARMONICS = 50
 #: Feasibility maps (see :func:`build_reference`).
 FEASIBILITY_MODES = ("soft", "affine", "fit", "none")
 #: Look-ahead of the quasi-interpolant, in IMU periods.
 LOOKAHEAD_SAMPLES = 3
-#: Most low-pass harmonics per cycle accepted: 50 harmonics of a 1.1 s stride reach 45 Hz, past
-#: the 25 Hz a 50 Hz IMU can carry (gait kinematics hold almost nothing above ~10 Hz).
-MAX_HARMONICS = 50
 
 
 def _finite(name: str, value: object, *, positive: bool = False, nonneg: bool = False) -> float:
