@@ -4,7 +4,8 @@ An NPZ is a zip archive of ``.npy`` members. :func:`read_npz_members` opens only
 asked for, one at a time: it checks the uncompressed size the zip header declares against a limit
 and the ``.npy`` header (dtype, shape, no Python objects, the data the shape needs are present)
 before it reads the data into one buffer of exactly that size. Members it is not asked for are
-never decompressed, so a small file holding a huge ignored array costs nothing.
+never decompressed (only their ``.npy`` header is read, to refuse pickled object arrays), so a
+small file holding a huge ignored array costs nothing.
 
 :func:`check_rollout_values` then refuses values no rollout can hold: NaN or infinite signals
 (``scale`` is NaN by design when the controller has none), time that does not strictly increase,
@@ -122,6 +123,20 @@ def _read_member(
     return array.reshape(shape, order="F" if fortran else "C")
 
 
+def _refuse_objects(archive: zipfile.ZipFile, info: zipfile.ZipInfo, key: str, where: str) -> None:
+    """Refuse a member outside the schema that holds pickled objects (reading its header only)."""
+    try:
+        with archive.open(info) as member:
+            dtype = _read_header(member, key, where)[2]
+    except (CheckpointError, NotImplementedError, zipfile.BadZipFile, zlib.error, OSError):
+        return  # an unreadable member the schema does not use is ignored, never decompressed
+    if dtype.hasobject:
+        raise CheckpointError(
+            f"{where}: array {key!r} holds Python objects ({dtype}); rollouts hold numbers and "
+            "one JSON string, and pickles are never loaded"
+        )
+
+
 def read_npz_members(path: Path, keys: Sequence[str], limit: int) -> dict[str, np.ndarray]:
     """Read the arrays ``keys`` (and nothing else) of the NPZ at ``path``.
 
@@ -148,6 +163,8 @@ def read_npz_members(path: Path, keys: Sequence[str], limit: int) -> dict[str, n
         missing = sorted(set(keys) - set(members))
         if missing:
             raise CheckpointError(f"{where} lacks arrays {missing} (schema v1)")
+        for key in sorted(set(members) - set(keys)):
+            _refuse_objects(archive, members[key], key, where)
         out = {}
         for key in keys:
             size_limit = MAX_META_BYTES if key == "meta" else limit
@@ -223,8 +240,8 @@ def check_rollout_values(rollout: Rollout, where: str) -> None:
                 )
             if not 0.0 < value <= MAX_LEG_PARAMETER:
                 raise CheckpointError(
-                    f"{where}: meta['subject_parameters'][{name!r}]={value!r} is beyond any leg "
-                    f"(expected 0 < value <= {MAX_LEG_PARAMETER:g} kg, m or kg m^2)"
+                    f"{where}: meta['subject_parameters'][{name!r}]={value!r} is impossible for "
+                    f"a leg (expected 0 < value <= {MAX_LEG_PARAMETER:g} kg, m or kg m^2)"
                 )
         try:
             rollout.subject()

@@ -121,7 +121,10 @@ def test_an_overflowing_subject_is_refused(tmp_path, good, headless, capsys) -> 
     params.update({"l_ct": 0.18, "l_cs": 0.25, "I_t": 0.17, "I_s": 0.15})
     path = _write(tmp_path / "n_overflow.npz", _arrays(good, subject_parameters=params))
     _both_commands(
-        capsys, tmp_path, path, "meta['subject_parameters']['l_t']=1e+300 is beyond any leg"
+        capsys,
+        tmp_path,
+        path,
+        "meta['subject_parameters']['l_t']=1e+300 is impossible for a leg (expected 0 < value",
     )
 
 
@@ -225,3 +228,79 @@ def test_the_real_command_exits_2_with_one_line(tmp_path, good) -> None:
     assert proc.stderr.strip().splitlines() == [
         f"error: rollout file {str(path)!r}: array 'v' is NaN at index [2, 0]"
     ]
+
+
+class _Evil:
+    def __reduce__(self):  # what a pickle would run: never reached, pickles are not loaded
+        return (os.system, ("echo PWNED",))
+
+
+def _objects(good: Rollout, where: str) -> dict[str, np.ndarray]:
+    arrays = _arrays(good)
+    arrays[where] = np.array([_Evil()] * 3, dtype=object)
+    return arrays
+
+
+def _truncated(tmp_path: Path, good: Rollout) -> Path:
+    data = good.save(tmp_path / "whole.npz").read_bytes()
+    path = tmp_path / "n_trunc.npz"
+    path.write_bytes(data[: len(data) // 2])
+    return path
+
+
+def _empty(tmp_path: Path, good: Rollout) -> Path:
+    path = tmp_path / "n_empty.npz"
+    with zipfile.ZipFile(path, "w"):
+        pass
+    return path
+
+
+def _saved(name: str, change):  # type: ignore[no-untyped-def]
+    def make(tmp_path: Path, good: Rollout) -> Path:
+        arrays = _arrays(good)
+        change(arrays, good)
+        path = tmp_path / name
+        np.savez(path, **arrays)
+        return path
+
+    return make
+
+
+def _zero_len(arrays: dict[str, np.ndarray], good: Rollout) -> None:
+    for key in list(arrays):
+        if key != "meta":
+            arrays[key] = arrays[key][:0]
+
+
+@pytest.mark.parametrize(
+    ("make", "parts"),
+    [  # rows 95-100, 104-106, 109: clear before, clear still
+        (_saved("n_objarray.npz", lambda a, g: a.update(q=_objects(g, "q")["q"])),
+         ["array 'q' holds Python objects"]),
+        (_saved("n_objextra.npz", lambda a, g: a.update(extra=_objects(g, "x")["x"])),
+         ["array 'extra' holds Python objects", "pickles are never loaded"]),
+        (_truncated, ["n_trunc.npz' is truncated or not an NPZ"]),
+        (_empty, ["n_empty.npz' lacks arrays ['a', 'meta', 'q'"]),
+        (_saved("n_missing.npz", lambda a, g: a.pop("tau_dist")), ["lacks arrays ['tau_dist']"]),
+        (_saved("n_shape.npz", lambda a, g: a.update(q=np.zeros((len(g), 3)))),
+         ["'q' has shape (100, 3); expected (100, 2)"]),
+        (_saved("n_badmeta.npz", lambda a, g: a.update(meta=np.array("{no"))),
+         ["'meta' is not JSON"]),
+        (_saved("n_version.npz", lambda a, g: a.update(meta=np.array('{"schema_version": 2}'))),
+         ["has schema_version=2; expected 1"]),
+        (_saved("n_badsubject.npz", lambda a, g: a.update(meta=np.array(json.dumps(
+            {"schema_version": 1, "subject_parameters": {"m_t": 8.0, "m_s": -1.0}})))),
+         ["meta['subject_parameters']['m_s']=-1.0 is impossible for a leg"]),
+    ],
+)  # fmt: skip
+def test_files_that_were_refused_clearly_still_are(tmp_path, good, headless, capsys, make, parts):
+    path = make(tmp_path, good)
+    _refused(capsys, ["playback", str(path), "--rrd", str(tmp_path / "x.rrd")], *parts)
+    assert not (tmp_path / "x.rrd").exists()
+
+
+def test_a_rollout_without_steps_is_refused(tmp_path, good, headless, capsys) -> None:
+    """Row 109."""
+    path = _saved("n_zero_len.npz", _zero_len)(tmp_path, good)
+    assert main(["playback", str(path), "--rrd", str(tmp_path / "x.rrd")]) == 2
+    assert "rollout 'pd' has no steps; nothing to record" in capsys.readouterr().err
