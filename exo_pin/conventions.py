@@ -49,7 +49,7 @@ CYCLE_DURATION_RANGE = (0.5, 7.0)
 #: Default episode duration [s] (four strides at the default cadence).
 EPISODE_DURATION = 4.4
 #: Longest episode accepted [s]: 10 minutes, 300,000 control steps at 500 Hz (a rollout of that
-#: length holds about 70 MB); longer runs are split into episodes.
+#: length holds about 55 MB); longer runs are split into episodes.
 MAX_EPISODE_DURATION = 600.0
 
 #: The paper's penalties: per joint per velocity-limit hit, and for leaving the range of motion.
