@@ -30,7 +30,7 @@ import pinocchio as pin
 
 from exo_pin.conventions import CONTROL_RATE, CYCLE_DURATION, IMU_RATE
 from exo_pin.exceptions import LeaderReferenceError, ParameterError
-from exo_pin.gait.leader import DENSE_SAMPLES, LeaderMotion, leader_motion
+from exo_pin.gait.leader import LeaderMotion, leader_motion
 from exo_pin.gait.smoothing import affine_rescale, quasi_interpolate, soft_saturate
 from exo_pin.model.parameters import DeviceParameters
 
@@ -41,6 +41,8 @@ if TYPE_CHECKING:
 FEASIBILITY_MODES = ("soft", "affine", "fit", "none")
 #: Look-ahead of the quasi-interpolant, in IMU periods.
 LOOKAHEAD_SAMPLES = 3
+#: Most check times evaluated at once (bounds the memory of a long recording's checks).
+DENSE_CHUNK = 1 << 18
 
 
 def _finite(name: str, value: object, *, positive: bool = False, nonneg: bool = False) -> float:
@@ -286,9 +288,20 @@ def _feasible(
     return q, v, a
 
 
-def _dense_times(leader: LeaderMotion) -> np.ndarray:
-    cycles = max(1, round(leader.period / leader.cycle_duration))
-    return np.linspace(0.0, leader.period, DENSE_SAMPLES * cycles, endpoint=False)
+def _dense_times(leader: LeaderMotion) -> list[np.ndarray]:
+    """The leader's check times over one period, in chunks of at most :data:`DENSE_CHUNK`."""
+    t = np.linspace(0.0, leader.period, leader.n_dense, endpoint=False)
+    return [t[k : k + DENSE_CHUNK] for k in range(0, len(t), DENSE_CHUNK)]
+
+
+def _leader_range(leader: LeaderMotion) -> tuple[np.ndarray, np.ndarray]:
+    """The leader's (min, max) angle over its period [rad], on the dense check times."""
+    lows, highs = [], []
+    for t in _dense_times(leader):
+        q = leader(t)
+        lows.append(q.min(axis=0))
+        highs.append(q.max(axis=0))
+    return np.min(lows, axis=0), np.max(highs, axis=0)
 
 
 def _check_velocity(
@@ -297,17 +310,18 @@ def _check_velocity(
     leader_range: tuple[np.ndarray, np.ndarray],
     device: DeviceParameters,
 ) -> None:
-    t = _dense_times(leader)
-    _, v, _ = _feasible(config, leader(t), leader(t, 1), leader(t, 2), device, leader_range)
-    fast = np.abs(v) > device.velocity_limit
-    if np.any(fast):
-        k, joint = (int(x[0]) for x in np.nonzero(fast))
-        raise LeaderReferenceError(
-            f"the desired {('hip', 'knee')[joint]} velocity {v[k, joint]:.3f} rad/s (at "
-            f"t={t[k]:.4g} s of the leader's period) exceeds the device limit "
-            f"{float(device.velocity_limit[joint])!r} rad/s: cycle_duration="
-            f"{leader.cycle_duration!r} s is too fast (lengthen it, or set check_velocity=False)"
-        )
+    for t in _dense_times(leader):
+        _, v, _ = _feasible(config, leader(t), leader(t, 1), leader(t, 2), device, leader_range)
+        fast = np.abs(v) > device.velocity_limit
+        if np.any(fast):
+            k, joint = (int(x[0]) for x in np.nonzero(fast))
+            raise LeaderReferenceError(
+                f"the desired {('hip', 'knee')[joint]} velocity {v[k, joint]:.3f} rad/s (at "
+                f"t={t[k]:.4g} s of the leader's period) exceeds the device limit "
+                f"{float(device.velocity_limit[joint])!r} rad/s: cycle_duration="
+                f"{leader.cycle_duration!r} s is too fast (lengthen it, or set "
+                "check_velocity=False)"
+            )
 
 
 def build_reference(
@@ -369,8 +383,7 @@ def build_reference(
         if rng is None:  # checked above; repeated so the type checker sees it
             raise ParameterError("imu_noise_std > 0 needs a seeded rng, got rng=None")
         imu_q = imu_q + rng.normal(0.0, config.imu_noise_std, imu_q.shape)
-    dense = leader(_dense_times(leader))
-    leader_range = (dense.min(axis=0), dense.max(axis=0))
+    leader_range = _leader_range(leader)
     if config.check_velocity:  # on the noise-free leader: a property of source and cadence
         _check_velocity(config, leader, leader_range, device)
     q, v, a = desired_from_samples(
