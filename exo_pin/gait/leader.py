@@ -9,6 +9,7 @@ last and first sample spread linearly over the cycle), then optionally a truncat
 
 from __future__ import annotations
 
+import codecs
 import csv
 import math
 import os
@@ -164,6 +165,21 @@ def load_gait_cycle() -> np.ndarray:
     return np.array([[float(r[c]) for c in GAIT_COLUMNS] for r in rows])
 
 
+def _first_non_utf8(path: Path) -> tuple[int, int]:
+    """Line number and value of the first byte of ``path`` that is not UTF-8."""
+    decoder = codecs.getincrementaldecoder("utf-8")()
+    line = 1
+    with path.open("rb") as f:
+        while chunk := f.read(1 << 16):
+            try:
+                decoder.decode(chunk)
+            except UnicodeDecodeError as exc:
+                start = max(exc.start - (len(exc.object) - len(chunk)), 0)
+                return line + chunk.count(b"\n", 0, start), chunk[start]
+            line += chunk.count(b"\n")
+    return line, 0
+
+
 def read_leader_csv(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     """Read and validate a leader CSV (``time_s,hip_rad,knee_rad``; UTF-8, a BOM is accepted).
 
@@ -218,11 +234,11 @@ def read_leader_csv(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
                         )
                     out.append(value)
                 lines.append(reader.line_num)
-    except UnicodeDecodeError as exc:
-        where = f" after line {reader.line_num}" if reader is not None else ""
+    except UnicodeDecodeError:
+        line, byte = _first_non_utf8(path)
         raise LeaderReferenceError(
-            f"{path}: not UTF-8 text: byte 0x{exc.object[exc.start]:02x}{where} cannot be "
-            "decoded; a leader CSV must be UTF-8 text (save it as UTF-8 CSV)"
+            f"{path}: not UTF-8 text: line {line} holds byte 0x{byte:02x}, which is not UTF-8; "
+            "a leader CSV must be UTF-8 text (save it as 'CSV UTF-8')"
         ) from None
     except csv.Error as exc:
         raise LeaderReferenceError(

@@ -122,8 +122,8 @@ BAD = {
         (),
         r"hip_rad ranges over \[4.683, 5.517\].*beyond 2.8 rad.*degrees, or offset",
     ),
-    "22 latin-1": (_latin1, (), r"not UTF-8 text: byte 0xe9"),
-    "23 binary": (_binary, (), r"not UTF-8 text: byte 0x"),
+    "22 latin-1": (_latin1, (), r"not UTF-8 text: line 1 holds byte 0xe9"),
+    "23 binary": (_binary, (), r"not UTF-8 text: line \d+ holds byte 0x[0-9a-f]{2}"),
     "24 spike": (
         _rows("c_spike.csv", lambda rows: with_cell(rows, 100, 2, rows[100][2] + 3.0)),
         (),
@@ -361,3 +361,13 @@ def test_110_s_recording_is_the_bundled_cycle(tmp_path, capsys):
     argv = ["evaluate", "--controllers", "pd", "--subjects", "1", "--duration", "1.1"]
     assert main(argv) == 0
     assert table_row(out) == table_row(capsys.readouterr()[0])
+
+
+def test_non_utf8_byte_is_located_by_line(tmp_path):
+    """Row 22's other form: a Latin-1 'é' on line 150 (past the first decoded chunk's start)."""
+    lines = write(tmp_path / "plain.csv", cycle_rows()).read_bytes().split(b"\n")
+    lines[149] = lines[149].replace(b",", b",\xe9", 1)
+    path = tmp_path / "c_latin1_row.csv"
+    path.write_bytes(b"\n".join(lines))
+    with pytest.raises(LeaderReferenceError, match=r"line 150 holds byte 0xe9, which is not"):
+        read_leader_csv(path)
