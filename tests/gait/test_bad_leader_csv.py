@@ -356,6 +356,8 @@ def test_110_s_recording_is_the_bundled_cycle(tmp_path, capsys):
     """Row 35: 100 strides of the bundled cycle at 225 Hz (24.75k rows; was 72 s and 8 GB) give
     the bundled cycle's result."""
     path = walk(tmp_path / "c_100cycles.csv", 110.0)
+    # Its checks are sized by its rows (8 per row interval), not 4096 per cycle x 600 harmonics.
+    assert leader_motion(str(path), T, 6).n_dense == DENSE_PER_SAMPLE * 24_750
     code, out, err = evaluate(capsys, path)
     assert code == 0, err
     argv = ["evaluate", "--controllers", "pd", "--subjects", "1", "--duration", "1.1"]
