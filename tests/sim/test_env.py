@@ -10,9 +10,9 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import exo_pin
+from exo_pin.conventions import ObservationLayout
 from exo_pin.exceptions import ParameterError, ShapeError
 from exo_pin.sim.config import EnvConfig, SubjectDistribution
-from exo_pin.conventions import ObservationLayout
 from exo_pin.sim.env import ExoLeaderFollowerEnv
 
 
