@@ -21,6 +21,7 @@ import numpy as np
 
 from exo_pin.conventions import JOINTS
 from exo_pin.exceptions import ParameterError
+from exo_pin.model.inertia import link_inertia
 
 #: Standard gravity [m/s^2].
 GRAVITY = 9.81
@@ -122,8 +123,6 @@ class LegParameters:
         inertia about the joint origin, as ``pin.Inertia.toDynamicParameters`` orders them, for the
         URDF this package generates (links along -z, flexion about y).
         """
-        from exo_pin.model.urdf_gen import link_inertia
-
         return np.concatenate(
             [
                 link_inertia(self.m_t, self.l_ct, self.I_t, self.l_t).toDynamicParameters(),

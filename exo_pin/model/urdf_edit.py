@@ -16,7 +16,8 @@ import numpy as np
 
 from exo_pin.exceptions import ModelError, ParameterError
 from exo_pin.model.leg import ExoLegModel
-from exo_pin.model.urdf_gen import ANKLE_FRAME, HIP_JOINT, KNEE_JOINT, com_inertia_tensor
+from exo_pin.model.inertia import com_inertia_tensor
+from exo_pin.model.urdf_gen import ANKLE_FRAME, HIP_JOINT, KNEE_JOINT
 
 #: Leg fields that :func:`edit_urdf` can change.
 EDITABLE = ("m_t", "m_s", "l_t", "l_s", "l_ct", "l_cs", "I_t", "I_s")

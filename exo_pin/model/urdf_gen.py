@@ -14,6 +14,7 @@ import numpy as np
 import pinocchio as pin
 
 from exo_pin.exceptions import ParameterError
+from exo_pin.model.inertia import com_inertia_tensor
 from exo_pin.model.parameters import DeviceParameters, LegParameters
 
 #: Names used in the generated URDF (and required by :func:`exo_pin.load_model`).
@@ -37,22 +38,6 @@ def _comment_text(text: str) -> str:
 
 def _f(x: float) -> str:
     return f"{float(x):.12g}"
-
-
-def com_inertia_tensor(inertia: float) -> np.ndarray:
-    """3x3 inertia about the centre of mass for a planar inertia ``inertia`` about the flexion axis.
-
-    The segment is taken axially symmetric: ``Ixx = Iyy = inertia`` (the flexion axis is ``y``) and
-    ``Izz = inertia / 10`` about its long axis, which the planar dynamics never see but which keeps
-    the tensor physically consistent (triangle inequalities hold).
-    """
-    return np.diag([inertia, inertia, inertia / 10.0])
-
-
-def link_inertia(mass: float, com: float, inertia: float, length: float) -> pin.Inertia:
-    """Spatial inertia of a link along ``-z`` in its joint frame (``length`` only documents it)."""
-    del length
-    return pin.Inertia(mass, np.array([0.0, 0.0, -com]), com_inertia_tensor(inertia))
 
 
 def _inertial(mass: float, com: float, inertia: float) -> str:
