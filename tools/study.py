@@ -28,42 +28,15 @@ import platform
 import shlex
 import sys
 import time
-from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from controllers.study import LEARNED, Run, summarize
 from exo_pin.exceptions import CheckpointError, ExoPinError, ParameterError
-from tools.study_report import JOINTS, LEARNED, write_markdown, write_plots
-
-
-@dataclass
-class Run:
-    """One training run of the study.
-
-    Attributes:
-        algorithm: ``"ppo"``, ``"td3_dense"`` or ``"td3_sparse"``.
-        seed: Run seed.
-        checkpoint: The policy file.
-        metrics: The checkpoint's training metrics (wall time, history, ...).
-        command: The ``exo train`` command that reproduces the run.
-        reused: Whether this call loaded it instead of training it.
-        config: The run's configuration (``as_dict`` of its config dataclass).
-    """
-
-    algorithm: str
-    seed: int
-    checkpoint: Path
-    metrics: dict[str, Any] = field(default_factory=dict)
-    command: str = ""
-    reused: bool = False
-    config: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def label(self) -> str:
-        return f"{self.algorithm}/s{self.seed}"
+from tools.study_report import write_markdown, write_plots
 
 
 def _config(algorithm: str, seed: int, args: argparse.Namespace) -> Any:
@@ -154,47 +127,6 @@ def inference_time_us(controller: Any, result: dict[str, Any], calls: int = 300)
         if terminated or truncated:
             break
     return float(np.median(times) * 1e6)
-
-
-# --- statistics ---------------------------------------------------------------------------------
-def _spread(values: list[float]) -> dict[str, float]:
-    arr = np.asarray(values, dtype=np.float64)
-    return {
-        "mean": float(arr.mean()),
-        "std": float(arr.std(ddof=1)) if arr.size > 1 else 0.0,
-        "min": float(arr.min()),
-        "max": float(arr.max()),
-    }
-
-
-def summarize(
-    controllers: dict[str, dict[str, Any]], runs: list[Run], references: list[str]
-) -> dict[str, Any]:
-    """Per algorithm: RMSE per joint and summed (mean, std over seeds, min, max), safety counts."""
-    groups: dict[str, list[str]] = {"pd": ["pd"]}
-    groups.update({ref: [ref] for ref in references})
-    for algorithm in LEARNED:
-        groups[algorithm] = [r.label for r in runs if r.algorithm == algorithm]
-    rows: dict[str, Any] = {}
-    pd_sum = controllers["pd"]["rmse_deg"]["hip"] + controllers["pd"]["rmse_deg"]["knee"]
-    for group, names in groups.items():
-        per_seed = {name: controllers[name]["rmse_deg"] for name in names}
-        sums = [v["hip"] + v["knee"] for v in per_seed.values()]
-        row = {
-            "controllers": names,
-            "rmse_deg": {j: _spread([v[j] for v in per_seed.values()]) for j in JOINTS},
-            "rmse_sum_deg": _spread(sums),
-            "ratio_to_pd": _spread([s / pd_sum for s in sums]),
-            "rom_violations": int(sum(controllers[n]["rom_violations"] for n in names)),
-            "velocity_clips": int(sum(controllers[n]["velocity_clips"] for n in names)),
-            "per_seed_rmse_deg": per_seed,
-        }
-        trained = [r for r in runs if r.algorithm == group]
-        if trained:
-            row["train_wall_time_s"] = _spread([float(r.metrics["wall_time_s"]) for r in trained])
-            row["train_frames"] = int(trained[0].metrics["frames"])
-        rows[group] = row
-    return rows
 
 
 # --- command line ---------------------------------------------------------------------------------

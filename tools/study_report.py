@@ -1,7 +1,8 @@
-"""The report of ``exo study``: the claims check, the figures and ``study.md``.
+"""The report of ``exo study``: the figures and ``study.md``.
 
 Everything here is computed from the evaluation result and the runs' recorded metrics
-(:mod:`tools.study` gathers them), so the text cannot disagree with the numbers.
+(:mod:`tools.study` gathers them; :mod:`controllers.study` summarises them and checks the paper's
+claims), so the text cannot disagree with the numbers.
 """
 
 from __future__ import annotations
@@ -11,95 +12,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from controllers.study import LEARNED, claims
 from exo_pin.conventions import JOINTS
 
 if TYPE_CHECKING:
-    from tools.study import Run
-
-#: Learned algorithms of the study, in table order, with their labels.
-LEARNED = {"ppo": "PPO (TCN + Beta)", "td3_dense": "TD3 dense", "td3_sparse": "TD3 sparse"}
-
-
-#: A mean RMSE ratio to PD at or above this counts as "no significant reduction" (< 10 %).
-NOT_SIGNIFICANT_RATIO = 0.9
-
-
-def _gap(a: dict[str, float], b: dict[str, float]) -> tuple[str, bool]:
-    """Two spread summaries' difference as text, and whether it exceeds their seed spread."""
-    diff, spread = abs(a["mean"] - b["mean"]), max(a["std"], b["std"])
-    size = "larger than" if diff > spread else "within"
-    return f"difference {diff:.2f} deg, {size} the seed spread of {spread:.2f} deg", diff > spread
-
-
-def _verdict(agrees: bool, resolved: bool) -> str:
-    if not resolved:
-        return "cannot tell the two apart at this budget (within the seed spread)"
-    return "agrees" if agrees else "differs"
-
-
-def claims(rows: dict[str, Any]) -> list[str]:
-    """The paper's claims against our numbers (sentences generated from ``rows``)."""
-    mean = {g: rows[g]["rmse_sum_deg"]["mean"] for g in ("pd", *LEARNED)}
-    best = min(LEARNED, key=lambda g: mean[g])
-    out = []
-    runner_up = "td3_dense" if best == "td3_sparse" else "td3_sparse"
-    gap, resolved = _gap(rows[best]["rmse_sum_deg"], rows[runner_up]["rmse_sum_deg"])
-    verdict = _verdict(best == "td3_sparse", resolved)
-    out.append(
-        f"**Paper: TD3 with sparse reward tracks best.** Here the best learned adapter (mean "
-        f"RMSE summed over hip and knee) is {LEARNED[best]} ({mean[best]:.2f} deg; TD3 sparse "
-        f"{mean['td3_sparse']:.2f}, TD3 dense {mean['td3_dense']:.2f}, PPO {mean['ppo']:.2f}, "
-        f"PD {mean['pd']:.2f}; {LEARNED[best]} vs {LEARNED[runner_up]}: {gap}): our result "
-        f"{verdict}."
-    )
-    ppo, pd = rows["ppo"]["rmse_sum_deg"], mean["pd"]
-    ratio = rows["ppo"]["ratio_to_pd"]
-    if ratio["mean"] >= 1.0:
-        ppo_text = "no reduction on average: our result agrees"
-    elif ratio["mean"] >= NOT_SIGNIFICANT_RATIO:
-        ppo_text = (
-            f"a reduction of {1 - ratio['mean']:.0%} on average (best seed "
-            f"{1 - ratio['min']:.0%}), under {1 - NOT_SIGNIFICANT_RATIO:.0%}: our result agrees"
-        )
-    elif ratio["max"] < NOT_SIGNIFICANT_RATIO:
-        ppo_text = (
-            f"a reduction of {1 - ratio['mean']:.0%} on average, over "
-            f"{1 - NOT_SIGNIFICANT_RATIO:.0%} on every seed: our result differs"
-        )
-    else:
-        ppo_text = (
-            f"a reduction of {1 - ratio['mean']:.0%} on average, over "
-            f"{1 - NOT_SIGNIFICANT_RATIO:.0%} on some seeds only: our result partly agrees"
-        )
-    out.append(
-        f"**Paper: PPO does not reduce the error significantly compared with PD.** PPO's summed "
-        f"RMSE is {ppo['mean']:.2f} deg (seeds {ppo['min']:.2f}-{ppo['max']:.2f}) against PD's "
-        f"{pd:.2f} deg (ratio {ratio['mean']:.2f}): {ppo_text}."
-    )
-    for group in ("td3_dense", "td3_sparse"):
-        g_ratio = rows[group]["ratio_to_pd"]
-        relation = "better" if g_ratio["max"] < 1 else ("worse" if g_ratio["min"] > 1 else "mixed")
-        out.append(
-            f"**Paper: {LEARNED[group]} outperforms PD.** Ratio to PD {g_ratio['mean']:.2f} "
-            f"(seeds {g_ratio['min']:.2f}-{g_ratio['max']:.2f}): {relation} than PD "
-            f"{'on every seed' if relation != 'mixed' else 'depending on the seed'}."
-        )
-    for ref in (g for g in rows if g not in ("pd", *LEARNED)):
-        value = rows[ref]["rmse_sum_deg"]["mean"]
-        beaten = [LEARNED[g] for g in LEARNED if rows[g]["rmse_sum_deg"]["mean"] < value]
-        out.append(
-            f"**Not in the paper: the constant scale {ref}** (PD with the gains scaled, no "
-            f"learning) gives {value:.2f} deg (ratio {rows[ref]['ratio_to_pd']['mean']:.2f}); "
-            f"learned adapters better than it on the mean: {', '.join(beaten) or 'none'}."
-        )
-    knee_s, knee_d = (rows[g]["rmse_deg"]["knee"] for g in ("td3_sparse", "td3_dense"))
-    gap, resolved = _gap(knee_s, knee_d)
-    out.append(
-        f"**Paper: sparse rewards help especially at the knee.** Knee RMSE TD3 sparse "
-        f"{knee_s['mean']:.2f} deg vs TD3 dense {knee_d['mean']:.2f} deg ({gap}): our result "
-        f"{_verdict(knee_s['mean'] < knee_d['mean'], resolved)}."
-    )
-    return out
+    from controllers.study import Run
 
 
 # --- figures --------------------------------------------------------------------------------------
