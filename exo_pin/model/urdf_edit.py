@@ -15,8 +15,8 @@ from typing import Any
 import numpy as np
 
 from exo_pin.exceptions import ModelError, ParameterError
-from exo_pin.model.leg import ExoLegModel
 from exo_pin.model.inertia import com_inertia_tensor
+from exo_pin.model.leg import ExoLegModel
 from exo_pin.model.urdf_gen import ANKLE_FRAME, HIP_JOINT, KNEE_JOINT
 
 #: Leg fields that :func:`edit_urdf` can change.

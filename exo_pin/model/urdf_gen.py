@@ -10,9 +10,6 @@ is ``+y``. The shank's absolute angle from the vertical is therefore ``q_hip - q
 
 from __future__ import annotations
 
-import numpy as np
-import pinocchio as pin
-
 from exo_pin.exceptions import ParameterError
 from exo_pin.model.inertia import com_inertia_tensor
 from exo_pin.model.parameters import DeviceParameters, LegParameters
