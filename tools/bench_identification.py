@@ -22,8 +22,9 @@ from typing import Any
 
 import numpy as np
 
-from exo_pin.model.leg import ExoLegModel, load_model
-from exo_pin.model.parameters import DeviceParameters, LegParameters, default_subject
+from controllers.model_tracking import tracking_rmse
+from exo_pin.model.leg import load_model
+from exo_pin.model.parameters import DeviceParameters, default_subject
 from exo_pin.sysid.base_parameters import (
     AXIAL_NAMES,
     JointFriction,
@@ -36,32 +37,6 @@ from exo_pin.sysid.identification import identify, relative_rms, validate
 
 #: Joint friction of the simulated subjects (viscous [N m s/rad], Coulomb [N m]).
 FRICTION = JointFriction((0.3, 0.2), (0.4, 0.3))
-
-
-def tracking_rmse(
-    nominal: ExoLegModel,
-    subject: LegParameters,
-    device: DeviceParameters,
-    *,
-    clean: bool,
-    seeds: tuple[int, ...] = (0,),
-) -> np.ndarray:
-    """Tracking RMSE (hip, knee) [rad] of computed torque on ``nominal`` in the env on ``subject``.
-
-    Args:
-        nominal: The controller's model.
-        subject: The simulated leg; ``device`` gives its limits and damping.
-        device: Device of the env (its damping is the subject's viscous friction).
-        clean: No wearer torque, disturbance or sensor noise (``EnvConfig.clean``); otherwise the
-            env's default scenario.
-        seeds: Episodes run, one per seed.
-    """
-    from controllers import ComputedTorque, evaluate_controller
-    from exo_pin.sim.config import EnvConfig
-
-    config = EnvConfig.clean(device=device) if clean else EnvConfig(device=device)
-    metrics = evaluate_controller(ComputedTorque(nominal), config, seeds, subject)
-    return np.radians([metrics["rmse_deg"]["hip"], metrics["rmse_deg"]["knee"]])
 
 
 def bench_subject(seed: int, args: argparse.Namespace) -> dict[str, Any]:

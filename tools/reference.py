@@ -14,7 +14,6 @@ Examples::
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import math
 import sys
@@ -24,43 +23,9 @@ import numpy as np
 
 from exo_pin.conventions import CYCLE_DURATION, JOINTS
 from exo_pin.exceptions import ExoPinError
-from exo_pin.gait.reference import (
-    FEASIBILITY_MODES,
-    ReferenceConfig,
-    ReferenceTrajectory,
-    build_reference,
-)
+from exo_pin.gait.clipping import clipped_torque
+from exo_pin.gait.reference import FEASIBILITY_MODES, ReferenceConfig, build_reference
 from exo_pin.model.leg import ExoLegModel, load_model
-
-
-def clipped_torque(config: ReferenceConfig, model: ExoLegModel) -> np.ndarray:
-    """Peak |RNEA| [N m] of the naive reference: clip the desired angles, finite differences.
-
-    This is the baseline the feasibility maps replace (never use it for control): the desired
-    angle is reconstructed without any map, clipped into ``[lower + margin, upper - margin]`` on
-    the 500 Hz grid, and differentiated with central differences.
-    """
-    device = model.device
-    wide = dataclasses.replace(device, rom_lower=(-10.0, -10.0), rom_upper=(10.0, 10.0))
-    unmapped = build_reference(
-        dataclasses.replace(config, feasibility="none", check_velocity=False),
-        3 * config.cycle_duration,
-        0.0,
-        None,
-        wide,
-    )
-    q = np.clip(unmapped.q, device.lower + config.rom_margin, device.upper - config.rom_margin)
-    dt = unmapped.control_dt
-    v = np.gradient(q, dt, axis=0)
-    a = np.gradient(v, dt, axis=0)
-    n = unmapped.cycle_steps
-    middle = slice(n, 2 * n)  # a full cycle away from the grid's ends
-    clipped = ReferenceTrajectory(
-        dt, unmapped.time[middle], q[middle], v[middle], a[middle],
-        unmapped.imu_time, unmapped.imu_q, unmapped.imu_steps, unmapped.cycle_duration,
-        unmapped.delay,
-    )  # fmt: skip
-    return np.abs(clipped.inverse_dynamics(model)).max(axis=0)
 
 
 def reference_info(config: ReferenceConfig, model: ExoLegModel) -> dict:

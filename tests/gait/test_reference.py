@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from exo_pin import DeviceParameters, LeaderReferenceError, ParameterError, load_model
+from exo_pin.gait.clipping import clipped_torque
 from exo_pin.gait.leader import GAIT_CYCLE_CSV, leader_motion, load_gait_cycle, read_leader_csv
 from exo_pin.gait.reference import ReferenceConfig, build_reference, desired_from_samples
 from exo_pin.gait.smoothing import quasi_interpolate, soft_saturate
-from tools.reference import clipped_torque
 from tools.reference import main as reference_main
 
 #: A range of motion wide enough that no map is needed (the "none" feasibility).

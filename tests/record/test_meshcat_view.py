@@ -22,8 +22,8 @@ from exo_pin.exceptions import ShapeError
 from exo_pin.model.leg import load_model
 from exo_pin.model.parameters import subject_from_anthropometry
 from exo_pin.record.meshcat_view import LegViewer, MeshcatServer, ViewerError, connect, export_html
+from exo_pin.record.pd_rollout import simulate_pd_rollout
 from tools import cli
-from tools.bench_recording import simulate_pd_rollout
 
 CHROMIUM = shutil.which("chromium")
 #: The URDF's "shell" material (0.2, 0.45, 0.8), which Meshcat shades.

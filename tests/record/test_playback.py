@@ -10,11 +10,11 @@ import pytest
 
 from exo_pin.model.leg import load_model
 from exo_pin.model.parameters import subject_from_anthropometry
+from exo_pin.record.pd_rollout import simulate_pd_rollout
 from exo_pin.record.rerun_log import ROOT, time_ns
 from exo_pin.record.rerun_read import read_time_series, recorded_rmse_deg
 from exo_pin.record.rollout import Rollout
 from tools import cli, playback
-from tools.bench_recording import simulate_pd_rollout
 
 
 @pytest.fixture(scope="module")

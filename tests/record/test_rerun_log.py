@@ -14,6 +14,7 @@ from exo_pin.exceptions import CheckpointError, ParameterError
 from exo_pin.model.leg import load_model
 from exo_pin.model.parameters import default_subject, subject_from_anthropometry
 from exo_pin.model.urdf_gen import generate_urdf
+from exo_pin.record.pd_rollout import simulate_pd_rollout
 from exo_pin.record.rerun_log import (
     JOINTS,
     LEG_RATE,
@@ -28,7 +29,6 @@ from exo_pin.record.rerun_log import (
 )
 from exo_pin.record.rerun_read import read_time_series, recorded_rmse_deg
 from exo_pin.record.rollout import Rollout
-from tools.bench_recording import simulate_pd_rollout
 
 
 @pytest.fixture(scope="module")

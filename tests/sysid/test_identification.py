@@ -439,8 +439,8 @@ def test_pinocchio_reads_the_coulomb_friction(result):
 def test_computed_torque_with_the_identified_model_tracks_like_the_true_model(
     result, true_leg, clean
 ):
+    from controllers.model_tracking import tracking_rmse
     from exo_pin.model.parameters import DeviceParameters
-    from tools.bench_identification import tracking_rmse
 
     device = DeviceParameters(damping=FRICTION.viscous)
     rmse_true = tracking_rmse(load_model(true_leg, device), true_leg, device, clean=clean)
