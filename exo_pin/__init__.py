@@ -32,8 +32,10 @@ from exo_pin.sim.wearer import DisturbanceConfig, HumanConfig, HumanTorque, dist
 from exo_pin.sim.wrappers import PDAdapterVectorWrapper, PDAdapterWrapper, pd_torque
 from exo_pin.sysid.base_parameters import JointFriction
 from exo_pin.sysid.device_log import DeviceLog, SensorNoise
-from exo_pin.sysid.excitation import FourierTrajectory, design_excitation, simulate_excitation
+from exo_pin.sysid.excitation import design_excitation
+from exo_pin.sysid.fourier import FourierTrajectory
 from exo_pin.sysid.identification import IdentificationResult, identify
+from exo_pin.sysid.simulate import simulate_excitation
 
 register()
 

@@ -32,8 +32,9 @@ from exo_pin.sysid.base_parameters import (
     perturbed_subject,
 )
 from exo_pin.sysid.device_log import SensorNoise
-from exo_pin.sysid.excitation import design_excitation, simulate_excitation
+from exo_pin.sysid.excitation import design_excitation
 from exo_pin.sysid.identification import identify, relative_rms, validate
+from exo_pin.sysid.simulate import simulate_excitation
 
 #: Joint friction of the simulated subjects (viscous [N m s/rad], Coulomb [N m]).
 FRICTION = JointFriction((0.3, 0.2), (0.4, 0.3))

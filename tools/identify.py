@@ -36,8 +36,10 @@ from exo_pin.sysid.base_parameters import (
     with_lengths,
 )
 from exo_pin.sysid.device_log import DeviceLog, SensorNoise
-from exo_pin.sysid.excitation import design_excitation, simulate_excitation
-from exo_pin.sysid.identification import FilterSettings, identify, validate
+from exo_pin.sysid.excitation import design_excitation
+from exo_pin.sysid.filtering import FilterSettings
+from exo_pin.sysid.identification import identify, validate
+from exo_pin.sysid.simulate import simulate_excitation
 
 
 def _leg_and_device(path: Path) -> tuple[LegParameters, DeviceParameters]:

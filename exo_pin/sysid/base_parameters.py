@@ -199,17 +199,16 @@ def _valid(values: dict[str, np.ndarray], l_t: float, l_s: float) -> np.ndarray:
     return ok
 
 
-def leg_from_base(
+def split_masses(
     beta: np.ndarray, l_t: float, l_s: float, prior: LegParameters, name: str = "identified"
-) -> LegParameters:
-    """A valid leg with axial base parameters ``beta`` and lengths ``l_t``, ``l_s`` [m].
+) -> tuple[LegParameters | None, str]:
+    """The valid leg with axial base parameters ``beta`` closest to ``prior``'s masses, if any.
 
-    The masses are not identifiable; this takes the split closest to ``prior``'s masses (in log
-    ratio, on a grid from 1/20 to 20 times them) among those giving a valid leg. Every valid split
-    has the same joint torques.
+    As :func:`leg_from_base`, without raising.
 
-    Raises:
-        IdentificationError: no split gives a valid leg (the parameter that fails is named).
+    Returns:
+        The leg and ``""``, or None and why no mass split gives a valid leg (the parameter that
+        fails is named).
     """
     for value, label, meaning in zip(
         beta[:4],
@@ -223,15 +222,13 @@ def leg_from_base(
         strict=True,
     ):
         if not value > 0:
-            raise IdentificationError(
-                f"non-physical estimate: {label}={value:.6g} (the {meaning}) must be > 0"
-            )
+            return None, f"non-physical estimate: {label}={value:.6g} (the {meaning}) must be > 0"
     grid = np.exp(np.linspace(math.log(1 / 20), math.log(20), 401))
     m_t, m_s = np.meshgrid(prior.m_t * grid, prior.m_s * grid, indexing="ij")
     values = _leg_values(beta, l_t, m_t, m_s)
     ok = _valid(values, l_t, l_s)
     if not ok.any():
-        raise IdentificationError(
+        return None, (
             f"non-physical estimate: no mass split gives a valid leg for base parameters "
             f"{dict(zip(AXIAL_NAMES, np.round(beta[:4], 6).tolist(), strict=True))} with "
             f"l_t={l_t:.4g} m, l_s={l_s:.4g} m (centres of mass off the segments or inertias "
@@ -240,7 +237,25 @@ def leg_from_base(
     distance = np.where(ok, np.log(m_t / prior.m_t) ** 2 + np.log(m_s / prior.m_s) ** 2, np.inf)
     best = np.unravel_index(np.argmin(distance), distance.shape)
     picked = {key: float(val[best]) for key, val in values.items()}
-    return LegParameters(l_t=l_t, l_s=l_s, name=name, **picked)
+    return LegParameters(l_t=l_t, l_s=l_s, name=name, **picked), ""
+
+
+def leg_from_base(
+    beta: np.ndarray, l_t: float, l_s: float, prior: LegParameters, name: str = "identified"
+) -> LegParameters:
+    """A valid leg with axial base parameters ``beta`` and lengths ``l_t``, ``l_s`` [m].
+
+    The masses are not identifiable; this takes the split closest to ``prior``'s masses (in log
+    ratio, on a grid from 1/20 to 20 times them) among those giving a valid leg. Every valid split
+    has the same joint torques.
+
+    Raises:
+        IdentificationError: no split gives a valid leg (the parameter that fails is named).
+    """
+    leg, reason = split_masses(beta, l_t, l_s, prior, name)
+    if leg is None:
+        raise IdentificationError(reason)
+    return leg
 
 
 def with_lengths(leg: LegParameters, l_t: float, l_s: float) -> LegParameters:

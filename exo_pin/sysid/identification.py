@@ -1,21 +1,17 @@
 """Identify a subject's leg from a device log: filtering, least squares, physical consistency.
 
-Data. Velocities and accelerations come from the encoder angles only: a zero-phase Butterworth
-low-pass (``scipy.signal.filtfilt``), then Savitzky-Golay differentiation. The torques and the
-regressor's columns go through the same low-pass (parallel filtering, so the Coulomb term's sharp
-reversals are filtered on both sides alike), and the filters' edges are trimmed.
+Data. States are estimated from the encoder angles by :mod:`exo_pin.sysid.filtering`.
 
 Fit. Weighted least squares of the base parameters and friction of
 :mod:`exo_pin.sysid.base_parameters` (rows weighted by each joint's residual level from a first
-ordinary
-fit). Before it, each joint must move enough, and the weighted regressor with its columns scaled
-by the parameters' typical sizes must be well conditioned; otherwise
+ordinary fit). Before it, each joint must move enough, and the weighted regressor with its
+columns scaled by the parameters' typical sizes must be well conditioned; otherwise
 :class:`~exo_pin.IdentificationError` names what is missing.
 
 Physical consistency. The estimate is mapped to a valid leg by
-:func:`~exo_pin.sysid.base_parameters.leg_from_base`. If no mass split is valid, or a friction
-coefficient is negative, a constrained nonlinear least-squares fit over the physical parameters is
-run instead (bounded so that every iterate is a valid leg), and an
+:func:`~exo_pin.sysid.base_parameters.split_masses` (as ``leg_from_base``). If no mass split is
+valid, or a friction coefficient is negative, a constrained nonlinear least-squares fit over the
+physical parameters is run instead (bounded so that every iterate is a valid leg), and an
 :class:`~exo_pin.IdentificationError` is raised if the best valid leg explains the data clearly
 worse than the unconstrained fit.
 """
@@ -24,13 +20,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
-from scipy.signal import butter, filtfilt, savgol_filter
 
 from exo_pin.conventions import JOINTS
-from exo_pin.exceptions import IdentificationError, ParameterError
+from exo_pin.exceptions import IdentificationError
 from exo_pin.model.leg import ExoLegModel, load_model
 from exo_pin.model.parameters import DeviceParameters, LegParameters
 from exo_pin.model.urdf_gen import generate_urdf
@@ -43,135 +39,24 @@ from exo_pin.sysid.base_parameters import (
     base_parameter_names,
     base_parameters,
     constrained_leg_fit,
-    leg_from_base,
     parameter_scale,
+    split_masses,
 )
 from exo_pin.sysid.device_log import DeviceLog
+from exo_pin.sysid.filtering import (
+    FilterSettings,
+    States,
+    check_excitation,
+    check_length,
+    estimate_states,
+    lowpass,
+)
 
-#: Fewest samples left for the fit after trimming the filter's edges.
-MIN_FIT_SAMPLES = 250
-#: Each joint must move at least this much over the log: angle span [rad], velocity RMS [rad/s].
-MIN_ANGLE_SPAN = 0.1
-MIN_VELOCITY_RMS = 0.1
 #: Largest condition number accepted for the weighted regressor with its columns scaled by
 #: :func:`parameter_scale` (the designed trajectories give 20-60).
 MAX_CONDITION = 100.0
 #: A constrained (physical) fit may have at most this relative excess of residual RMS.
 MAX_CONSTRAINED_EXCESS = 0.25
-
-
-@dataclass(frozen=True)
-class FilterSettings:
-    """How states are estimated from encoder angles.
-
-    Attributes:
-        cutoff: Butterworth cut-off [Hz] (same filter on angles, torques and regressor); keep it
-            at least 3 times the trajectory's highest harmonic (1 Hz for the default design).
-        order: Butterworth order (``filtfilt`` doubles it and cancels the phase).
-        window: Savitzky-Golay window [s] (rounded to an odd number of samples).
-        polyorder: Savitzky-Golay polynomial order (>= 3 for accelerations; 5 keeps the pass band
-            flat, a cubic over 0.05 s biases the inertias by ~0.3 %).
-        trim: Time dropped at each end, where the filters have edge effects [s].
-        torque_hold: The logged torque of sample ``k`` is the command the drive held from
-            ``t_k`` to ``t_k+1`` (zero-order hold), so it is centred half a sample late; it is
-            re-centred on ``t_k`` by averaging samples ``k-1`` and ``k``. Set False for a torque
-            measured at ``t_k``.
-    """
-
-    cutoff: float = 3.0
-    order: int = 4
-    window: float = 0.05
-    polyorder: int = 5
-    trim: float = 0.5
-    torque_hold: bool = True
-
-    def __post_init__(self) -> None:
-        for name in ("cutoff", "window"):
-            value = getattr(self, name)
-            if not isinstance(value, int | float) or not 0.0 < value < math.inf:
-                raise ParameterError(f"{name}={value!r} must be a finite number > 0")
-        if not isinstance(self.trim, int | float) or not 0.0 <= self.trim < math.inf:
-            raise ParameterError(f"trim={self.trim!r} must be a finite number >= 0 [s]")
-        if not isinstance(self.order, int) or not 1 <= self.order <= 8:
-            raise ParameterError(f"order={self.order!r} must be an integer in [1, 8]")
-        if not isinstance(self.polyorder, int) or not 3 <= self.polyorder <= 7:
-            raise ParameterError(f"polyorder={self.polyorder!r} must be an integer in [3, 7]")
-
-
-@dataclass(frozen=True)
-class States:
-    """Filtered states of a log (trimmed): time (N,), angles, velocities, accelerations, torques."""
-
-    time: np.ndarray
-    q: np.ndarray
-    v: np.ndarray
-    a: np.ndarray
-    tau: np.ndarray
-
-
-def _check_length(log: DeviceLog, s: FilterSettings) -> tuple[float, int]:
-    """Return the log's rate [Hz] and samples trimmed per end; raise if too short."""
-    n = len(log)
-    rate = log.sample_rate if n >= 2 else math.nan
-    trim = int(round(s.trim * rate)) if n >= 2 else 0
-    need = 2 * trim + MIN_FIT_SAMPLES
-    if n < need:
-        raise IdentificationError(
-            f"too few samples: {log.source} has N={n} samples; identification needs at least "
-            f"{need} ({MIN_FIT_SAMPLES} to fit plus {trim} trimmed at each end for the filters)"
-        )
-    if not 0.0 < s.cutoff < 0.5 * rate:
-        raise IdentificationError(f"cutoff={s.cutoff!r} Hz must be in (0, {0.5 * rate:g}) Hz")
-    return rate, trim
-
-
-def lowpass(x: np.ndarray, rate: float, settings: FilterSettings | None = None) -> np.ndarray:
-    """Zero-phase Butterworth low-pass of ``x`` along axis 0 (``settings.cutoff``, ``order``)."""
-    s = settings or FilterSettings()
-    b, a = butter(s.order, s.cutoff, fs=rate)
-    return filtfilt(b, a, x, axis=0)
-
-
-def estimate_states(
-    log: DeviceLog, settings: FilterSettings | None = None, *, trim: bool = True
-) -> States:
-    """Velocities and accelerations from the encoder angles only (see the module docstring).
-
-    Args:
-        log: The device log.
-        settings: Filtering and differentiation.
-        trim: Drop ``settings.trim`` seconds at each end (the filters' edge effects).
-
-    Raises:
-        IdentificationError: too few samples for the filters and the fit, or a cut-off at or above
-            the Nyquist frequency.
-    """
-    s = settings or FilterSettings()
-    rate, n_trim = _check_length(log, s)
-    tau = log.tau
-    if s.torque_hold:
-        tau = np.vstack([tau[:1], 0.5 * (tau[1:] + tau[:-1])])
-    q = lowpass(log.q, rate, s)
-    tau = lowpass(tau, rate, s)
-    window = max(s.polyorder + 2, int(round(s.window * rate)) | 1)
-    v = savgol_filter(q, window, s.polyorder, deriv=1, delta=1.0 / rate, axis=0)
-    acc = savgol_filter(q, window, s.polyorder, deriv=2, delta=1.0 / rate, axis=0)
-    keep = slice(n_trim, len(log) - n_trim) if trim else slice(None)
-    return States(log.time[keep], q[keep], v[keep], acc[keep], tau[keep])
-
-
-def check_excitation(states: States) -> None:
-    """Raise :class:`IdentificationError` if a joint does not move enough to be identified."""
-    for j, joint in enumerate(JOINTS):
-        span = float(np.ptp(states.q[:, j]))
-        vrms = float(np.sqrt(np.mean(states.v[:, j] ** 2)))
-        if span < MIN_ANGLE_SPAN or vrms < MIN_VELOCITY_RMS:
-            raise IdentificationError(
-                f"the {joint} is not excited: its angle spans {span:.4f} rad and its velocity RMS "
-                f"is {vrms:.4f} rad/s; identification needs at least {MIN_ANGLE_SPAN} rad and "
-                f"{MIN_VELOCITY_RMS} rad/s on every joint (use an exciting trajectory from "
-                "exo_pin.design_excitation)"
-            )
 
 
 @dataclass(frozen=True)
@@ -266,6 +151,100 @@ class IdentificationResult:
         return "\n".join(lines + [f"  note: {n}" for n in self.notes])
 
 
+class _WeightedFit(NamedTuple):
+    """The weighted least-squares fit of :func:`identify`.
+
+    Attributes:
+        A: Weighted regressor (2 N, P): rows scaled by each joint's inverse residual level.
+        b: Weighted torques (2 N,).
+        theta: Estimate (P,) [SI].
+        std_error: Its standard errors (P,) [SI].
+        condition: Condition number of ``A`` with its columns scaled [-].
+        residual_variance: ``|A theta - b|^2 / dof``.
+        dof: Degrees of freedom of the residual.
+    """
+
+    A: np.ndarray
+    b: np.ndarray
+    theta: np.ndarray
+    std_error: np.ndarray
+    condition: float
+    residual_variance: float
+    dof: int
+
+
+def _fit_data(
+    log: DeviceLog, regressor: Regressor, settings: FilterSettings
+) -> tuple[np.ndarray, States, float]:
+    """The regressor stacked over the trimmed log (2 N, P), the trimmed states, the rate [Hz].
+
+    The regressor's columns go through the torques' low-pass (parallel filtering).
+
+    Raises:
+        IdentificationError: too few samples, or a joint not excited.
+    """
+    rate, n_trim = check_length(log, settings)
+    states = estimate_states(log, settings, trim=False)
+    keep = slice(n_trim, len(log) - n_trim)
+    per_sample = regressor(states.q, states.v, states.a).reshape(len(log), 2, -1)
+    Y = lowpass(per_sample, rate, settings)[keep].reshape(-1, len(regressor.names))
+    states = States(*(getattr(states, k)[keep] for k in ("time", "q", "v", "a", "tau")))
+    check_excitation(states)
+    return Y, states, rate
+
+
+def _weighted_fit(
+    Y: np.ndarray,
+    y: np.ndarray,
+    scale: np.ndarray,
+    names: tuple[str, ...],
+    correlation: float,
+) -> _WeightedFit:
+    """Ordinary fit, rows weighted by each joint's residual level, weighted fit.
+
+    Args:
+        Y: Stacked regressor (2 N, P), rows alternating hip, knee.
+        y: Stacked torques (2 N,) [N m].
+        scale: Typical sizes of the parameters (P,), to scale the columns for the condition number.
+        names: The parameters' names (for the error message).
+        correlation: Samples over which the low-passed residuals are correlated (the standard
+            errors are inflated by its square root when above 1).
+
+    Raises:
+        IdentificationError: the scaled weighted regressor is ill-conditioned (the least
+            determined parameters are named).
+    """
+    joint = np.tile([0, 1], len(y) // 2)
+    theta = np.linalg.lstsq(Y, y, rcond=None)[0]
+    sigma = np.array([np.std((Y @ theta - y)[joint == j]) for j in (0, 1)])
+    w = 1.0 / np.maximum(sigma, 1e-9)[joint]
+    A, b = Y * w[:, None], y * w
+    _, singular, vt = np.linalg.svd(A * scale, full_matrices=False)
+    condition = float(singular[0] / singular[-1]) if singular[-1] > 0 else math.inf
+    if condition > MAX_CONDITION:
+        weak = [names[i] for i in np.argsort(-np.abs(vt[-1]))[:3]]
+        raise IdentificationError(
+            f"the data do not excite every parameter: condition number {condition:.3g} of the "
+            f"scaled regressor exceeds {MAX_CONDITION:g}; the least determined combination "
+            f"involves {weak}; use a richer trajectory (exo_pin.design_excitation)"
+        )
+    theta, *_ = np.linalg.lstsq(A, b, rcond=None)
+    dof = max(len(b) - len(theta), 1)
+    s2 = float(np.sum((A @ theta - b) ** 2)) / dof
+    # The low-passed residuals are correlated over ~ rate / (2 cutoff) samples: inflate the
+    # white-noise standard errors by the square root of that (an approximation).
+    std = np.sqrt(np.diag(s2 * np.linalg.inv(A.T @ A)) * max(1.0, correlation))
+    return _WeightedFit(A, b, theta, std, condition, s2, dof)
+
+
+def _negative_friction(phi: np.ndarray) -> str:
+    """Why the friction estimate ``phi`` is non-physical, or ``""`` if every coefficient is >= 0."""
+    if not np.any(phi < 0):
+        return ""
+    bad = [f"{n}={x:.4g}" for n, x in zip(FRICTION_NAMES, phi, strict=True) if x < 0]
+    return f"non-physical estimate: negative friction {bad}"
+
+
 def identify(
     log: DeviceLog,
     nominal: ExoLegModel,
@@ -297,52 +276,26 @@ def identify(
     prior = prior if prior is not None else nominal.parameters
     l_t, l_s = nominal.parameters.l_t, nominal.parameters.l_s
     settings = settings or FilterSettings()
-    rate, n_trim = _check_length(log, settings)
-    states = estimate_states(log, settings, trim=False)
-    keep = slice(n_trim, len(log) - n_trim)
     regressor = Regressor(nominal, lateral=lateral, friction=friction)
-    per_sample = regressor(states.q, states.v, states.a).reshape(len(log), 2, -1)
-    # Parallel filtering: the regressor's columns go through the torques' low-pass.
-    Y = lowpass(per_sample, rate, settings)[keep].reshape(-1, len(regressor.names))
-    states = States(*(getattr(states, k)[keep] for k in ("time", "q", "v", "a", "tau")))
-    check_excitation(states)
+    Y, states, rate = _fit_data(log, regressor, settings)
     y = states.tau.reshape(-1)
-    joint = np.tile([0, 1], len(states.q))
-    theta = np.linalg.lstsq(Y, y, rcond=None)[0]
-    sigma = np.array([np.std((Y @ theta - y)[joint == j]) for j in (0, 1)])
-    w = 1.0 / np.maximum(sigma, 1e-9)[joint]
-    A, b = Y * w[:, None], y * w
     scale = parameter_scale(prior, lateral=lateral, friction=friction)
-    _, singular, vt = np.linalg.svd(A * scale, full_matrices=False)
-    condition = float(singular[0] / singular[-1]) if singular[-1] > 0 else math.inf
-    if condition > MAX_CONDITION:
-        weak = [regressor.names[i] for i in np.argsort(-np.abs(vt[-1]))[:3]]
-        raise IdentificationError(
-            f"the data do not excite every parameter: condition number {condition:.3g} of the "
-            f"scaled regressor exceeds {MAX_CONDITION:g}; the least determined combination "
-            f"involves {weak}; use a richer trajectory (exo_pin.design_excitation)"
-        )
-    theta, *_ = np.linalg.lstsq(A, b, rcond=None)
-    dof = max(len(b) - len(theta), 1)
-    s2 = float(np.sum((A @ theta - b) ** 2)) / dof
-    # The low-passed residuals are correlated over ~ rate / (2 cutoff) samples: inflate the
-    # white-noise standard errors by the square root of that (an approximation).
-    std = np.sqrt(np.diag(s2 * np.linalg.inv(A.T @ A)) * max(1.0, rate / (2 * settings.cutoff)))
-    nb = len(base_parameter_names(lateral))
+    fit = _weighted_fit(Y, y, scale, regressor.names, rate / (2 * settings.cutoff))
+    theta, nb = fit.theta, len(base_parameter_names(lateral))
     phi = theta[nb:]
+    A_axial = np.delete(fit.A, np.s_[4:nb], axis=1)  # the lateral moments dropped
     notes: list[str] = []
-    try:
-        if np.any(phi < 0):
-            bad = [f"{n}={x:.4g}" for n, x in zip(FRICTION_NAMES, phi, strict=True) if x < 0]
-            raise IdentificationError(f"non-physical estimate: negative friction {bad}")
-        leg = leg_from_base(theta[:4], l_t, l_s, prior)
-        constrained = False
-    except IdentificationError as exc:
-        notes.append(f"{exc}; used a constrained fit over physical parameters")
+    # The unconstrained estimate as a valid leg, when it is physical; else a constrained fit.
+    leg: LegParameters | None = None
+    reason = _negative_friction(phi)
+    if not reason:
+        leg, reason = split_masses(theta[:4], l_t, l_s, prior)
+    constrained = leg is None
+    if leg is None:
+        notes.append(f"{reason}; used a constrained fit over physical parameters")
         # ||A x - b|| = ||R x - Q^T b|| + const with A = QR: fit the small triangular system.
-        Q, R = np.linalg.qr(np.delete(A, np.s_[4:nb], axis=1))
-        leg, phi = constrained_leg_fit(R, Q.T @ b, l_t, l_s, prior, len(phi))
-        constrained = True
+        Q, R = np.linalg.qr(A_axial)
+        leg, phi = constrained_leg_fit(R, Q.T @ fit.b, l_t, l_s, prior, len(phi))
     if lateral:
         notes.append(
             "lateral moments "
@@ -352,7 +305,7 @@ def identify(
             + " dropped: the leg model has its centres of mass on the segments"
         )
     physical = np.concatenate([base_parameters(leg), phi])
-    A_axial = np.delete(A, np.s_[4:nb], axis=1)
+    s2, dof, b = fit.residual_variance, fit.dof, fit.b
     excess = math.sqrt(np.mean((A_axial @ physical - b) ** 2) / (s2 * dof / len(b))) - 1.0
     if excess > MAX_CONSTRAINED_EXCESS:
         raise IdentificationError(
@@ -370,8 +323,8 @@ def identify(
     return IdentificationResult(
         names=regressor.names,
         estimate=theta,
-        std_error=std,
-        condition_number=condition,
+        std_error=fit.std_error,
+        condition_number=fit.condition,
         leg=leg,
         friction=fric,
         constrained=constrained,
@@ -416,7 +369,7 @@ def validate(
     Predicted and logged torques go through the same zero-phase low-pass, as in the fit.
     """
     settings = settings or FilterSettings()
-    rate, n_trim = _check_length(log, settings)
+    rate, n_trim = check_length(log, settings)
     states = estimate_states(log, settings, trim=False)
     predicted = lowpass(result.predict_torque(states.q, states.v, states.a), rate, settings)
     keep = slice(n_trim, len(log) - n_trim)

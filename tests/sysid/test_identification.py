@@ -23,12 +23,11 @@ from exo_pin.sysid.base_parameters import (
     with_lengths,
 )
 from exo_pin.sysid.device_log import CSV_COLUMNS, DeviceLog, SensorNoise
-from exo_pin.sysid.excitation import (
-    FourierTrajectory,
-    design_excitation,
-    simulate_excitation,
-)
-from exo_pin.sysid.identification import FilterSettings, identify, relative_rms, validate
+from exo_pin.sysid.excitation import design_excitation
+from exo_pin.sysid.filtering import FilterSettings
+from exo_pin.sysid.fourier import FourierTrajectory
+from exo_pin.sysid.identification import identify, relative_rms, validate
+from exo_pin.sysid.simulate import simulate_excitation
 
 FRICTION = JointFriction((0.3, 0.2), (0.4, 0.3))
 
