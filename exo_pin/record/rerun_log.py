@@ -31,36 +31,28 @@ from __future__ import annotations
 import json
 import re
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
 import rerun as rr
-import rerun.blueprint as rrb
 
 from exo_pin.conventions import JOINTS
 from exo_pin.exceptions import CheckpointError, ParameterError
 from exo_pin.model.leg import ExoLegModel, load_model
+from exo_pin.record.rerun_layout import (
+    APPLICATION_ID,
+    LEG_RATE,
+    LEG_SPACING,
+    PAIR_SERIES,
+    ROOT,
+    TIMELINE,
+    TORQUE_SERIES,
+    build_blueprint,
+)
 from exo_pin.record.rerun_leg import RerunLeg
 from exo_pin.record.rollout import Rollout
-
-#: The one timeline every series lives on (simulation time).
-TIMELINE = "sim_time"
-#: Root of every controller's entities.
-ROOT = "/controllers"
-#: Joint names used in entity paths, joint order (hip, knee).
-#: Application id written into recordings.
-APPLICATION_ID = "exo_pin"
-#: Forward (x) spacing between the legs of successive controllers [m].
-LEG_SPACING = 1.2
-#: Default rate at which the 3D leg is posed [Hz] (plots keep every sample).
-LEG_RATE = 100.0
-#: Scalars component name, as read back from a recording.
-SCALARS = "Scalars:scalars"
-#: Columns of the ``angle`` and ``velocity`` entities.
-PAIR_SERIES = ("desired", "actual")
-#: Columns of the ``torque`` entities (``tau_cmd``, ``tau_applied``, ``tau_human``, ``tau_dist``).
-TORQUE_SERIES = ("command", "applied", "human", "disturbance")
 
 _PALETTE_HEX = "1f77b4ff7f0e2ca02cd627289467bd8c564be377c27f7f7fbcbd2217becf"  # matplotlib's tab10
 _PALETTE = tuple(
@@ -151,62 +143,6 @@ def leg_steps(rollout: Rollout, leg_rate: float | None = None) -> np.ndarray:
     return steps if steps[-1] == n - 1 else np.append(steps, n - 1)
 
 
-def build_blueprint(names: Sequence[str]) -> rrb.Blueprint:
-    """The default layout: the 3D leg and events on the left, time series on the right.
-
-    Args:
-        names: Controller names, as under ``/controllers``.
-    """
-
-    def series(title: str, suffix: str) -> rrb.TimeSeriesView:
-        return rrb.TimeSeriesView(
-            name=title, origin=ROOT, contents=[f"{ROOT}/{n}/{suffix}" for n in names]
-        )
-
-    angles = [series(f"{j.capitalize()} angle [rad]", f"{j}/angle/**") for j in JOINTS]
-    torques = [series(f"{j.capitalize()} torque [N m]", f"{j}/torque/**") for j in JOINTS]
-    velocities = [series(f"{j.capitalize()} velocity [rad/s]", f"{j}/velocity/**") for j in JOINTS]
-    error = rrb.TimeSeriesView(
-        name="Tracking error q_des - q [rad]",
-        origin=ROOT,
-        contents=[f"{ROOT}/{n}/error" for n in names],
-    )
-    centre = [0.5 * LEG_SPACING * (len(names) - 1), 0.0, -0.45]
-    leg = rrb.Spatial3DView(
-        name="Leg (side view; translucent: desired)",
-        origin=ROOT,
-        contents=[f"{ROOT}/{n}/{part}/**" for n in names for part in ("leg", "leg_desired")],
-        eye_controls=rrb.EyeControls3D(
-            kind=rrb.Eye3DKind.Orbital,
-            look_target=centre,
-            eye_up=[0.0, 0.0, 1.0],
-            position=[centre[0], -1.6 - 0.6 * LEG_SPACING * len(names), -0.3],
-        ),
-    )
-    events = rrb.TextLogView(
-        name="Limit events", origin=ROOT, contents=[f"{ROOT}/{n}/events" for n in names]
-    )
-    return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Vertical(leg, events, row_shares=[3, 1]),
-            rrb.Vertical(
-                rrb.Horizontal(*angles),
-                rrb.Horizontal(*torques),
-                rrb.Tabs(
-                    error,
-                    *velocities,
-                    series("Reward", "reward"),
-                    series("Adapter scale a", "*/scale"),
-                ),
-            ),
-            column_shares=[1, 2],
-        ),
-        rrb.BlueprintPanel(state="collapsed"),
-        rrb.SelectionPanel(state="collapsed"),
-        rrb.TimePanel(timeline=TIMELINE, state="collapsed"),
-    )
-
-
 def _rgba(color: tuple[int, ...]) -> int:
     """``(r, g, b[, a])`` 0-255 packed as Rerun's 0xRRGGBBAA (much cheaper to log than tuples)."""
     r, g, b, a = (*color, 255)[:4]
@@ -267,6 +203,129 @@ def _log_events(rec: rr.RecordingStream, path: str, rollout: Rollout, ns: np.nda
     )
 
 
+@dataclass(frozen=True)
+class _Subtree:
+    """One controller's entity subtree while it is logged.
+
+    Attributes:
+        rec: The stream.
+        base: ``/controllers/<name>``.
+        name: The controller's name (prefix of the series' labels).
+        rollout: Its rollout.
+        color: Its colour ``(r, g, b)``.
+        ns: The rollout's times [ns] (:func:`time_ns`).
+        index: The full time column of ``ns``.
+    """
+
+    rec: rr.RecordingStream
+    base: str
+    name: str
+    rollout: Rollout
+    color: tuple[int, ...]
+    ns: np.ndarray
+    index: rr.TimeColumn
+
+    def times(self, steps: np.ndarray) -> rr.TimeColumn:
+        """The time column of the samples ``steps`` (indices or a mask)."""
+        return rr.TimeColumn(TIMELINE, duration=self.ns[steps].astype("timedelta64[ns]"))
+
+
+def _log_meta(tree: _Subtree) -> None:
+    """``<base>/meta``: the rollout's meta as a static JSON text document."""
+    meta = json.dumps(tree.rollout.meta, indent=2, sort_keys=True, default=str)
+    tree.rec.log(f"{tree.base}/meta", rr.TextDocument(meta, media_type="text/plain"), static=True)
+
+
+def _log_angle_velocity(tree: _Subtree, j: int) -> None:
+    """``<joint>/angle`` and ``<joint>/velocity``: desired and actual, one column each."""
+    ro, color = tree.rollout, tree.color
+    faint = (*color, 140)
+    path = f"{tree.base}/{JOINTS[j]}"
+    for signal, desired, actual in (("angle", ro.q_des, ro.q), ("velocity", ro.v_des, ro.v)):
+        labels = [f"{tree.name} {s}" for s in PAIR_SERIES]
+        _style(tree.rec, f"{path}/{signal}", labels, [faint, color], [1.5, 2.5])
+        values = np.stack([desired[:, j], actual[:, j]], 1)
+        _scalars(tree.rec, f"{path}/{signal}", tree.index, values)
+
+
+def _log_torque(tree: _Subtree, j: int) -> None:
+    """``<joint>/torque``: command, applied, wearer and disturbance torques."""
+    path = f"{tree.base}/{JOINTS[j]}/torque"
+    shades = [tuple(int(c + (255 - c) * 0.22 * k) for c in tree.color) for k in range(4)]
+    labels = [f"{tree.name} {s}" for s in TORQUE_SERIES]
+    _style(tree.rec, path, labels, shades, [2.0, 2.0, 1.2, 1.2])
+    torques = np.stack([getattr(tree.rollout, key)[:, j] for key in _TORQUE_KEYS], axis=1)
+    _scalars(tree.rec, path, tree.index, torques)
+
+
+def _log_scale(tree: _Subtree, j: int) -> None:
+    """``<joint>/scale``: the adapter scale at its finite samples (none for a plain controller)."""
+    scale = tree.rollout.scale[:, j]
+    finite = np.isfinite(scale)
+    if not finite.any():
+        return
+    path = f"{tree.base}/{JOINTS[j]}/scale"
+    _style(tree.rec, path, [f"{tree.name} {JOINTS[j]} a"], [tree.color], [2.0])
+    _scalars(tree.rec, path, tree.times(finite), scale[finite])
+
+
+def _log_limit_markers(tree: _Subtree, j: int, limited: np.ndarray) -> None:
+    """``angle/rom_exit``, ``velocity/clip``, ``torque/limited``: markers where a limit acted."""
+    ro = tree.rollout
+    events: tuple[tuple[str, str, np.ndarray, np.ndarray, _Marker], ...] = (
+        ("angle/rom_exit", "ROM exit", ro.q, ro.rom_exit, "Cross"),
+        ("velocity/clip", "velocity clip", ro.v, ro.velocity_clip[:, j], "Diamond"),
+        ("torque/limited", "torque limited", ro.tau_applied, limited[:, j], "Circle"),
+    )
+    path = f"{tree.base}/{JOINTS[j]}"
+    for suffix, label, values, mask, marker in events:
+        _markers(
+            tree.rec,
+            f"{path}/{suffix}",
+            f"{tree.name} {label}",
+            tree.ns,
+            values[:, j],
+            mask,
+            marker,
+        )
+
+
+def _log_joints(tree: _Subtree) -> None:
+    """``<base>/<joint>/...`` for hip and knee (see the module docstring)."""
+    ro = tree.rollout
+    limited = ~np.isclose(ro.tau_applied, ro.tau_cmd, rtol=0.0, atol=1e-9)
+    for j in range(len(JOINTS)):
+        _log_angle_velocity(tree, j)
+        _log_torque(tree, j)
+        _log_scale(tree, j)
+        _log_limit_markers(tree, j, limited)
+
+
+def _log_tracking(tree: _Subtree) -> None:
+    """``<base>/error`` (hip, knee) and ``<base>/reward``."""
+    rec, base, name, color = tree.rec, tree.base, tree.name, tree.color
+    light = tuple(int(c + (255 - c) * 0.45) for c in color)
+    _style(rec, f"{base}/error", [f"{name} {j}" for j in JOINTS], [color, light], [2.0, 2.0])
+    _scalars(rec, f"{base}/error", tree.index, tree.rollout.error)
+    _style(rec, f"{base}/reward", [f"{name} reward"], [color], [2.0])
+    _scalars(rec, f"{base}/reward", tree.index, tree.rollout.reward)
+
+
+def _log_legs(
+    tree: _Subtree, kin: RerunLeg, offset: list[float], desired_leg: bool, leg_rate: float | None
+) -> None:
+    """``<base>/leg/...`` at ``q`` and ``<base>/leg_desired/...`` at ``q_des``, posed at
+    ``leg_rate``."""
+    ro = tree.rollout
+    legs = (("leg", ro.q, tree.color), ("leg_desired", ro.q_des, (200, 200, 200, 90)))
+    steps = leg_steps(ro, leg_rate)
+    leg_index = tree.times(steps)
+    for part, q, tint in legs[: 2 if desired_leg else 1]:
+        path = f"{tree.base}/{part}"
+        kin.log_geometry(tree.rec, path, tint, rr.Transform3D(translation=offset))
+        kin.send(tree.rec, path, leg_index, q[steps])
+
+
 def log_rollouts(
     rec: rr.RecordingStream,
     rollouts: Mapping[str, Rollout] | Sequence[Rollout],
@@ -300,59 +359,15 @@ def log_rollouts(
     kins = _legs(named, model, urdf_text)
     rec.log(ROOT, rr.ViewCoordinates.FLU, static=True)
     for i, (name, ro) in enumerate(named.items()):
-        base = f"{ROOT}/{name}"
-        color = _PALETTE[i % len(_PALETTE)]
-        faint = (*color, 140)
         ns = time_ns(ro)
         index = rr.TimeColumn(TIMELINE, duration=ns.astype("timedelta64[ns]"))
-        meta = json.dumps(ro.meta, indent=2, sort_keys=True, default=str)
-        rec.log(f"{base}/meta", rr.TextDocument(meta, media_type="text/plain"), static=True)
-        limited = ~np.isclose(ro.tau_applied, ro.tau_cmd, rtol=0.0, atol=1e-9)
-        for j, joint in enumerate(JOINTS):
-            jp = f"{base}/{joint}"
-            for signal, desired, actual in (
-                ("angle", ro.q_des, ro.q),
-                ("velocity", ro.v_des, ro.v),
-            ):
-                labels = [f"{name} {s}" for s in PAIR_SERIES]
-                _style(rec, f"{jp}/{signal}", labels, [faint, color], [1.5, 2.5])
-                _scalars(rec, f"{jp}/{signal}", index, np.stack([desired[:, j], actual[:, j]], 1))
-            shades = [tuple(int(c + (255 - c) * 0.22 * k) for c in color) for k in range(4)]
-            _style(
-                rec,
-                f"{jp}/torque",
-                [f"{name} {s}" for s in TORQUE_SERIES],
-                shades,
-                [2.0, 2.0, 1.2, 1.2],
-            )
-            torques = np.stack([getattr(ro, key)[:, j] for key in _TORQUE_KEYS], axis=1)
-            _scalars(rec, f"{jp}/torque", index, torques)
-            finite = np.isfinite(ro.scale[:, j])
-            if finite.any():
-                _style(rec, f"{jp}/scale", [f"{name} {joint} a"], [color], [2.0])
-                sub = rr.TimeColumn(TIMELINE, duration=ns[finite].astype("timedelta64[ns]"))
-                _scalars(rec, f"{jp}/scale", sub, ro.scale[finite, j])
-            events: tuple[tuple[str, str, np.ndarray, np.ndarray, _Marker], ...] = (
-                ("angle/rom_exit", "ROM exit", ro.q, ro.rom_exit, "Cross"),
-                ("velocity/clip", "velocity clip", ro.v, ro.velocity_clip[:, j], "Diamond"),
-                ("torque/limited", "torque limited", ro.tau_applied, limited[:, j], "Circle"),
-            )
-            for suffix, label, values, mask, marker in events:
-                _markers(rec, f"{jp}/{suffix}", f"{name} {label}", ns, values[:, j], mask, marker)
-        light = tuple(int(c + (255 - c) * 0.45) for c in color)
-        _style(rec, f"{base}/error", [f"{name} {j}" for j in JOINTS], [color, light], [2.0, 2.0])
-        _scalars(rec, f"{base}/error", index, ro.error)
-        _style(rec, f"{base}/reward", [f"{name} reward"], [color], [2.0])
-        _scalars(rec, f"{base}/reward", index, ro.reward)
-        _log_events(rec, f"{base}/events", ro, ns)
-        offset = [LEG_SPACING * i, 0.0, 0.0]
-        legs = (("leg", ro.q, color), ("leg_desired", ro.q_des, (200, 200, 200, 90)))
-        kin = kins[name]
-        steps = leg_steps(ro, leg_rate)
-        leg_index = rr.TimeColumn(TIMELINE, duration=ns[steps].astype("timedelta64[ns]"))
-        for part, q, tint in legs[: 2 if desired_leg else 1]:
-            kin.log_geometry(rec, f"{base}/{part}", tint, rr.Transform3D(translation=offset))
-            kin.send(rec, f"{base}/{part}", leg_index, q[steps])
+        color = _PALETTE[i % len(_PALETTE)]
+        tree = _Subtree(rec, f"{ROOT}/{name}", name, ro, color, ns, index)
+        _log_meta(tree)
+        _log_joints(tree)
+        _log_tracking(tree)
+        _log_events(rec, f"{tree.base}/events", ro, ns)
+        _log_legs(tree, kins[name], [LEG_SPACING * i, 0.0, 0.0], desired_leg, leg_rate)
     return list(named)
 
 

@@ -1,6 +1,6 @@
 """Read a Rerun recording back: the time series of :mod:`exo_pin.record.rerun_log`, and the RMSE.
 
-Uses ``rerun.chunk.RrdReader``: every chunk on :data:`~exo_pin.record.rerun_log.TIMELINE` holding
+Uses ``rerun.chunk.RrdReader``: every chunk on :data:`~exo_pin.record.rerun_layout.TIMELINE` holding
 the requested component is collected per entity and sorted by time. A missing, truncated or foreign
 file raises :class:`~exo_pin.exceptions.CheckpointError`.
 
@@ -21,8 +21,9 @@ import numpy as np
 import pyarrow as pa
 from rerun.chunk import RrdReader
 
+from exo_pin.conventions import JOINTS
 from exo_pin.exceptions import CheckpointError
-from exo_pin.record.rerun_log import JOINTS, ROOT, SCALARS, TIMELINE
+from exo_pin.record.rerun_layout import ROOT, SCALARS, TIMELINE
 
 
 def read_time_series(
