@@ -176,6 +176,25 @@ def printed_matrices(
 
 
 # --- corrected, for our conventions -------------------------------------------------------------
+class LegCoefficients(NamedTuple):
+    """The five constants of the planar closed form (:attr:`AnalyticLeg.coefficients`).
+
+    Attributes:
+        m11_0: ``M11_0 = m_t l_ct^2 + I_t + m_s l_t^2 + b``, ``M11`` at a right-angle knee
+            [kg m^2].
+        a: ``m_s l_t l_cs`` [kg m^2].
+        b: ``m_s l_cs^2 + I_s`` [kg m^2].
+        g_ht: ``g h_t = g (m_t l_ct + m_s l_t)`` [N m].
+        g_hs: ``g h_s = g m_s l_cs`` [N m].
+    """
+
+    m11_0: float
+    a: float
+    b: float
+    g_ht: float
+    g_hs: float
+
+
 class AnalyticLeg:
     """Closed-form dynamics of the two-link leg in this package's conventions (module docstring).
 
@@ -199,7 +218,7 @@ class AnalyticLeg:
         self._shank_moment = p.m_s * p.l_cs
 
     @property
-    def coefficients(self) -> tuple[float, float, float, float, float]:
+    def coefficients(self) -> LegCoefficients:
         """The five constants of the closed form: ``(M11_0, a, b, g h_t, g h_s)``.
 
         ``M11 = M11_0 + 2 a cos(q_knee)``, ``M12 = -(b + a cos(q_knee))``, ``M22 = b``;
@@ -207,12 +226,12 @@ class AnalyticLeg:
         ``a = m_s l_t l_cs``, ``b = m_s l_cs^2 + I_s``, ``h_t = m_t l_ct + m_s l_t``,
         ``h_s = m_s l_cs`` (:mod:`exo_pin.model.batched` vectorises the same closed form).
         """
-        return (
-            self._m11,
-            self._a,
-            self._b,
-            self.g * self._hip_moment,
-            self.g * self._shank_moment,
+        return LegCoefficients(
+            m11_0=self._m11,
+            a=self._a,
+            b=self._b,
+            g_ht=self.g * self._hip_moment,
+            g_hs=self.g * self._shank_moment,
         )
 
     def mass_matrix(self, q: object) -> np.ndarray:

@@ -13,17 +13,38 @@ Two backends give the joint accelerations of ``N`` legs in one call:
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
 
 from exo_pin.exceptions import ModelError, ParameterError
-from exo_pin.model.analytic import AnalyticLeg
+from exo_pin.model.analytic import AnalyticLeg, LegCoefficients
 from exo_pin.model.leg import ExoLegModel
 from exo_pin.model.parameters import FRICTION_SMOOTHING
 
 #: Names accepted as ``backend``.
 BACKENDS = ("analytic", "pinocchio")
+
+
+class _Coefficients(NamedTuple):
+    """:class:`~exo_pin.model.analytic.LegCoefficients` of every leg, one array (N,) each."""
+
+    m11_0: np.ndarray
+    a: np.ndarray
+    b: np.ndarray
+    g_ht: np.ndarray
+    g_hs: np.ndarray
+
+    @classmethod
+    def of(cls, legs: Sequence[LegCoefficients]) -> _Coefficients:
+        """Stack the legs' coefficients, field by field."""
+        return cls(**{name: np.array([getattr(leg, name) for leg in legs]) for name in cls._fields})
+
+    def set_leg(self, index: int, leg: LegCoefficients) -> None:
+        """Replace leg ``index``'s coefficients."""
+        for name in self._fields:
+            getattr(self, name)[index] = getattr(leg, name)
 
 
 class BatchedDynamics:
@@ -62,14 +83,12 @@ class BatchedDynamics:
             self._threads = max(1, num_threads)
             self._out = np.zeros((2, self.size))
             return
-        consts = np.array([self._constants(m) for m in models])
-        # (M11_0, a, b, g h_t, g h_s) of AnalyticLeg.coefficients, one row per leg
-        self._m11, self._a, self._b, self._gt, self._gs = (consts[:, i].copy() for i in range(5))
+        self._coef = _Coefficients.of([self._constants(m) for m in models])
         for model in models:
             self._check(model)
 
     @staticmethod
-    def _constants(model: ExoLegModel) -> tuple[float, float, float, float, float]:
+    def _constants(model: ExoLegModel) -> LegCoefficients:
         g = float(-model.model.gravity.linear[2])
         return AnalyticLeg(model.parameters, gravity=g).coefficients
 
@@ -78,7 +97,7 @@ class BatchedDynamics:
         q, v, tau = rng.uniform(-1, 1, (3, 2))
         expected = model.forward_dynamics(q, v, tau)
         one = BatchedDynamics.__new__(BatchedDynamics)
-        one._m11, one._a, one._b, one._gt, one._gs = (np.array([c]) for c in self._constants(model))
+        one._coef = _Coefficients.of([self._constants(model)])
         got = one._analytic(q[None], v[None], tau[None])[0]
         if not np.allclose(got, expected, rtol=1e-9, atol=1e-9):
             raise ModelError(
@@ -99,22 +118,21 @@ class BatchedDynamics:
                 )
             return
         self._check(model)
-        self._m11[index], self._a[index], self._b[index], self._gt[index], self._gs[index] = (
-            self._constants(model)
-        )
+        self._coef.set_leg(index, self._constants(model))
 
     def _analytic(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         qh, qk = q[:, 0], q[:, 1]
         vh, vk = v[:, 0], v[:, 1]
         ck, sk = np.cos(qk), np.sin(qk)
         shank = np.sin(qh - qk)
-        ac = self._a * ck
-        m11 = self._m11 + 2.0 * ac
-        m12 = -(self._b + ac)
-        m22 = self._b
-        h = self._a * sk
-        gs = self._gs * shank
-        r1 = tau[:, 0] - (h * (vk * vk - 2.0 * vh * vk) + self._gt * np.sin(qh) + gs)
+        coef = self._coef
+        ac = coef.a * ck
+        m11 = coef.m11_0 + 2.0 * ac
+        m12 = -(coef.b + ac)
+        m22 = coef.b
+        h = coef.a * sk
+        gs = coef.g_hs * shank
+        r1 = tau[:, 0] - (h * (vk * vk - 2.0 * vh * vk) + coef.g_ht * np.sin(qh) + gs)
         r2 = tau[:, 1] - (h * vh * vh - gs)
         det = m11 * m22 - m12 * m12
         out = np.empty_like(q)

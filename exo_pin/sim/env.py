@@ -207,20 +207,23 @@ class ExoLeaderFollowerEnv(gym.Env[np.ndarray, np.ndarray]):
         u1 = min(max(c1, -l1), l1)
         q0, q1 = self._q
         v0, v1 = self._v
-        residual = self._residual
-        (k0, k1), (r0, r1), (hd0, hd1) = self._human
+        residual, human = self._residual, self._human
+        k0, k1 = human.stiffness
+        r0, r1 = human.rest_angle
+        hd0, hd1 = human.damping
         hum0 = float(residual[k, 0]) - k0 * (q0 - r0) - hd0 * v0
         hum1 = float(residual[k, 1]) - k1 * (q1 - r1) - hd1 * v1
         dist0 = float(ep.tau_dist[k, 0])
         dist1 = float(ep.tau_dist[k, 1])
         t0 = u0 + hum0 + dist0
         t1 = u1 + hum1 + dist1
-        v_start0, v_start1 = v0, v1
-        q0, q1, v0, v1, clip0, clip1, rom_exit = self._integrate(q0, q1, v0, v1, t0, t1)
+        self._advance(q0, q1, v0, v1, t0, t1)
+        q0, q1 = self._q
+        v_end0, v_end1 = self._v
+        clip0, clip1 = self._velocity_clip
+        rom_exit = self._rom_exit
         dt = self.config.control_dt
-        self._q = [q0, q1]
-        self._v = [v0, v1]
-        self._a = [(v0 - v_start0) / dt, (v1 - v_start1) / dt]
+        self._a = [(v_end0 - v0) / dt, (v_end1 - v1) / dt]
         self._k = k = k + 1
         cfg = self.config
         q_des = ep.reference.q
@@ -240,14 +243,22 @@ class ExoLeaderFollowerEnv(gym.Env[np.ndarray, np.ndarray]):
         }
         return self._observation(), float(terms.total), bool(rom_exit), False, self._info()
 
-    def _integrate(
-        self, q0: float, q1: float, v0: float, v1: float, t0: float, t1: float
-    ) -> tuple[float, float, float, float, bool, bool, bool]:
-        """RK4 substeps on Python floats (the costly part is Pinocchio's ABA, 4 calls a substep).
+    def _advance(self, q0: float, q1: float, v0: float, v1: float, t0: float, t1: float) -> None:
+        """Advance the state one control step: RK4 substeps on Python floats.
 
-        Joint friction (viscous ``D v`` and Coulomb ``F tanh(v / v_s)``) is evaluated at each RK4
-        stage; the torques ``t0, t1`` are held over the control step. After each substep the
-        velocity is clipped at the device limit and the range of motion is checked.
+        The costly part is Pinocchio's ABA, 4 calls a substep. Joint friction (viscous ``D v``
+        and Coulomb ``F tanh(v / v_s)``) is evaluated at each RK4 stage; the torques are held
+        over the control step. After each substep the velocity is clipped at the device limit and
+        the range of motion is checked. Sets ``_q``, ``_v`` (the state at the end of the step),
+        ``_velocity_clip`` (per joint) and ``_rom_exit`` (whether the limits were met on the way).
+
+        Args:
+            q0: Hip angle at the start of the step [rad].
+            q1: Knee angle [rad].
+            v0: Hip velocity [rad/s].
+            v1: Knee velocity [rad/s].
+            t0: Hip torque held over the step (actuator, wearer, disturbance) [N m].
+            t1: Knee torque [N m].
         """
         model, data, aba = self._model, self._data, pin.aba
         qb, vb, tb = self._q_buf, self._v_buf, self._tau_buf
@@ -292,7 +303,10 @@ class ExoLeaderFollowerEnv(gym.Env[np.ndarray, np.ndarray]):
             if q0 < lo0 or q0 > up0 or q1 < lo1 or q1 > up1:
                 rom_exit = True
                 break
-        return q0, q1, v0, v1, clip0, clip1, rom_exit
+        self._q = [q0, q1]
+        self._v = [v0, v1]
+        self._velocity_clip = (clip0, clip1)
+        self._rom_exit = rom_exit
 
     # --- observation -------------------------------------------------------------------------
     def _measured(self) -> np.ndarray:

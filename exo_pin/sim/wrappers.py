@@ -50,7 +50,43 @@ def _check_gains(name: str, gains: tuple[float, float]) -> np.ndarray:
     return arr
 
 
-class PDAdapterWrapper(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]):
+class _ScaledPD:
+    """What both adapter wrappers share: checked bounds and gains, eq. (7), the bounds check."""
+
+    bounds: tuple[float, float]
+    kp: np.ndarray
+    kd: np.ndarray
+    _preview_points: int
+
+    def _configure(
+        self,
+        config: Any,
+        bounds: tuple[float, float],
+        kp: tuple[float, float],
+        kd: tuple[float, float],
+    ) -> None:
+        """Check and keep the bounds and gains; the env must take torques."""
+        if config.action_mode != "torque":
+            raise ParameterError(
+                f"{type(self).__name__} needs action_mode='torque'; got {config.action_mode!r}"
+            )
+        self.bounds = _check_bounds(bounds)
+        self.kp, self.kd = _check_gains("kp", kp), _check_gains("kd", kd)
+        self._preview_points = config.preview_points
+
+    def _pd(self, obs: np.ndarray) -> np.ndarray:
+        """Eq. (7) from the (batch of) observation(s) [N m]."""
+        return pd_torque(obs.astype(np.float64), self._preview_points, self.kp, self.kd)
+
+    def _in_bounds(self, scale: np.ndarray) -> bool:
+        """Whether every scale is finite and within the bounds (to 1e-6)."""
+        lo, hi = self.bounds
+        return bool(
+            np.all(np.isfinite(scale)) and np.all(scale >= lo - 1e-6) and np.all(scale <= hi + 1e-6)
+        )
+
+
+class PDAdapterWrapper(_ScaledPD, gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]):
     """Turns :class:`~exo_pin.sim.env.ExoLeaderFollowerEnv` into the adapter task.
 
     The action is the per-joint scale ``a`` in ``Box(low, high, (2,))``; the wrapped env receives
@@ -72,14 +108,7 @@ class PDAdapterWrapper(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarra
         kd: tuple[float, float] = PAPER_KD,
     ) -> None:
         super().__init__(env)
-        config = env.unwrapped.config  # type: ignore[attr-defined]
-        if config.action_mode != "torque":
-            raise ParameterError(
-                f"PDAdapterWrapper needs action_mode='torque'; got {config.action_mode!r}"
-            )
-        self.bounds = _check_bounds(bounds)
-        self.kp, self.kd = _check_gains("kp", kp), _check_gains("kd", kd)
-        self._preview_points = config.preview_points
+        self._configure(env.unwrapped.config, bounds, kp, kd)  # type: ignore[attr-defined]
         self.action_space = spaces.Box(self.bounds[0], self.bounds[1], (2,), dtype=np.float32)
         self._tau_pd = np.zeros(2)
 
@@ -87,25 +116,25 @@ class PDAdapterWrapper(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarra
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         obs, info = self.env.reset(seed=seed, options=options)
-        self._tau_pd = pd_torque(obs.astype(np.float64), self._preview_points, self.kp, self.kd)
+        self._tau_pd = self._pd(obs)
         return obs, info
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         scale = np.asarray(action, dtype=np.float64)
         if scale.shape != (2,):
             raise ShapeError(f"scale has shape {scale.shape}; expected (2,) (hip, knee)")
-        lo, hi = self.bounds
-        if np.any(scale < lo - 1e-6) or np.any(scale > hi + 1e-6) or not np.all(np.isfinite(scale)):
+        if not self._in_bounds(scale):
+            lo, hi = self.bounds
             raise ParameterError(f"scale={scale.tolist()} outside the bounds [{lo}, {hi}]")
         tau_pd = self._tau_pd
         obs, reward, terminated, truncated, info = self.env.step(scale * tau_pd)
         info["scale"] = scale
         info["tau_pd"] = tau_pd
-        self._tau_pd = pd_torque(obs.astype(np.float64), self._preview_points, self.kp, self.kd)
+        self._tau_pd = self._pd(obs)
         return obs, float(reward), terminated, truncated, info
 
 
-class PDAdapterVectorWrapper(VectorWrapper):
+class PDAdapterVectorWrapper(_ScaledPD, VectorWrapper):
     """The adapter task on :class:`~exo_pin.sim.vector_env.ExoLeaderFollowerVectorEnv` (batched).
 
     Same arguments and semantics as :class:`PDAdapterWrapper`; the action has shape
@@ -120,14 +149,7 @@ class PDAdapterVectorWrapper(VectorWrapper):
         kd: tuple[float, float] = PAPER_KD,
     ) -> None:
         super().__init__(env)
-        config = env.unwrapped.config
-        if config.action_mode != "torque":
-            raise ParameterError(
-                f"PDAdapterVectorWrapper needs action_mode='torque'; got {config.action_mode!r}"
-            )
-        self.bounds = _check_bounds(bounds)
-        self.kp, self.kd = _check_gains("kp", kp), _check_gains("kd", kd)
-        self._preview_points = config.preview_points
+        self._configure(env.unwrapped.config, bounds, kp, kd)
         self.single_action_space = spaces.Box(self.bounds[0], self.bounds[1], (2,), np.float32)
         self.action_space = gym.vector.utils.batch_space(self.single_action_space, env.num_envs)
         self._tau_pd = np.zeros((env.num_envs, 2))
@@ -136,7 +158,7 @@ class PDAdapterVectorWrapper(VectorWrapper):
         self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         obs, info = self.env.reset(seed=seed, options=options)  # type: ignore[arg-type]
-        self._tau_pd = pd_torque(obs.astype(np.float64), self._preview_points, self.kp, self.kd)
+        self._tau_pd = self._pd(obs)
         return obs, info
 
     def step(
@@ -145,10 +167,10 @@ class PDAdapterVectorWrapper(VectorWrapper):
         scale = np.asarray(actions, dtype=np.float64)
         if scale.shape != self._tau_pd.shape:
             raise ShapeError(f"scale has shape {scale.shape}; expected {self._tau_pd.shape}")
-        lo, hi = self.bounds
-        if np.any(scale < lo - 1e-6) or np.any(scale > hi + 1e-6) or not np.all(np.isfinite(scale)):
+        if not self._in_bounds(scale):
+            lo, hi = self.bounds
             raise ParameterError(f"scale outside the bounds [{lo}, {hi}]")
         obs, reward, terminated, truncated, info = self.env.step(scale * self._tau_pd)
         info["scale"] = scale
-        self._tau_pd = pd_torque(obs.astype(np.float64), self._preview_points, self.kp, self.kd)
+        self._tau_pd = self._pd(obs)
         return obs, reward, terminated, truncated, info
