@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import importlib
 from pathlib import Path
 
 import pytest
@@ -122,3 +123,34 @@ def test_tests_import_tools_only_for_commands() -> None:
                 if node.module != "tools" and names - allowed:
                     offenders.append(f"{path.relative_to(ROOT)}: from {node.module} {names}")
     assert not offenders
+
+
+@pytest.mark.parametrize(
+    "package",
+    [
+        "exo_pin",
+        "exo_pin.gait",
+        "exo_pin.model",
+        "exo_pin.record",
+        "exo_pin.sim",
+        "exo_pin.sysid",
+        "controllers",
+        "controllers.learning",
+    ],
+)
+def test_package_says_what_it_holds_and_exports_a_sorted_all(package: str) -> None:
+    module = importlib.import_module(package)
+    assert module.__doc__ and module.__doc__.strip().splitlines()[0].strip(), package
+    exported = module.__all__
+    assert exported == sorted(exported), f"{package}.__all__ is not sorted"
+    assert len(set(exported)) == len(exported)
+    missing = [name for name in exported if not hasattr(module, name)]
+    assert not missing, f"{package}.__all__ names missing: {missing}"
+
+
+def test_top_level_exports_the_conventions() -> None:
+    import exo_pin
+    from exo_pin import conventions
+
+    for name in ("JOINTS", "CYCLE_DURATION", "EPISODE_DURATION", "PAPER_KP", "ObservationLayout"):
+        assert getattr(exo_pin, name) is getattr(conventions, name), name

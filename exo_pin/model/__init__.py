@@ -1,6 +1,7 @@
 """The leg: wearer and device parameters, URDF generation and editing, Pinocchio, closed forms."""
 
-from exo_pin.model.analytic import AnalyticLeg
+from exo_pin.model.analytic import AnalyticLeg, LegCoefficients
+from exo_pin.model.batched import BatchedDynamics
 from exo_pin.model.leg import DEFAULT_URDF, JOINT_NAMES, ExoLegModel, JointLimits, load_model
 from exo_pin.model.parameters import (
     GRAVITY,
@@ -17,12 +18,14 @@ from exo_pin.model.urdf_gen import generate_urdf
 
 __all__ = [
     "AnalyticLeg",
+    "BatchedDynamics",
     "DEFAULT_URDF",
     "DeviceParameters",
     "ExoLegModel",
     "GRAVITY",
     "JOINT_NAMES",
     "JointLimits",
+    "LegCoefficients",
     "LegParameters",
     "ParameterFile",
     "default_subject",

@@ -2,6 +2,7 @@
 
 from exo_pin.sim.config import EnvConfig, SubjectDistribution
 from exo_pin.sim.env import ExoLeaderFollowerEnv
+from exo_pin.sim.episode import Episode, EpisodeFactory
 from exo_pin.sim.registration import ENV_ID, register
 from exo_pin.sim.reward import RewardTerms, reward_terms
 from exo_pin.sim.vector_env import ExoLeaderFollowerVectorEnv
@@ -12,6 +13,8 @@ __all__ = [
     "DisturbanceConfig",
     "ENV_ID",
     "EnvConfig",
+    "Episode",
+    "EpisodeFactory",
     "ExoLeaderFollowerEnv",
     "ExoLeaderFollowerVectorEnv",
     "HumanConfig",
