@@ -16,6 +16,7 @@ nominal model (target: the identified model's tracking RMSE within 10 % of the t
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import time
 from typing import Any
@@ -50,24 +51,16 @@ def bench_subject(seed: int, args: argparse.Namespace) -> dict[str, Any]:
     design = design_excitation(nominal, seed=seed)
     check_design = design_excitation(nominal, seed=seed + 1000, base_frequency=0.15)
     t1 = time.perf_counter()
-    fit_run = simulate_excitation(
-        design.trajectory,
-        subject,
+    run_on_subject = functools.partial(
+        simulate_excitation,
+        subject=subject,
         nominal=nominal,
         friction=FRICTION,
         duration=args.duration,
         noise=noise,
-        seed=seed,
     )
-    check_run = simulate_excitation(
-        check_design.trajectory,
-        subject,
-        nominal=nominal,
-        friction=FRICTION,
-        duration=args.duration,
-        noise=noise,
-        seed=seed + 1000,
-    )
+    fit_run = run_on_subject(design.trajectory, seed=seed)
+    check_run = run_on_subject(check_design.trajectory, seed=seed + 1000)
     t2 = time.perf_counter()
     result = identify(fit_run.log, nominal)
     t3 = time.perf_counter()

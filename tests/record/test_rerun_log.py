@@ -10,23 +10,21 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
+from exo_pin.conventions import JOINTS
 from exo_pin.exceptions import CheckpointError, ParameterError
 from exo_pin.model.leg import load_model
 from exo_pin.model.parameters import default_subject, subject_from_anthropometry
 from exo_pin.model.urdf_gen import generate_urdf
 from exo_pin.record.pd_rollout import simulate_pd_rollout
-from exo_pin.record.rerun_log import (
-    JOINTS,
+from exo_pin.record.rerun_layout import (
     LEG_RATE,
     LEG_SPACING,
     PAIR_SERIES,
     ROOT,
     TIMELINE,
     TORQUE_SERIES,
-    leg_steps,
-    record_rollouts,
-    time_ns,
 )
+from exo_pin.record.rerun_log import leg_steps, record_rollouts, time_ns
 from exo_pin.record.rerun_read import read_time_series, recorded_rmse_deg
 from exo_pin.record.rollout import Rollout
 
