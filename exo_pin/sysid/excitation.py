@@ -75,6 +75,11 @@ def _check_design_arguments(
         raise ParameterError(f"amplitude_weight={amplitude_weight!r} must be a finite number >= 0")
 
 
+def _scaled(x: np.ndarray, factor: float) -> np.ndarray:
+    """Free parameters ``x`` with the motion (all but the offsets ``c``) scaled by ``factor``."""
+    return np.concatenate([x[:2], factor * x[2:]])
+
+
 @dataclass(frozen=True)
 class _DesignProblem:
     """The optimisation of :func:`design_excitation` over the free parameters ``x``.
@@ -153,19 +158,15 @@ class _DesignProblem:
 
     def shrink_to_fit(self, x: np.ndarray, times: np.ndarray) -> np.ndarray | None:
         """Scale the motion towards its static posture until it meets the limits (or None)."""
-
-        def scaled(factor: float) -> np.ndarray:
-            return np.concatenate([x[:2], factor * x[2:]])
-
         if self.feasible(x, times):
             return x
-        if not self.feasible(scaled(0.0), times):
+        if not self.feasible(_scaled(x, 0.0), times):
             return None
         low, high = 0.0, 1.0  # feasible, infeasible
         for _ in range(12):
             mid = 0.5 * (low + high)
-            low, high = (mid, high) if self.feasible(scaled(mid), times) else (low, mid)
-        return scaled(low)
+            low, high = (mid, high) if self.feasible(_scaled(x, mid), times) else (low, mid)
+        return _scaled(x, low)
 
 
 def _start_posture(problem: _DesignProblem, torque_fraction: float) -> np.ndarray:
