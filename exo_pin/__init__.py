@@ -1,5 +1,16 @@
 """exo-pin: a verified simulation and control stack for a single-side lower-limb exoskeleton."""
 
+from exo_pin.conventions import (
+    CONTROL_RATE,
+    CYCLE_DURATION,
+    EPISODE_DURATION,
+    JOINTS,
+    PAPER_KD,
+    PAPER_KP,
+    PPO_BOUNDS,
+    TD3_BOUNDS,
+    ObservationLayout,
+)
 from exo_pin.exceptions import (
     CheckpointError,
     ExoPinError,
@@ -32,8 +43,10 @@ from exo_pin.sim.wearer import DisturbanceConfig, HumanConfig, HumanTorque, dist
 from exo_pin.sim.wrappers import PDAdapterVectorWrapper, PDAdapterWrapper, pd_torque
 from exo_pin.sysid.base_parameters import JointFriction
 from exo_pin.sysid.device_log import DeviceLog, SensorNoise
-from exo_pin.sysid.excitation import FourierTrajectory, design_excitation, simulate_excitation
+from exo_pin.sysid.excitation import design_excitation
+from exo_pin.sysid.fourier import FourierTrajectory
 from exo_pin.sysid.identification import IdentificationResult, identify
+from exo_pin.sysid.simulate import simulate_excitation
 
 register()
 
@@ -41,12 +54,15 @@ __version__ = "0.1.0"
 
 __all__ = [
     "AnalyticLeg",
+    "CONTROL_RATE",
+    "CYCLE_DURATION",
     "CheckpointError",
     "DEFAULT_URDF",
     "DeviceLog",
     "DeviceParameters",
     "DisturbanceConfig",
     "ENV_ID",
+    "EPISODE_DURATION",
     "EnvConfig",
     "ExoLeaderFollowerEnv",
     "ExoLeaderFollowerVectorEnv",
@@ -58,14 +74,19 @@ __all__ = [
     "HumanTorque",
     "IdentificationError",
     "IdentificationResult",
+    "JOINTS",
     "JOINT_NAMES",
     "JointFriction",
     "JointLimits",
     "LeaderReferenceError",
     "LegParameters",
     "ModelError",
+    "ObservationLayout",
+    "PAPER_KD",
+    "PAPER_KP",
     "PDAdapterVectorWrapper",
     "PDAdapterWrapper",
+    "PPO_BOUNDS",
     "ParameterError",
     "ParameterFile",
     "ReferenceConfig",
@@ -73,6 +94,7 @@ __all__ = [
     "SensorNoise",
     "ShapeError",
     "SubjectDistribution",
+    "TD3_BOUNDS",
     "__version__",
     "build_reference",
     "default_subject",

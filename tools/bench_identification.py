@@ -16,14 +16,16 @@ nominal model (target: the identified model's tracking RMSE within 10 % of the t
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import time
 from typing import Any
 
 import numpy as np
 
-from exo_pin.model.leg import ExoLegModel, load_model
-from exo_pin.model.parameters import DeviceParameters, LegParameters, default_subject
+from controllers.model_tracking import tracking_rmse
+from exo_pin.model.leg import load_model
+from exo_pin.model.parameters import DeviceParameters, default_subject
 from exo_pin.sysid.base_parameters import (
     AXIAL_NAMES,
     JointFriction,
@@ -31,37 +33,12 @@ from exo_pin.sysid.base_parameters import (
     perturbed_subject,
 )
 from exo_pin.sysid.device_log import SensorNoise
-from exo_pin.sysid.excitation import design_excitation, simulate_excitation
+from exo_pin.sysid.excitation import design_excitation
 from exo_pin.sysid.identification import identify, relative_rms, validate
+from exo_pin.sysid.simulate import simulate_excitation
 
 #: Joint friction of the simulated subjects (viscous [N m s/rad], Coulomb [N m]).
 FRICTION = JointFriction((0.3, 0.2), (0.4, 0.3))
-
-
-def tracking_rmse(
-    nominal: ExoLegModel,
-    subject: LegParameters,
-    device: DeviceParameters,
-    *,
-    clean: bool,
-    seeds: tuple[int, ...] = (0,),
-) -> np.ndarray:
-    """Tracking RMSE (hip, knee) [rad] of computed torque on ``nominal`` in the env on ``subject``.
-
-    Args:
-        nominal: The controller's model.
-        subject: The simulated leg; ``device`` gives its limits and damping.
-        device: Device of the env (its damping is the subject's viscous friction).
-        clean: No wearer torque, disturbance or sensor noise (``EnvConfig.clean``); otherwise the
-            env's default scenario.
-        seeds: Episodes run, one per seed.
-    """
-    from controllers import ComputedTorque, evaluate_controller
-    from exo_pin.sim.config import EnvConfig
-
-    config = EnvConfig.clean(device=device) if clean else EnvConfig(device=device)
-    metrics = evaluate_controller(ComputedTorque(nominal), config, seeds, subject)
-    return np.radians([metrics["rmse_deg"]["hip"], metrics["rmse_deg"]["knee"]])
 
 
 def bench_subject(seed: int, args: argparse.Namespace) -> dict[str, Any]:
@@ -74,24 +51,16 @@ def bench_subject(seed: int, args: argparse.Namespace) -> dict[str, Any]:
     design = design_excitation(nominal, seed=seed)
     check_design = design_excitation(nominal, seed=seed + 1000, base_frequency=0.15)
     t1 = time.perf_counter()
-    fit_run = simulate_excitation(
-        design.trajectory,
-        subject,
+    run_on_subject = functools.partial(
+        simulate_excitation,
+        subject=subject,
         nominal=nominal,
         friction=FRICTION,
         duration=args.duration,
         noise=noise,
-        seed=seed,
     )
-    check_run = simulate_excitation(
-        check_design.trajectory,
-        subject,
-        nominal=nominal,
-        friction=FRICTION,
-        duration=args.duration,
-        noise=noise,
-        seed=seed + 1000,
-    )
+    fit_run = run_on_subject(design.trajectory, seed=seed)
+    check_run = run_on_subject(check_design.trajectory, seed=seed + 1000)
     t2 = time.perf_counter()
     result = identify(fit_run.log, nominal)
     t3 = time.perf_counter()

@@ -23,12 +23,11 @@ from exo_pin.sysid.base_parameters import (
     with_lengths,
 )
 from exo_pin.sysid.device_log import CSV_COLUMNS, DeviceLog, SensorNoise
-from exo_pin.sysid.excitation import (
-    FourierTrajectory,
-    design_excitation,
-    simulate_excitation,
-)
-from exo_pin.sysid.identification import FilterSettings, identify, relative_rms, validate
+from exo_pin.sysid.excitation import design_excitation
+from exo_pin.sysid.filtering import FilterSettings
+from exo_pin.sysid.fourier import FourierTrajectory
+from exo_pin.sysid.identification import identify, relative_rms, validate
+from exo_pin.sysid.simulate import simulate_excitation
 
 FRICTION = JointFriction((0.3, 0.2), (0.4, 0.3))
 
@@ -439,8 +438,8 @@ def test_pinocchio_reads_the_coulomb_friction(result):
 def test_computed_torque_with_the_identified_model_tracks_like_the_true_model(
     result, true_leg, clean
 ):
+    from controllers.model_tracking import tracking_rmse
     from exo_pin.model.parameters import DeviceParameters
-    from tools.bench_identification import tracking_rmse
 
     device = DeviceParameters(damping=FRICTION.viscous)
     rmse_true = tracking_rmse(load_model(true_leg, device), true_leg, device, clean=clean)
