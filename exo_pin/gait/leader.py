@@ -4,7 +4,9 @@ Each source is a smooth periodic function ``L(t)`` of time (angles [rad], joint 
 with analytic time derivatives; the leader has been walking forever, so ``L`` is defined for t < 0.
 The bundled cycle and a CSV are a periodic cubic spline through the samples (the gap between the
 last and first sample spread linearly over the cycle), then optionally a truncated Fourier series
-(low-pass). See ``docs/reference.md``.
+(low-pass). A CSV's time 0 is its first row; its values are checked for plausibility
+(:mod:`exo_pin.gait.validate`), and a recording of many cycles costs time and memory linear in its
+rows (the low-pass is evaluated on a grid). See ``docs/reference.md``.
 """
 
 from __future__ import annotations
