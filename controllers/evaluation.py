@@ -201,6 +201,7 @@ def run_episode(
     clip = np.zeros((n, 2), dtype=bool)
     rom = np.zeros(n, dtype=bool)
     steps = n
+    ended_early = False
     for k in range(n):
         rec["q_des"][k], rec["v_des"][k] = info["q_des"], info["v_des"]
         rec["q"][k], rec["v"][k], rec["a"][k] = info["q"], info["v"], info["a"]
@@ -213,6 +214,7 @@ def run_episode(
         reward[k], clip[k], rom[k] = r, info["velocity_clip"], info["rom_exit"]
         if terminated or truncated:
             steps = k + 1
+            ended_early = bool(terminated)
             break
     s = slice(0, steps)
     return Rollout(
@@ -227,6 +229,8 @@ def run_episode(
             "subject": env.episode.model.parameters.name,
             "control_dt": env.config.control_dt,
             "seed": int(seed),
+            "planned_steps": int(n),
+            "terminated": ended_early,
             "subject_parameters": {
                 k: v for k, v in env.episode.model.parameters.as_dict().items() if k != "name"
             },
@@ -238,18 +242,43 @@ def _pair(values: np.ndarray) -> dict[str, float]:
     return {j: float(values[i]) for i, j in enumerate(JOINTS)}
 
 
-def metrics_from_rollouts(rollouts: Sequence[Rollout]) -> dict[str, Any]:
-    """Tracking and effort metrics of one controller's episodes (pooled over all steps).
+#: Why an episode that ended before its last step failed (the env's only termination).
+ROM_EXIT_REASON = "left the range of motion"
+
+
+def episode_failure(rollout: Rollout, index: int) -> dict[str, Any] | None:
+    """How episode ``index`` failed, or ``None`` when it ran to its planned end.
+
+    An episode fails when the environment terminated it (it left the range of motion) or it holds
+    fewer steps than planned (``meta["planned_steps"]``, written by :func:`run_episode`).
 
     Returns:
-        ``rmse_deg``, ``max_abs_err_deg``, ``torque_rms_nm``, ``saturation_fraction`` (steps
-        whose command exceeded the torque limit, i.e. ``tau_applied != tau_cmd``), each
-        ``{"hip", "knee"}``; ``rom_violations`` (episodes ended by leaving the range of
-        motion), ``velocity_clips`` (joint-steps with the velocity limit hit), ``episodes``,
-        ``steps``, ``return_mean`` (mean episode return), ``episode_rmse_deg`` (per episode).
+        ``{"episode", "seed", "step", "time_s", "reason"}``: ``step`` is the number of control
+        steps run, the last being the one in which the episode ended, and ``time_s`` the time at
+        its end [s] (``step * control_dt``).
     """
+    planned = rollout.meta.get("planned_steps")
+    short = planned is not None and len(rollout) < int(planned)
+    if not (rollout.meta.get("terminated") or rollout.rom_exit.any() or short):
+        return None
+    dt = float(rollout.meta.get("control_dt", rollout.time[1] - rollout.time[0]))
+    reason = ROM_EXIT_REASON if rollout.rom_exit.any() else "ended before its planned steps"
+    return {
+        "episode": index,
+        "seed": rollout.meta.get("seed"),
+        "step": len(rollout),
+        "time_s": round(len(rollout) * dt, 6),
+        "reason": reason,
+    }
+
+
+#: Metrics pooled over the steps of the completed episodes.
+_POOLED = ("rmse_deg", "max_abs_err_deg", "torque_rms_nm", "saturation_fraction")
+
+
+def _pooled(rollouts: Sequence[Rollout]) -> dict[str, Any]:
     if not rollouts:
-        raise ParameterError("rollouts is empty; expected at least one episode")
+        return {key: None for key in _POOLED}
     err = np.concatenate([r.error for r in rollouts])
     tau = np.concatenate([r.tau_applied for r in rollouts])
     cmd = np.concatenate([r.tau_cmd for r in rollouts])
@@ -258,12 +287,50 @@ def metrics_from_rollouts(rollouts: Sequence[Rollout]) -> dict[str, Any]:
         "max_abs_err_deg": _pair(np.degrees(np.max(np.abs(err), axis=0))),
         "torque_rms_nm": _pair(np.sqrt(np.mean(tau**2, axis=0))),
         "saturation_fraction": _pair(np.mean(tau != cmd, axis=0)),
+    }
+
+
+def metrics_from_rollouts(rollouts: Sequence[Rollout]) -> dict[str, Any]:
+    """Tracking and effort metrics of one controller's episodes (pooled over all steps).
+
+    An episode that ended early (:func:`episode_failure`) is a failure: the controller's
+    ``status`` is ``"failed"``, its ``rmse_deg`` (the ranking figure) is ``None``, and the
+    pooled metrics cover the completed episodes only; the failed episodes are listed, never
+    averaged in.
+
+    Returns:
+        ``status`` (``"ok"`` or ``"failed"``), ``failed_episodes`` (list of
+        :func:`episode_failure` records), ``completed_episodes``; ``rmse_deg`` (``None`` when
+        failed), ``rmse_completed_deg`` (the completed episodes' RMSE, never a ranking figure),
+        ``max_abs_err_deg``, ``torque_rms_nm``, ``saturation_fraction`` (steps whose command
+        exceeded the torque limit, i.e. ``tau_applied != tau_cmd``), each ``{"hip", "knee"}`` over
+        the completed episodes (``None`` when none completed); ``rom_violations`` (episodes ended
+        by leaving the range of motion), ``velocity_clips`` (joint-steps with the velocity limit
+        hit), ``episodes``, ``steps``, ``return_mean`` (mean episode return, all episodes),
+        ``episode_rmse_deg`` (per episode, ``None`` for a failed one).
+    """
+    if not rollouts:
+        raise ParameterError("rollouts is empty; expected at least one episode")
+    failures = [episode_failure(r, i) for i, r in enumerate(rollouts)]
+    failed = [f for f in failures if f is not None]
+    completed = [r for r, f in zip(rollouts, failures, strict=True) if f is None]
+    pooled = _pooled(completed)
+    return {
+        "status": "failed" if failed else "ok",
+        "failed_episodes": failed,
+        "completed_episodes": len(completed),
+        **pooled,
+        "rmse_deg": None if failed else pooled["rmse_deg"],
+        "rmse_completed_deg": pooled["rmse_deg"],
         "rom_violations": int(sum(bool(r.rom_exit.any()) for r in rollouts)),
         "velocity_clips": int(sum(int(r.velocity_clip.sum()) for r in rollouts)),
         "episodes": len(rollouts),
-        "steps": int(err.shape[0]),
+        "steps": int(sum(len(r) for r in rollouts)),
         "return_mean": float(np.mean([r.reward.sum() for r in rollouts])),
-        "episode_rmse_deg": [_pair(r.rmse_deg()) for r in rollouts],
+        "episode_rmse_deg": [
+            None if f is not None else _pair(r.rmse_deg())
+            for r, f in zip(rollouts, failures, strict=True)
+        ],
     }
 
 
@@ -288,15 +355,19 @@ def validation_metrics(
     """Tracking on the first ``episodes`` validation episodes (:func:`validation_seed`).
 
     Returns ``rmse_hip_deg``, ``rmse_knee_deg``, ``rmse_sum_deg`` [deg], ``return_mean`` and
-    ``rom_violations``: what the trainers record for model selection and learning curves.
+    ``rom_violations``: what the trainers record for model selection and learning curves. The
+    RMSE here is pooled over every recorded step, a terminated episode's steps included (a
+    learning curve needs a number at every validation); it is not a ranking figure when
+    ``rom_violations > 0``, and the trainers never select such a validation as their best.
     """
     seeds = [validation_seed(i) for i in range(episodes)]
     result = evaluate_controller(controller, config, seeds)
-    hip, knee = result["rmse_deg"]["hip"], result["rmse_deg"]["knee"]
+    err = np.concatenate([r.error for r in result["rollouts"]])
+    hip, knee = np.degrees(np.sqrt(np.mean(err**2, axis=0)))
     return {
-        "rmse_hip_deg": hip,
-        "rmse_knee_deg": knee,
-        "rmse_sum_deg": hip + knee,
+        "rmse_hip_deg": float(hip),
+        "rmse_knee_deg": float(knee),
+        "rmse_sum_deg": float(hip + knee),
         "return_mean": result["return_mean"],
         "rom_violations": result["rom_violations"],
     }
@@ -363,9 +434,10 @@ def evaluate(
     """Run every controller on the same ``n_subjects`` episodes (same seeds, same subjects).
 
     Returns:
-        ``{"config": {...}, "seeds": [...], "controllers": {name: metrics}, "rollouts":
-        {name: [Rollout, ...]}, "models": [ExoLegModel per episode]}``; metrics as
-        :func:`metrics_from_rollouts`.
+        ``{"config": {...}, "seeds": [...], "status": "ok" | "failed", "failed_controllers":
+        [names], "controllers": {name: metrics}, "rollouts": {name: [Rollout, ...]}, "models":
+        [ExoLegModel per episode]}``; metrics as :func:`metrics_from_rollouts`. ``status`` is
+        ``"failed"`` when any controller has an episode that ended early.
     """
     if isinstance(n_subjects, bool) or not isinstance(n_subjects, int) or n_subjects < 1:
         raise ParameterError(f"n_subjects={n_subjects!r} must be an integer >= 1")
@@ -395,6 +467,7 @@ def evaluate(
         models = res.pop("models")
         results[controller.name] = res
     first = next(iter(rollouts.values()))
+    failed = [name for name, m in results.items() if m["status"] == "failed"]
     return {
         "config": {
             "reference": str(reference),
@@ -410,6 +483,8 @@ def evaluate(
             "joints": list(JOINT_NAMES),
         },
         "seeds": seeds,
+        "status": "failed" if failed else "ok",
+        "failed_controllers": failed,
         "controllers": results,
         "rollouts": rollouts,
         "models": models,

@@ -43,8 +43,11 @@ def plot_tracking(rollouts: Mapping[str, Sequence[Rollout]], path: str | Path) -
             ax = axes[row, j]
             ax.plot(ro.time, np.degrees(ro.q_des[:, j]), "k--", lw=1.2, label="desired (leader)")
             ax.plot(ro.time, np.degrees(ro.q[:, j]), lw=1.2, label="actual (follower)")
-            rmse = float(ro.rmse_deg()[j])
-            ax.set_title(f"{name}: {joint} (RMSE {rmse:.2f} deg)", fontsize=9)
+            if len(ro) < int(ro.meta.get("planned_steps", len(ro))) or ro.rom_exit.any():
+                title = f"{name}: {joint} (FAILED: ended at step {len(ro)})"
+            else:
+                title = f"{name}: {joint} (RMSE {float(ro.rmse_deg()[j]):.2f} deg)"
+            ax.set_title(title, fontsize=9)
             ax.set_ylabel("angle [deg]")
             ax.grid(alpha=0.3)
             if row == 0 and j == 0:
@@ -79,9 +82,16 @@ def plot_tracking_error(
     x = np.arange(len(names))
     width = 0.38
     ax = axes[2]
+    failed = [metrics[name]["rmse_deg"] is None for name in names]
     for j, joint in enumerate(JOINT_LABELS):
-        values = [metrics[name]["rmse_deg"][joint] for name in names]
+        # a failed controller (an episode ended early) has no RMSE: no bar, a "FAILED" label
+        values = [
+            np.nan if bad else metrics[name]["rmse_deg"][joint]
+            for name, bad in zip(names, failed, strict=True)
+        ]
         ax.bar(x + (j - 0.5) * width, values, width, label=joint)
+    for i in np.flatnonzero(failed):
+        ax.text(x[i], 0.0, "FAILED", rotation=90, ha="center", va="bottom", color="red", fontsize=8)
     ax.set_xticks(x, names, rotation=30, ha="right", fontsize=8)
     ax.set_ylabel("RMSE [deg]")
     episodes = metrics[names[0]]["episodes"]

@@ -137,14 +137,23 @@ def device_limit_report(config: EnvConfig, seeds: list[int]) -> dict[str, Any]:
     }
 
 
+def _rounded(pair: dict[str, float] | None, digits: int) -> dict[str, float] | None:
+    return None if pair is None else {k: round(v, digits) for k, v in pair.items()}
+
+
 def _summary(result: dict[str, Any]) -> dict[str, Any]:
+    """The benchmark's row of a controller. A failed one (an episode ended early) has
+    ``status: "failed"``, its failed episodes and no ranking figure (``rmse_deg: null``)."""
     r = result["rmse_deg"]
     return {
-        "rmse_deg": {k: round(v, 4) for k, v in r.items()},
-        "rmse_sum_deg": round(r["hip"] + r["knee"], 4),
-        "max_abs_err_deg": {k: round(v, 3) for k, v in result["max_abs_err_deg"].items()},
-        "torque_rms_nm": {k: round(v, 3) for k, v in result["torque_rms_nm"].items()},
-        "saturation_fraction": {k: round(v, 4) for k, v in result["saturation_fraction"].items()},
+        "status": result["status"],
+        "failed_episodes": result["failed_episodes"],
+        "rmse_deg": _rounded(r, 4),
+        "rmse_sum_deg": None if r is None else round(r["hip"] + r["knee"], 4),
+        "rmse_completed_deg": _rounded(result["rmse_completed_deg"], 4),
+        "max_abs_err_deg": _rounded(result["max_abs_err_deg"], 3),
+        "torque_rms_nm": _rounded(result["torque_rms_nm"], 3),
+        "saturation_fraction": _rounded(result["saturation_fraction"], 4),
         "rom_violations": result["rom_violations"],
         "velocity_clips": result["velocity_clips"],
         "return_mean": round(result["return_mean"], 2),
@@ -178,44 +187,63 @@ def bench(subjects: int, seed: int, grid: int, checkpoint: Path) -> dict[str, An
             limit = (10.0 * hip, 10.0 * knee)
             cfg = replace(base, device=replace(base.device, max_torque=limit))
         results[key] = _summary(evaluate_controller(ComputedTorque(name=key), cfg, seeds))
+    return {
+        "scenario": scenario(config, subjects, seeds),
+        "constant_scale_search": search,
+        "controllers": results,
+        "failed_controllers": [k for k, v in results.items() if v["status"] == "failed"],
+        "targets": targets(results),
+        "device_limits": device_limit_report(config, seeds),
+        "wall_time_s": round(time.perf_counter() - t0, 1),
+    }
+
+
+def targets(results: dict[str, Any]) -> dict[str, Any]:
+    """Issue 4's targets. A failed TD3 meets none of them; against a failed PD or constant scale
+    the comparison is not met either (``ratio: null``): a failure never ranks as good."""
     pd, td3, const = results["pd"], results["td3"], results["best_constant"]
-    ratio = td3["rmse_sum_deg"] / pd["rmse_sum_deg"]
-    targets = {
-        "td3_rmse_sum_at_most_0.7x_pd": {"ratio": round(ratio, 4), "met": ratio <= 0.7},
-        "td3_not_worse_than_pd_per_joint": {
-            "met": all(td3["rmse_deg"][j] <= pd["rmse_deg"][j] for j in ("hip", "knee"))
+    ok = {name: row["status"] == "ok" for name, row in results.items()}
+    ratio = td3["rmse_sum_deg"] / pd["rmse_sum_deg"] if ok["td3"] and ok["pd"] else None
+    return {
+        "td3_rmse_sum_at_most_0.7x_pd": {
+            "ratio": None if ratio is None else round(ratio, 4),
+            "met": ratio is not None and ratio <= 0.7,
         },
-        "td3_no_rom_violations": {"met": td3["rom_violations"] == 0},
+        "td3_not_worse_than_pd_per_joint": {
+            "met": ok["td3"]
+            and ok["pd"]
+            and all(td3["rmse_deg"][j] <= pd["rmse_deg"][j] for j in ("hip", "knee"))
+        },
+        "td3_no_rom_violations": {"met": ok["td3"] and td3["rom_violations"] == 0},
         "td3_at_least_as_good_as_best_constant": {
             "td3_rmse_sum_deg": td3["rmse_sum_deg"],
             "best_constant_rmse_sum_deg": const["rmse_sum_deg"],
-            "met": td3["rmse_sum_deg"] <= const["rmse_sum_deg"],
+            "met": ok["td3"]
+            and ok["best_constant"]
+            and td3["rmse_sum_deg"] <= const["rmse_sum_deg"],
         },
     }
+
+
+def scenario(config: EnvConfig, subjects: int, seeds: list[int]) -> dict[str, Any]:
+    """What the benchmark ran on."""
     return {
-        "scenario": {
-            "reference": "gait (bundled real cycle)",
-            "cycle_duration_s": config.reference.cycle_duration,
-            "episode_duration_s": config.episode_duration,
-            "subjects": "randomised (SubjectDistribution), evaluation seeds unseen in training",
-            "episodes": subjects,
-            "seeds": seeds,
-            "human": {
-                "residual_fraction": config.human.residual_fraction,
-                "stiffness": list(config.human.stiffness),
-                "damping": list(config.human.damping),
-            },
-            "disturbance": {
-                "noise_std": list(config.disturbance.noise_std),
-                "push_rate": config.disturbance.push_rate,
-                "push_magnitude": list(config.disturbance.push_magnitude),
-            },
+        "reference": "gait (bundled real cycle)",
+        "cycle_duration_s": config.reference.cycle_duration,
+        "episode_duration_s": config.episode_duration,
+        "subjects": "randomised (SubjectDistribution), evaluation seeds unseen in training",
+        "episodes": subjects,
+        "seeds": seeds,
+        "human": {
+            "residual_fraction": config.human.residual_fraction,
+            "stiffness": list(config.human.stiffness),
+            "damping": list(config.human.damping),
         },
-        "constant_scale_search": search,
-        "controllers": results,
-        "targets": targets,
-        "device_limits": device_limit_report(config, seeds),
-        "wall_time_s": round(time.perf_counter() - t0, 1),
+        "disturbance": {
+            "noise_std": list(config.disturbance.noise_std),
+            "push_rate": config.disturbance.push_rate,
+            "push_magnitude": list(config.disturbance.push_magnitude),
+        },
     }
 
 

@@ -4,7 +4,9 @@ Runs :func:`controllers.evaluation.evaluate` with ``pd,ct,td3`` on the bundled r
 a few randomised subjects (unseen in training) and the default scenario (weakened, mildly
 spastic wearer; torque noise and pushes), then writes into ``--out`` (default ``demo_out/``):
 ``metrics.json``, ``fig4_tracking.png``, ``fig5_tracking_error.png``, ``demo.rrd`` (Rerun, open
-with ``rerun demo_out/demo.rrd``) and the rollouts as NPZ. No training needed.
+with ``rerun demo_out/demo.rrd``) and the rollouts as NPZ. No training needed. Exit codes as
+``exo evaluate``: 0, 2 bad input, 3 a controller failed (an episode ended early; its row shows
+``FAILED``).
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
 
 def run(args: argparse.Namespace) -> int:
     from controllers.evaluation import evaluate
-    from tools.evaluate import format_table, write_outputs
+    from tools.evaluate import EXIT_FAILED, format_table, write_outputs
 
     t0 = time.perf_counter()
     out: Path = args.out
@@ -60,6 +62,13 @@ def run(args: argparse.Namespace) -> int:
             print(f"  {path.name}")
     print(f"  rollouts/ ({sum(p.parent.name == 'rollouts' for p in written)} NPZ files)")
     print(f"done in {time.perf_counter() - t0:.1f} s")
+    if result["status"] == "failed":
+        print(
+            f"error: controller(s) {', '.join(result['failed_controllers'])} failed: an episode "
+            f"ended early (exit code {EXIT_FAILED})",
+            file=sys.stderr,
+        )
+        return EXIT_FAILED
     return 0
 
 

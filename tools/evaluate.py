@@ -10,6 +10,14 @@ Examples::
 Controllers: ``pd``, ``ct`` (computed torque, true model), ``ct:E`` (nominal masses and
 inertias ``1 + E`` times the true ones), ``td3`` (the shipped adapter), ``td3:PATH``,
 ``const:A[/B]`` (PD with a constant scale), and any registered later (``ppo``).
+
+An episode that ends early (the leg left the range of motion) is a failure: the controller's row
+shows ``FAILED`` instead of numbers, each failed episode is listed with the step and time it
+ended at, and ``--json`` holds ``"status": "failed"``, ``failed_episodes`` and ``rmse_deg:
+null`` (the completed episodes' RMSE is under ``rmse_completed_deg``, not a ranking figure).
+
+Exit codes: 0 every controller completed every episode; 2 bad input (one-line error); 3 the
+evaluation ran (outputs are written) but a controller failed.
 """
 
 from __future__ import annotations
@@ -24,6 +32,10 @@ from typing import Any
 from exo_pin.conventions import CYCLE_DURATION, EPISODE_DURATION
 from exo_pin.exceptions import ExoPinError
 from exo_pin.sim.wearer import DisturbanceConfig, HumanConfig
+
+#: Exit code when the evaluation ran but a controller failed (an episode ended early, e.g. it
+#: left the range of motion); 2 is bad input, 0 every controller completed every episode.
+EXIT_FAILED = 3
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
@@ -86,6 +98,10 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         "or each controller's first",
     )
     out.add_argument("--rollouts", type=Path, default=None, help="save every rollout as NPZ")
+    parser.epilog = (
+        "exit codes: 0 every controller completed every episode; 2 bad input; 3 a controller "
+        "failed (an episode ended early: its row shows FAILED; outputs are still written)"
+    )
     return parser
 
 
@@ -126,6 +142,13 @@ def format_table(controllers: dict[str, dict[str, Any]]) -> str:
         "-" * len(header),
     ]
     for name, m in controllers.items():
+        if m.get("status") == "failed":
+            lines.append(
+                f"{name:<16} {'FAILED':>9} {'-':>6} {'-':>6} {'-':>8} {'-':>6} {'-':>11} {'-':>6} "
+                f"{'-':>8} {'-':>6} {m['rom_violations']:>4d} {m['velocity_clips']:>6d} "
+                f"{'-':>9}"
+            )
+            continue
         r, e, t, s = (
             m["rmse_deg"],
             m["max_abs_err_deg"],
@@ -138,7 +161,33 @@ def format_table(controllers: dict[str, dict[str, Any]]) -> str:
             f"{100 * s['hip']:>8.1f} {100 * s['knee']:>6.1f} {m['rom_violations']:>4d} "
             f"{m['velocity_clips']:>6d} {m['return_mean']:>9.1f}"
         )
+    lines += failure_lines(controllers)
     return "\n".join(lines)
+
+
+def failure_lines(controllers: dict[str, dict[str, Any]]) -> list[str]:
+    """One line per failed episode, and the completed episodes' RMSE (not a ranking figure)."""
+    lines: list[str] = []
+    for name, m in controllers.items():
+        failed = m.get("failed_episodes") or []
+        if not failed:
+            continue
+        lines.append(
+            f"FAILED {name}: {len(failed)} of {m['episodes']} episode(s) ended early; the "
+            "controller fails this evaluation (no RMSE is reported for it)"
+        )
+        for f in failed:
+            lines.append(
+                f"  episode {f['episode']} (seed {f['seed']}): {f['reason']} at step {f['step']} "
+                f"(t = {f['time_s']:.3f} s)"
+            )
+        done = m.get("rmse_completed_deg")
+        if done is not None:
+            lines.append(
+                f"  RMSE of the {m['completed_episodes']} completed episode(s) only, not "
+                f"comparable: hip {done['hip']:.3f}, knee {done['knee']:.3f} deg"
+            )
+    return lines
 
 
 def _safe(name: str) -> str:
@@ -239,6 +288,13 @@ def run(args: argparse.Namespace) -> int:
     except ExoPinError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    if result["status"] == "failed":
+        print(
+            f"error: controller(s) {', '.join(result['failed_controllers'])} failed: an episode "
+            f"ended early (exit code {EXIT_FAILED})",
+            file=sys.stderr,
+        )
+        return EXIT_FAILED
     return 0
 
 

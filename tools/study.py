@@ -170,25 +170,40 @@ def _spread(values: list[float]) -> dict[str, float]:
 def summarize(
     controllers: dict[str, dict[str, Any]], runs: list[Run], references: list[str]
 ) -> dict[str, Any]:
-    """Per algorithm: RMSE per joint and summed (mean, std over seeds, min, max), safety counts."""
+    """Per algorithm: RMSE per joint and summed (mean, std over seeds, min, max), safety counts.
+
+    A group with a failed controller (:func:`controllers.evaluation.metrics_from_rollouts`) has
+    ``status: "failed"``, its ``failed_controllers`` and no RMSE (``None``): a failure never
+    ranks; with a failed PD no group has a ``ratio_to_pd``.
+    """
     groups: dict[str, list[str]] = {"pd": ["pd"]}
     groups.update({ref: [ref] for ref in references})
     for algorithm in LEARNED:
         groups[algorithm] = [r.label for r in runs if r.algorithm == algorithm]
     rows: dict[str, Any] = {}
-    pd_sum = controllers["pd"]["rmse_deg"]["hip"] + controllers["pd"]["rmse_deg"]["knee"]
+    pd = controllers["pd"]["rmse_deg"]
+    pd_sum = None if pd is None else pd["hip"] + pd["knee"]
     for group, names in groups.items():
         per_seed = {name: controllers[name]["rmse_deg"] for name in names}
-        sums = [v["hip"] + v["knee"] for v in per_seed.values()]
+        failed = [name for name in names if controllers[name]["status"] == "failed"]
         row = {
             "controllers": names,
-            "rmse_deg": {j: _spread([v[j] for v in per_seed.values()]) for j in JOINTS},
-            "rmse_sum_deg": _spread(sums),
-            "ratio_to_pd": _spread([s / pd_sum for s in sums]),
+            # a group with a failed controller (an episode ended early) fails: no RMSE at all
+            "status": "failed" if failed else "ok",
+            "failed_controllers": failed,
+            "rmse_deg": None,
+            "rmse_sum_deg": None,
+            "ratio_to_pd": None,
             "rom_violations": int(sum(controllers[n]["rom_violations"] for n in names)),
             "velocity_clips": int(sum(controllers[n]["velocity_clips"] for n in names)),
             "per_seed_rmse_deg": per_seed,
         }
+        if not failed:
+            sums = [v["hip"] + v["knee"] for v in per_seed.values()]
+            row["rmse_deg"] = {j: _spread([v[j] for v in per_seed.values()]) for j in JOINTS}
+            row["rmse_sum_deg"] = _spread(sums)
+            if pd_sum is not None:
+                row["ratio_to_pd"] = _spread([s / pd_sum for s in sums])
         trained = [r for r in runs if r.algorithm == group]
         if trained:
             row["train_wall_time_s"] = _spread([float(r.metrics["wall_time_s"]) for r in trained])

@@ -37,8 +37,37 @@ def _verdict(agrees: bool, resolved: bool) -> str:
     return "agrees" if agrees else "differs"
 
 
+def failed_groups(rows: dict[str, Any]) -> list[str]:
+    """The groups with a failed controller (an episode ended early: no RMSE, never ranked)."""
+    return [g for g, row in rows.items() if row.get("status") == "failed"]
+
+
+def _failure_claims(rows: dict[str, Any]) -> list[str]:
+    failed = failed_groups(rows)
+    labels = {"pd": "PD", **LEARNED}
+    out = [
+        f"**{labels.get(g, g)} failed**: an evaluation episode ended early (left the range of "
+        f"motion) for {', '.join(rows[g]['failed_controllers'])}; a failed controller has no "
+        "RMSE and ranks nowhere."
+        for g in failed
+    ]
+    if any(g in failed for g in ("pd", *LEARNED)):
+        out.append(
+            "**The paper's claims are not checked**: they compare PD and the learned adapters, "
+            "and at least one of them failed."
+        )
+    return out
+
+
 def claims(rows: dict[str, Any]) -> list[str]:
-    """The paper's claims against our numbers (sentences generated from ``rows``)."""
+    """The paper's claims against our numbers (sentences generated from ``rows``).
+
+    A failed group (:func:`failed_groups`) is reported as failed; when PD or a learned adapter
+    failed, no claim comparing them is made.
+    """
+    failures = _failure_claims(rows)
+    if any(g in failed_groups(rows) for g in ("pd", *LEARNED)):
+        return failures
     mean = {g: rows[g]["rmse_sum_deg"]["mean"] for g in ("pd", *LEARNED)}
     best = min(LEARNED, key=lambda g: mean[g])
     out = []
@@ -84,7 +113,7 @@ def claims(rows: dict[str, Any]) -> list[str]:
             f"(seeds {g_ratio['min']:.2f}-{g_ratio['max']:.2f}): {relation} than PD "
             f"{'on every seed' if relation != 'mixed' else 'depending on the seed'}."
         )
-    for ref in (g for g in rows if g not in ("pd", *LEARNED)):
+    for ref in (g for g in rows if g not in ("pd", *LEARNED, *failed_groups(rows))):
         value = rows[ref]["rmse_sum_deg"]["mean"]
         beaten = [LEARNED[g] for g in LEARNED if rows[g]["rmse_sum_deg"]["mean"] < value]
         out.append(
@@ -99,7 +128,7 @@ def claims(rows: dict[str, Any]) -> list[str]:
         f"{knee_s['mean']:.2f} deg vs TD3 dense {knee_d['mean']:.2f} deg ({gap}): our result "
         f"{_verdict(knee_s['mean'] < knee_d['mean'], resolved)}."
     )
-    return out
+    return failures + out
 
 
 # --- figures --------------------------------------------------------------------------------------
@@ -137,10 +166,15 @@ def write_plots(
     axes[0].legend(fontsize=7)
     groups = ["pd", *[g for g in rows if g not in ("pd", *LEARNED)], *LEARNED]
     x = np.arange(len(groups))
+    failed = failed_groups(rows)
     for j, joint in enumerate(JOINTS):
-        means = [rows[g]["rmse_deg"][joint]["mean"] for g in groups]
-        stds = [rows[g]["rmse_deg"][joint]["std"] for g in groups]
+        # a failed group has no RMSE: no bar, a "FAILED" label
+        means = [np.nan if g in failed else rows[g]["rmse_deg"][joint]["mean"] for g in groups]
+        stds = [np.nan if g in failed else rows[g]["rmse_deg"][joint]["std"] for g in groups]
         axes[2].bar(x + (j - 0.5) * 0.38, means, 0.38, yerr=stds, capsize=3, label=joint)
+    for i, g in enumerate(groups):
+        if g in failed:
+            axes[2].text(i, 0.0, "FAILED", rotation=90, ha="center", va="bottom", color="red")
     names = {"pd": "PD", **LEARNED}
     axes[2].set_xticks(x, [names.get(g, g) for g in groups], rotation=20, ha="right", fontsize=8)
     n_seeds = len({r.seed for r in runs})
@@ -277,6 +311,13 @@ def write_markdown(
     for group, row in rows.items():
         wall = row.get("train_wall_time_s")
         wall_text = f"{wall['mean']:.0f} ({wall['min']:.0f}-{wall['max']:.0f})" if wall else "-"
+        if row.get("status") == "failed":
+            lines.append(
+                f"| {labels[group]} | FAILED ({', '.join(row['failed_controllers'])}: an episode "
+                f"ended early) | - | - | - | {row['rom_violations']} | {row['velocity_clips']} | "
+                f"{wall_text} | {row['inference_us']:.0f} |"
+            )
+            continue
         lines.append(
             f"| {labels[group]} | {_pm(row['rmse_deg']['hip'])} | {_pm(row['rmse_deg']['knee'])} "
             f"| {_pm(row['rmse_sum_deg'])} | {row['ratio_to_pd']['mean']:.2f} | "
@@ -293,7 +334,11 @@ def write_markdown(
     for algorithm, label in LEARNED.items():
         cells = [rows[algorithm]["per_seed_rmse_deg"][f"{algorithm}/s{s}"] for s in info["seeds"]]
         lines.append(
-            f"| {label} | " + " | ".join(f"{c['hip']:.2f} / {c['knee']:.2f}" for c in cells) + " |"
+            f"| {label} | "
+            + " | ".join(
+                "FAILED" if c is None else f"{c['hip']:.2f} / {c['knee']:.2f}" for c in cells
+            )
+            + " |"
         )
     lines += ["", "## Against the paper's claims", ""]
     lines += [f"- {text}" for text in claims(rows)]

@@ -15,7 +15,7 @@ import numpy as np
 from exo_pin.exceptions import ParameterError
 from exo_pin.gait.reference import ReferenceTrajectory, build_reference
 from exo_pin.model.leg import ExoLegModel, load_model
-from exo_pin.model.parameters import LegParameters, load_parameters
+from exo_pin.model.parameters import DeviceParameters, LegParameters, load_parameters
 from exo_pin.sim.config import EnvConfig
 from exo_pin.sim.wearer import HumanTorque, disturbance_torques
 
@@ -72,21 +72,26 @@ class EpisodeFactory:
         self._fixed_model = (
             resolve_subject(config.subject, config) if config.subjects is None else None
         )
-        self._reference: ReferenceTrajectory | None = None
+        #: Deterministic references, one per device range of motion and velocity limit.
+        self._references: dict[tuple[tuple[float, float], ...], ReferenceTrajectory] = {}
         #: Device limits of every episode (a fixed URDF subject carries its own).
         self.device = self._fixed_model.device if self._fixed_model is not None else config.device
         self.n_steps = config.max_episode_steps
         self.preview_offsets = config.preview_offsets
 
-    def _build_reference(self, rng: np.random.Generator) -> ReferenceTrajectory:
+    def _build_reference(
+        self, rng: np.random.Generator, device: DeviceParameters
+    ) -> ReferenceTrajectory:
+        """The desired trajectory inside ``device``'s range of motion (the episode subject's)."""
         cfg = self.config
         deterministic = cfg.reference.imu_noise_std == 0.0
-        if deterministic and self._reference is not None:
-            return self._reference
+        key = (device.rom_lower, device.rom_upper, device.max_velocity)
+        if deterministic and key in self._references:
+            return self._references[key]
         preview = (int(self.preview_offsets[-1]) + 1) * cfg.control_dt
-        ref = build_reference(cfg.reference, cfg.episode_duration, preview, rng, device=cfg.device)
+        ref = build_reference(cfg.reference, cfg.episode_duration, preview, rng, device=device)
         if deterministic:
-            self._reference = ref
+            self._references[key] = ref
         return ref
 
     def sample(
@@ -101,7 +106,7 @@ class EpisodeFactory:
         else:
             assert cfg.subjects is not None
             model = load_model(cfg.subjects.sample(rng, cfg.device), cfg.device)
-        reference = self._build_reference(rng)
+        reference = self._build_reference(rng, model.device)
         needed = self.n_steps + int(self.preview_offsets[-1]) + 1
         if reference.time.shape[0] < needed:
             raise ParameterError(
