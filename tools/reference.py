@@ -31,6 +31,7 @@ from exo_pin.gait.reference import (
     build_reference,
 )
 from exo_pin.model.leg import ExoLegModel, load_model
+from exo_pin.model.limits import ROM_RAD
 
 
 def clipped_torque(config: ReferenceConfig, model: ExoLegModel) -> np.ndarray:
@@ -41,7 +42,8 @@ def clipped_torque(config: ReferenceConfig, model: ExoLegModel) -> np.ndarray:
     the 500 Hz grid, and differentiated with central differences.
     """
     device = model.device
-    wide = dataclasses.replace(device, rom_lower=(-10.0, -10.0), rom_upper=(10.0, 10.0))
+    lo, hi = ROM_RAD  # the widest range of motion a device may have: +-360 deg
+    wide = dataclasses.replace(device, rom_lower=(lo, lo), rom_upper=(hi, hi))
     unmapped = build_reference(
         dataclasses.replace(config, feasibility="none", check_velocity=False),
         3 * config.cycle_duration,

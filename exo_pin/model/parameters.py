@@ -21,6 +21,18 @@ import numpy as np
 
 from exo_pin.conventions import JOINTS
 from exo_pin.exceptions import ParameterError
+from exo_pin.model.limits import (
+    BODY_MASS_KG,
+    EXO_LINK_MASS_KG,
+    HEIGHT_M,
+    LINK_RADIUS_M,
+    ROM_SPAN_MIN_DEG,
+    SEGMENT_LENGTH_M,
+    SEGMENT_MASS_MAX_KG,
+    check_range,
+    check_rom,
+)
+from exo_pin.model.text_files import PARAMETERS_MAX_BYTES, load_yaml, read_text
 
 #: Standard gravity [m/s^2].
 GRAVITY = 9.81
@@ -67,7 +79,8 @@ class LegParameters:
         name: A label for reports.
 
     Raises:
-        ParameterError: a value is non-positive or non-finite, a centre of mass lies outside its
+        ParameterError: a value is non-positive or non-finite, a mass or length is outside the
+            plausible range of :mod:`exo_pin.model.limits`, a centre of mass lies outside its
             segment, or an inertia is outside ``(0, m * r_max^2]`` where ``r_max`` is the distance
             from the centre of mass to the farther end of the segment (all the mass lying within the
             circle around the centre of mass that reaches the segment's ends).
@@ -89,6 +102,13 @@ class LegParameters:
                 object.__setattr__(self, f.name, _check_positive(f.name, getattr(self, f.name)))
         if not isinstance(self.name, str):
             raise ParameterError(f"name={self.name!r} must be a string")
+        for seg, mass, length in (("thigh", "m_t", "l_t"), ("shank", "m_s", "l_s")):
+            check_range(
+                mass, getattr(self, mass), (0.0, SEGMENT_MASS_MAX_KG), "kg", f"{seg} mass; grams?"
+            )
+            check_range(
+                length, getattr(self, length), SEGMENT_LENGTH_M, "m", f"{seg} length; cm or mm?"
+            )
         for seg, com, length, mass, inertia in (
             ("thigh", "l_ct", "l_t", "m_t", "I_t"),
             ("shank", "l_cs", "l_s", "m_s", "I_s"),
@@ -148,6 +168,11 @@ class DeviceParameters:
         exo_thigh_mass: Mass of the exoskeleton's thigh link, a uniform bar along the thigh [kg].
         exo_shank_mass: Mass of the exoskeleton's shank link, a uniform bar along the shank [kg].
         link_radius: Radius of the cylinders drawn for each link [m] (visual and collision only).
+
+    Raises:
+        ParameterError: a value is of the wrong type, non-finite or negative, a range of motion
+            has ``min >= max`` or an end outside [-180, 180] deg, or an exo link mass or the link
+            radius is outside the plausible range of :mod:`exo_pin.model.limits`.
     """
 
     transmission_ratio: tuple[float, float] = (4.90, 4.44)
@@ -173,6 +198,8 @@ class DeviceParameters:
                     raise ParameterError(f"{name}[{joint}]={d!r} must be >= 0")
             object.__setattr__(self, name, pair)
         for joint, lo, hi in zip(JOINTS, self.rom_lower, self.rom_upper, strict=True):
+            check_rom("rom_lower", joint, lo)
+            check_rom("rom_upper", joint, hi)
             if lo >= hi:
                 raise ParameterError(
                     f"range of motion of the {joint}: min={lo!r} rad >= max={hi!r} rad; "
@@ -182,8 +209,11 @@ class DeviceParameters:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | float) or value < 0:
                 raise ParameterError(f"{name}={value!r} must be a number >= 0 [kg]")
+            check_range(name, float(value), EXO_LINK_MASS_KG, "kg", "one exoskeleton link; grams?")
             object.__setattr__(self, name, float(value))
-        object.__setattr__(self, "link_radius", _check_positive("link_radius", self.link_radius))
+        radius = _check_positive("link_radius", self.link_radius)
+        check_range("link_radius", radius, LINK_RADIUS_M, "m", "a drawn cylinder's radius")
+        object.__setattr__(self, "link_radius", radius)
 
     @property
     def torque_limit(self) -> np.ndarray:
@@ -275,9 +305,17 @@ def subject_from_anthropometry(
 
     Returns:
         The combined human + exoskeleton leg.
+
+    Raises:
+        ParameterError: ``body_mass`` outside 20-250 kg or ``height`` outside 1.0-2.5 m
+            (:mod:`exo_pin.model.limits`), or not a positive finite number.
     """
-    body_mass = _check_positive("body_mass", body_mass)
-    height = _check_positive("height", height)
+    body_mass = check_range(
+        "body_mass", _check_positive("body_mass", body_mass), BODY_MASS_KG, "kg", "grams?"
+    )
+    height = check_range(
+        "height", _check_positive("height", height), HEIGHT_M, "m", "centimetres or millimetres?"
+    )
     device = device if device is not None else DeviceParameters()
     segments = []
     for row, exo_mass in ((thigh, device.exo_thigh_mass), (shank, device.exo_shank_mass)):
@@ -385,6 +423,17 @@ def _device_from_mapping(table: Mapping[str, Any]) -> DeviceParameters:
                 raise ParameterError(
                     f"device.{key}={value!r} must be [min, max] in degrees"
                 ) from exc
+            for end in (lo, hi):
+                if not -360.0 <= end <= 360.0:
+                    raise ParameterError(
+                        f"device.{key}={value!r} deg: each end must lie in [-360, 360] deg"
+                    )
+            if 0.0 < hi - lo <= ROM_SPAN_MIN_DEG:
+                raise ParameterError(
+                    f"device.{key}={value!r} spans only {hi - lo:g} deg, too small for a gait "
+                    f"joint (at least {ROM_SPAN_MIN_DEG:g} deg); the values are degrees: "
+                    "written in radians?"
+                )
             kwargs[key] = (math.radians(lo), math.radians(hi))
         elif key in _DEVICE_KEYS:
             kwargs[key] = value
@@ -442,11 +491,15 @@ def parameters_from_mapping(data: Mapping[str, Any]) -> ParameterFile:
 
 
 def load_parameters(path: str | Path) -> ParameterFile:
-    """Read a parameters file (``.toml``, ``.yaml``, ``.yml``); see ``parameters_from_mapping``."""
+    """Read a parameters file (``.toml``, ``.yaml``, ``.yml``); see ``parameters_from_mapping``.
+
+    The file must be UTF-8 text of at most 1 MiB; YAML anchors and aliases are refused
+    (:mod:`exo_pin.model.text_files`).
+    """
     path = Path(path)
     if not path.is_file():
         raise ParameterError(f"parameters file {str(path)!r} does not exist")
-    text = path.read_text()
+    text = read_text(path, ParameterError, "parameters file", PARAMETERS_MAX_BYTES)
     if path.suffix == ".toml":
         import tomllib
 
@@ -458,7 +511,7 @@ def load_parameters(path: str | Path) -> ParameterFile:
         import yaml
 
         try:
-            data = yaml.safe_load(text) or {}
+            data = load_yaml(text) or {}
         except yaml.YAMLError as exc:
             raise ParameterError(f"{path}: invalid YAML: {exc}") from exc
     else:

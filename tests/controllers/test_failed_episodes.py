@@ -52,14 +52,14 @@ def test_restricted_rom_subject_gets_a_reference_inside_its_own_range(tmp_path, 
     assert pd["rmse_deg"]["hip"] > 0.5  # a real tracking error, not the 0.000 of one step
 
 
-def test_rom_too_narrow_for_the_margin_is_refused(tmp_path, capsys):
-    """Row 50: hip_rom_deg = [-1, 2] leaves no room for the reference: a clear error, exit 2."""
+def test_rom_in_radians_in_a_degree_field_is_refused(tmp_path, capsys):
+    """Row 50: hip_rom_deg = [-1, 2] (radians written as degrees): a clear error, exit 2."""
     rc, _ = _evaluate(
         tmp_path, "--controllers", "pd", "--subject", str(_subject(tmp_path, (-1.0, 2.0)))
     )
     err = capsys.readouterr().err
     assert rc == 2
-    assert "leaves no room in the range of motion" in err
+    assert "spans only 3 deg" in err and "radians?" in err
 
 
 def test_terminated_episode_is_reported_failed_in_table_and_json(tmp_path, capsys):
