@@ -29,7 +29,8 @@ STEPS = 550
 def _subject(tmp_path: Path, hip: tuple[float, float]) -> Path:
     path = tmp_path / "r.toml"
     path.write_text(
-        f"[subject]\nbody_mass = 75.0\nheight = 1.75\n[device]\nhip_rom_deg = [{hip[0]}, {hip[1]}]\n"
+        "[subject]\nbody_mass = 75.0\nheight = 1.75\n"
+        f"[device]\nhip_rom_deg = [{hip[0]}, {hip[1]}]\n"
     )
     return path
 
