@@ -11,6 +11,11 @@ Examples::
     exo identify --output out/identified.urdf                 # perturbed default subject, seed 0
     exo identify --subject my_subject.toml --seed 3 --duration 30 --encoder-noise 3e-4
     exo identify --log run.csv --validation-log run2.csv --output out/subject.urdf
+
+An identified leg whose base parameters or masses are more than 2.5x above or below the prior's
+(``exo_pin.sysid.checks.far_from_prior``; e.g. torques logged on the motor side, a
+transmission ratio too small) is refused with exit code 2, naming the parameters and the likely
+cause; ``--accept-far-from-prior`` writes it anyway, with a warning.
 """
 
 from __future__ import annotations
@@ -20,7 +25,7 @@ import json
 import sys
 from pathlib import Path
 
-from exo_pin.exceptions import ExoPinError
+from exo_pin.exceptions import ExoPinError, IdentificationError
 from exo_pin.model.leg import ExoLegModel, load_model
 from exo_pin.model.parameters import (
     DeviceParameters,
@@ -35,6 +40,7 @@ from exo_pin.sysid.base_parameters import (
     perturbed_subject,
     with_lengths,
 )
+from exo_pin.sysid.checks import FAR_FROM_PRIOR_FACTOR, far_from_prior
 from exo_pin.sysid.device_log import DeviceLog, SensorNoise
 from exo_pin.sysid.excitation import design_excitation, simulate_excitation
 from exo_pin.sysid.identification import FilterSettings, identify, validate
@@ -104,6 +110,12 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     add("--cutoff", type=float, default=3.0, help="low-pass cut-off [Hz] (default 3)")
     add("--lateral", action="store_true", help="also fit the lateral first moments")
     add("--json", action="store_true", help="print a JSON report instead of text")
+    add(
+        "--accept-far-from-prior",
+        action="store_true",
+        help="write the URDF even when identified parameters are more than "
+        f"{FAR_FROM_PRIOR_FACTOR:g}x off the prior's (default: refuse, naming them)",
+    )
     return parser
 
 
@@ -166,6 +178,15 @@ def run(args: argparse.Namespace) -> int:
         settings = FilterSettings(cutoff=args.cutoff)
         result = identify(log, nominal, settings=settings, lateral=args.lateral)
         validation = validate(result, check, settings)
+        far = far_from_prior(result, nominal.parameters, nominal.device)
+        if far and not args.accept_far_from_prior:
+            raise IdentificationError(
+                f"identified parameters are far from the prior (more than "
+                f"{FAR_FROM_PRIOR_FACTOR:g}x): {'; '.join(far)}. Nothing written; fix the log, "
+                "or pass --prior, or --accept-far-from-prior to write it anyway"
+            )
+        for line in far:
+            print(f"warning: {line} (accepted: --accept-far-from-prior)", file=sys.stderr)
         text = result.urdf(nominal.device, command="exo identify", source=str(log.source))
         if args.output is not None:
             args.output.parent.mkdir(parents=True, exist_ok=True)
@@ -183,6 +204,7 @@ def run(args: argparse.Namespace) -> int:
         "validation_rel_rms": validation.rel_rms.tolist(),
         "validation_rel_rms_total": validation.rel_rms_total,
         "validation_source": check.source,
+        "far_from_prior": far,
         "output": str(args.output) if args.output else None,
         "truth": truth or None,
     }

@@ -46,6 +46,7 @@ from exo_pin.sysid.base_parameters import (
     leg_from_base,
     parameter_scale,
 )
+from exo_pin.sysid.checks import check_sample_rate, check_torques
 from exo_pin.sysid.device_log import DeviceLog
 
 #: Fewest samples left for the fit after trimming the filter's edges.
@@ -120,6 +121,7 @@ def _check_length(log: DeviceLog, s: FilterSettings) -> tuple[float, int]:
             f"too few samples: {log.source} has N={n} samples; identification needs at least "
             f"{need} ({MIN_FIT_SAMPLES} to fit plus {trim} trimmed at each end for the filters)"
         )
+    check_sample_rate(log, rate)
     if not 0.0 < s.cutoff < 0.5 * rate:
         raise IdentificationError(f"cutoff={s.cutoff!r} Hz must be in (0, {0.5 * rate:g}) Hz")
     return rate, trim
@@ -291,12 +293,16 @@ def identify(
         The result, with a valid ``leg``.
 
     Raises:
-        IdentificationError: too few samples, a joint not excited, an ill-conditioned regressor
-            (the poorly determined parameters are named), or data that no physical leg explains.
+        IdentificationError: too few samples, a log sampled slower than ``MIN_SAMPLE_RATE``, a
+            torque column that is zero throughout, a joint not excited, an ill-conditioned
+            regressor (the poorly determined parameters are named), or data that no physical leg
+            explains. A result far from the prior is returned: check it with
+            :func:`far_from_prior` before using it.
     """
     prior = prior if prior is not None else nominal.parameters
     l_t, l_s = nominal.parameters.l_t, nominal.parameters.l_s
     settings = settings or FilterSettings()
+    check_torques(log)
     rate, n_trim = _check_length(log, settings)
     states = estimate_states(log, settings, trim=False)
     keep = slice(n_trim, len(log) - n_trim)
