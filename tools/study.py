@@ -185,7 +185,11 @@ def summarize(
     pd_sum = None if pd is None else pd["hip"] + pd["knee"]
     for group, names in groups.items():
         per_seed = {name: controllers[name]["rmse_deg"] for name in names}
-        failed = [name for name in names if controllers[name]["status"] == "failed"]
+        failed = [
+            n
+            for n in names
+            if controllers[n].get("status") == "failed" or controllers[n]["rmse_deg"] is None
+        ]
         row = {
             "controllers": names,
             # a group with a failed controller (an episode ended early) fails: no RMSE at all
