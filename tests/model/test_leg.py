@@ -164,7 +164,13 @@ KNEE_OPEN = '<joint name="knee_flexion" type="revolute">'
             r"the thigh's m_t=0\.0 must be > 0 \[kg\]",
         ),
         (
-            lambda t: _swap(t, 'iyy="0.167848127904"', 'iyy="9"'),
+            # ixx too, so the tensor stays a rigid body's (triangle inequality) and only the
+            # planar bound I_t <= m_t max(l_ct, l_t - l_ct)^2 is broken
+            lambda t: _swap(
+                t,
+                'ixx="0.167848127904" ixy="0" ixz="0" iyy="0.167848127904"',
+                'ixx="9" ixy="0" ixz="0" iyy="9"',
+            ),
             "the URDF's inertials are not a valid leg: I_t=9.0 violates the physical bound",
         ),
         (
