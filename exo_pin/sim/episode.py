@@ -64,6 +64,20 @@ def resolve_subject(
     )
 
 
+def reference_device(subject: DeviceParameters, config: DeviceParameters) -> DeviceParameters:
+    """The device the episode's reference is built for: the subject's own.
+
+    A URDF stores its limits to 12 significant digits, so a subject built from the configuration's
+    device reads them back within ~1e-12 rad of it; then the configuration's exact values are used
+    (the same reference, bit for bit, as before the subject's device was honoured).
+    """
+    keys = ("rom_lower", "rom_upper", "max_velocity")
+    same = all(
+        np.allclose(getattr(subject, k), getattr(config, k), rtol=1e-10, atol=1e-12) for k in keys
+    )
+    return config if same else subject
+
+
 class EpisodeFactory:
     """Draws episodes for one environment, caching what does not change between them."""
 
@@ -106,7 +120,7 @@ class EpisodeFactory:
         else:
             assert cfg.subjects is not None
             model = load_model(cfg.subjects.sample(rng, cfg.device), cfg.device)
-        reference = self._build_reference(rng, model.device)
+        reference = self._build_reference(rng, reference_device(model.device, cfg.device))
         needed = self.n_steps + int(self.preview_offsets[-1]) + 1
         if reference.time.shape[0] < needed:
             raise ParameterError(

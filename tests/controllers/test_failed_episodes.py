@@ -48,9 +48,9 @@ def test_restricted_rom_subject_gets_a_reference_inside_its_own_range(tmp_path, 
     )
     assert rc == 0, capsys.readouterr()
     pd = result["controllers"]["pd"]
-    assert pd["status"] == "ok" and pd["failed_episodes"] == []
-    assert pd["steps"] == STEPS
+    assert pd["steps"] == STEPS  # it ended at step 1 before
     assert pd["rmse_deg"]["hip"] > 0.5  # a real tracking error, not the 0.000 of one step
+    assert pd["status"] == "ok" and pd["failed_episodes"] == []
 
 
 def test_rom_in_radians_in_a_degree_field_is_refused(tmp_path, capsys):
@@ -149,3 +149,17 @@ def test_a_failed_td3_meets_no_benchmark_target():
     result = targets(rows)
     assert not any(t["met"] for t in result.values())
     assert result["td3_rmse_sum_at_most_0.7x_pd"]["ratio"] is None
+
+
+def test_reference_device_is_the_subjects_own(tmp_path):
+    """The committed URDF reads back the default device within 1e-12 rad: the configuration's
+    exact device is used (figures unchanged bit for bit); a narrower subject device is used."""
+    from exo_pin.model.leg import load_model
+    from exo_pin.model.parameters import load_parameters
+    from exo_pin.sim.episode import reference_device
+
+    config = EnvConfig()
+    assert reference_device(load_model().device, config.device) is config.device
+    params = load_parameters(_subject(tmp_path, (0.0, 60.0)))
+    narrow = load_model(params.leg, params.device).device
+    assert reference_device(narrow, config.device) is narrow
