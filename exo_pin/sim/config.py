@@ -19,6 +19,7 @@ from exo_pin.conventions import (
 )
 from exo_pin.exceptions import ParameterError
 from exo_pin.gait.reference import ReferenceConfig
+from exo_pin.model.limits import BODY_MASS_KG, HEIGHT_M
 from exo_pin.model.parameters import DeviceParameters, LegParameters, subject_from_anthropometry
 from exo_pin.sim.wearer import DisturbanceConfig, HumanConfig
 
@@ -52,6 +53,13 @@ class SubjectDistribution:
             lo, hi = getattr(self, name)
             if not (0 < lo <= hi and math.isfinite(hi)):
                 raise ParameterError(f"{name}=({lo!r}, {hi!r}) must satisfy 0 < min <= max")
+            low, high = BODY_MASS_KG if name == "body_mass" else HEIGHT_M
+            if not low <= lo <= hi <= high:
+                unit = "kg" if name == "body_mass" else "m"
+                raise ParameterError(
+                    f"{name}=({lo!r}, {hi!r}) {unit} must lie in the plausible range "
+                    f"[{low:g}, {high:g}] {unit} (exo_pin.model.limits)"
+                )
         if not 0 <= self.scatter < 0.5:
             raise ParameterError(f"scatter={self.scatter!r} must be in [0, 0.5)")
 
