@@ -16,6 +16,7 @@ import numpy as np
 
 from exo_pin.exceptions import ModelError, ParameterError
 from exo_pin.model.leg import ExoLegModel
+from exo_pin.model.text_files import URDF_MAX_BYTES, read_text
 from exo_pin.model.urdf_gen import ANKLE_FRAME, HIP_JOINT, KNEE_JOINT, com_inertia_tensor
 
 #: Leg fields that :func:`edit_urdf` can change.
@@ -28,7 +29,7 @@ def _load(urdf: str | Path) -> tuple[str, Any]:
     if str(urdf).lstrip().startswith("<"):
         text = str(urdf)
     elif Path(urdf).is_file():
-        text = Path(urdf).read_text()
+        text = read_text(Path(urdf), ModelError, "URDF", URDF_MAX_BYTES)
     else:
         raise ModelError(f"URDF file {str(urdf)!r} does not exist")
     with tempfile.NamedTemporaryFile("w", suffix=".urdf", delete=False) as handle:
