@@ -169,7 +169,10 @@ class ExoLegModel:
     """
 
     def __init__(self, urdf_text: str, source: str = "<text>") -> None:
-        _, device = _parse_urdf(urdf_text)
+        try:
+            _, device = _parse_urdf(urdf_text)
+        except ModelError as exc:
+            raise ModelError(f"{source}: {exc}") from None
         try:
             model = pin.buildModelFromXML(urdf_text)
         except (RuntimeError, ValueError) as exc:
