@@ -91,7 +91,12 @@ def plot_tracking_error(
         ]
         ax.bar(x + (j - 0.5) * width, values, width, label=joint)
     for i in np.flatnonzero(failed):
-        ax.text(x[i], 0.0, "FAILED", rotation=90, ha="center", va="bottom", color="red", fontsize=8)
+        ax.text(
+            x[i], 0.5, "FAILED", transform=ax.get_xaxis_transform(), rotation=90, ha="center",
+            va="center", color="red", fontsize=9,
+        )  # fmt: skip
+    if any(failed):
+        ax.set_xlim(-0.6, len(names) - 0.4)  # keep the empty slot of a failed controller
     ax.set_xticks(x, names, rotation=30, ha="right", fontsize=8)
     ax.set_ylabel("RMSE [deg]")
     episodes = metrics[names[0]]["episodes"]

@@ -174,7 +174,12 @@ def write_plots(
         axes[2].bar(x + (j - 0.5) * 0.38, means, 0.38, yerr=stds, capsize=3, label=joint)
     for i, g in enumerate(groups):
         if g in failed:
-            axes[2].text(i, 0.0, "FAILED", rotation=90, ha="center", va="bottom", color="red")
+            axes[2].text(
+                i, 0.5, "FAILED", transform=axes[2].get_xaxis_transform(), rotation=90,
+                ha="center", va="center", color="red",
+            )  # fmt: skip
+    if failed:
+        axes[2].set_xlim(-0.6, len(groups) - 0.4)  # keep the empty slot of a failed group
     names = {"pd": "PD", **LEARNED}
     axes[2].set_xticks(x, [names.get(g, g) for g in groups], rotation=20, ha="right", fontsize=8)
     n_seeds = len({r.seed for r in runs})

@@ -65,7 +65,10 @@ def test_rom_in_radians_in_a_degree_field_is_refused(tmp_path, capsys):
 
 def test_terminated_episode_is_reported_failed_in_table_and_json(tmp_path, capsys):
     """A controller that leaves the range of motion fails: FAILED row, exit 3, no RMSE."""
-    rc, result = _evaluate(tmp_path, "--controllers", "pd,const:-5", "--subjects", "2")
+    figures = tmp_path / "figs"
+    rc, result = _evaluate(
+        tmp_path, "--controllers", "pd,const:-5", "--subjects", "2", "--plots", str(figures)
+    )
     out, err = capsys.readouterr()
     assert rc == EXIT_FAILED
     assert "const:-5/-5 failed" in err
@@ -80,6 +83,18 @@ def test_terminated_episode_is_reported_failed_in_table_and_json(tmp_path, capsy
     assert bad["failed_episodes"][0]["time_s"] == pytest.approx(19 * 0.002)
     assert bad["completed_episodes"] == 0 and bad["rmse_completed_deg"] is None
     assert pd["status"] == "ok" and pd["rmse_deg"]["hip"] > 0.0
+    assert (figures / "fig5_tracking_error.png").stat().st_size > 0  # outputs are still written
+
+
+def test_demo_exits_3_when_a_controller_fails(tmp_path, capsys):
+    out = tmp_path / "demo"
+    rc = main(
+        ["demo", "--controllers", "pd,const:-5", "--subjects", "1", "--no-rrd", "--out", str(out)]
+    )
+    assert rc == EXIT_FAILED
+    assert "FAILED" in capsys.readouterr().out
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["failed_controllers"] == ["const:-5/-5"]
 
 
 def test_failed_episode_is_not_averaged_with_the_completed_ones():
