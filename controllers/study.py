@@ -64,25 +64,44 @@ def _spread(values: list[float]) -> dict[str, float]:
 def summarize(
     controllers: dict[str, dict[str, Any]], runs: list[Run], references: list[str]
 ) -> dict[str, Any]:
-    """Per algorithm: RMSE per joint and summed (mean, std over seeds, min, max), safety counts."""
+    """Per algorithm: RMSE per joint and summed (mean, std over seeds, min, max), safety counts.
+
+    A group with a failed controller (:func:`controllers.evaluation.metrics_from_rollouts`) has
+    ``status: "failed"``, its ``failed_controllers`` and no RMSE (``None``): a failure never
+    ranks; with a failed PD no group has a ``ratio_to_pd``.
+    """
     groups: dict[str, list[str]] = {"pd": ["pd"]}
     groups.update({ref: [ref] for ref in references})
     for algorithm in LEARNED:
         groups[algorithm] = [r.label for r in runs if r.algorithm == algorithm]
     rows: dict[str, Any] = {}
-    pd_sum = controllers["pd"]["rmse_deg"]["hip"] + controllers["pd"]["rmse_deg"]["knee"]
+    pd = controllers["pd"]["rmse_deg"]
+    pd_sum = None if pd is None else pd["hip"] + pd["knee"]
     for group, names in groups.items():
         per_seed = {name: controllers[name]["rmse_deg"] for name in names}
-        sums = [v["hip"] + v["knee"] for v in per_seed.values()]
+        failed = [
+            n
+            for n in names
+            if controllers[n].get("status") == "failed" or controllers[n]["rmse_deg"] is None
+        ]
         row = {
             "controllers": names,
-            "rmse_deg": {j: _spread([v[j] for v in per_seed.values()]) for j in JOINTS},
-            "rmse_sum_deg": _spread(sums),
-            "ratio_to_pd": _spread([s / pd_sum for s in sums]),
+            # a group with a failed controller (an episode ended early) fails: no RMSE at all
+            "status": "failed" if failed else "ok",
+            "failed_controllers": failed,
+            "rmse_deg": None,
+            "rmse_sum_deg": None,
+            "ratio_to_pd": None,
             "rom_violations": int(sum(controllers[n]["rom_violations"] for n in names)),
             "velocity_clips": int(sum(controllers[n]["velocity_clips"] for n in names)),
             "per_seed_rmse_deg": per_seed,
         }
+        if not failed:
+            sums = [v["hip"] + v["knee"] for v in per_seed.values()]
+            row["rmse_deg"] = {j: _spread([v[j] for v in per_seed.values()]) for j in JOINTS}
+            row["rmse_sum_deg"] = _spread(sums)
+            if pd_sum is not None:
+                row["ratio_to_pd"] = _spread([s / pd_sum for s in sums])
         trained = [r for r in runs if r.algorithm == group]
         if trained:
             row["train_wall_time_s"] = _spread([float(r.metrics["wall_time_s"]) for r in trained])
@@ -104,8 +123,37 @@ def _verdict(agrees: bool, resolved: bool) -> str:
     return "agrees" if agrees else "differs"
 
 
+def failed_groups(rows: dict[str, Any]) -> list[str]:
+    """The groups with a failed controller (an episode ended early: no RMSE, never ranked)."""
+    return [g for g, row in rows.items() if row.get("status") == "failed"]
+
+
+def _failure_claims(rows: dict[str, Any]) -> list[str]:
+    failed = failed_groups(rows)
+    labels = {"pd": "PD", **LEARNED}
+    out = [
+        f"**{labels.get(g, g)} failed**: an evaluation episode ended early (left the range of "
+        f"motion) for {', '.join(rows[g]['failed_controllers'])}; a failed controller has no "
+        "RMSE and ranks nowhere."
+        for g in failed
+    ]
+    if any(g in failed for g in ("pd", *LEARNED)):
+        out.append(
+            "**The paper's claims are not checked**: they compare PD and the learned adapters, "
+            "and at least one of them failed."
+        )
+    return out
+
+
 def claims(rows: dict[str, Any]) -> list[str]:
-    """The paper's claims against our numbers (sentences generated from ``rows``)."""
+    """The paper's claims against our numbers (sentences generated from ``rows``).
+
+    A failed group (:func:`failed_groups`) is reported as failed; when PD or a learned adapter
+    failed, no claim comparing them is made.
+    """
+    failures = _failure_claims(rows)
+    if any(g in failed_groups(rows) for g in ("pd", *LEARNED)):
+        return failures
     mean = {g: rows[g]["rmse_sum_deg"]["mean"] for g in ("pd", *LEARNED)}
     best = min(LEARNED, key=lambda g: mean[g])
     out = []
@@ -151,7 +199,7 @@ def claims(rows: dict[str, Any]) -> list[str]:
             f"(seeds {g_ratio['min']:.2f}-{g_ratio['max']:.2f}): {relation} than PD "
             f"{'on every seed' if relation != 'mixed' else 'depending on the seed'}."
         )
-    for ref in (g for g in rows if g not in ("pd", *LEARNED)):
+    for ref in (g for g in rows if g not in ("pd", *LEARNED, *failed_groups(rows))):
         value = rows[ref]["rmse_sum_deg"]["mean"]
         beaten = [LEARNED[g] for g in LEARNED if rows[g]["rmse_sum_deg"]["mean"] < value]
         out.append(
@@ -166,4 +214,4 @@ def claims(rows: dict[str, Any]) -> list[str]:
         f"{knee_s['mean']:.2f} deg vs TD3 dense {knee_d['mean']:.2f} deg ({gap}): our result "
         f"{_verdict(knee_s['mean'] < knee_d['mean'], resolved)}."
     )
-    return out
+    return failures + out

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from controllers.study import LEARNED, claims
+from controllers.study import LEARNED, claims, failed_groups
 from exo_pin.conventions import JOINTS
 
 if TYPE_CHECKING:
@@ -54,10 +54,20 @@ def write_plots(
     axes[0].legend(fontsize=7)
     groups = ["pd", *[g for g in rows if g not in ("pd", *LEARNED)], *LEARNED]
     x = np.arange(len(groups))
+    failed = failed_groups(rows)
     for j, joint in enumerate(JOINTS):
-        means = [rows[g]["rmse_deg"][joint]["mean"] for g in groups]
-        stds = [rows[g]["rmse_deg"][joint]["std"] for g in groups]
+        # a failed group has no RMSE: no bar, a "FAILED" label
+        means = [np.nan if g in failed else rows[g]["rmse_deg"][joint]["mean"] for g in groups]
+        stds = [np.nan if g in failed else rows[g]["rmse_deg"][joint]["std"] for g in groups]
         axes[2].bar(x + (j - 0.5) * 0.38, means, 0.38, yerr=stds, capsize=3, label=joint)
+    for i, g in enumerate(groups):
+        if g in failed:
+            axes[2].text(
+                i, 0.5, "FAILED", transform=axes[2].get_xaxis_transform(), rotation=90,
+                ha="center", va="center", color="red",
+            )  # fmt: skip
+    if failed:
+        axes[2].set_xlim(-0.6, len(groups) - 0.4)  # keep the empty slot of a failed group
     names = {"pd": "PD", **LEARNED}
     axes[2].set_xticks(x, [names.get(g, g) for g in groups], rotation=20, ha="right", fontsize=8)
     n_seeds = len({r.seed for r in runs})
@@ -194,6 +204,13 @@ def write_markdown(
     for group, row in rows.items():
         wall = row.get("train_wall_time_s")
         wall_text = f"{wall['mean']:.0f} ({wall['min']:.0f}-{wall['max']:.0f})" if wall else "-"
+        if row.get("status") == "failed":
+            lines.append(
+                f"| {labels[group]} | FAILED ({', '.join(row['failed_controllers'])}: an episode "
+                f"ended early) | - | - | - | {row['rom_violations']} | {row['velocity_clips']} | "
+                f"{wall_text} | {row['inference_us']:.0f} |"
+            )
+            continue
         lines.append(
             f"| {labels[group]} | {_pm(row['rmse_deg']['hip'])} | {_pm(row['rmse_deg']['knee'])} "
             f"| {_pm(row['rmse_sum_deg'])} | {row['ratio_to_pd']['mean']:.2f} | "
@@ -210,7 +227,11 @@ def write_markdown(
     for algorithm, label in LEARNED.items():
         cells = [rows[algorithm]["per_seed_rmse_deg"][f"{algorithm}/s{s}"] for s in info["seeds"]]
         lines.append(
-            f"| {label} | " + " | ".join(f"{c['hip']:.2f} / {c['knee']:.2f}" for c in cells) + " |"
+            f"| {label} | "
+            + " | ".join(
+                "FAILED" if c is None else f"{c['hip']:.2f} / {c['knee']:.2f}" for c in cells
+            )
+            + " |"
         )
     lines += ["", "## Against the paper's claims", ""]
     lines += [f"- {text}" for text in claims(rows)]

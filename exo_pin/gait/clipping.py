@@ -14,6 +14,7 @@ import numpy as np
 
 from exo_pin.gait.reference import ReferenceConfig, ReferenceTrajectory, build_reference
 from exo_pin.model.leg import ExoLegModel
+from exo_pin.model.limits import ROM_RAD
 
 
 def clipped_torque(config: ReferenceConfig, model: ExoLegModel) -> np.ndarray:
@@ -32,7 +33,8 @@ def clipped_torque(config: ReferenceConfig, model: ExoLegModel) -> np.ndarray:
         Peak ``|tau|`` per joint (hip, knee) [N m] over the middle one of three cycles.
     """
     device = model.device
-    wide = dataclasses.replace(device, rom_lower=(-10.0, -10.0), rom_upper=(10.0, 10.0))
+    lo, hi = ROM_RAD  # the widest range of motion a device may have: +-360 deg
+    wide = dataclasses.replace(device, rom_lower=(lo, lo), rom_upper=(hi, hi))
     unmapped = build_reference(
         dataclasses.replace(config, feasibility="none", check_velocity=False),
         3 * config.cycle_duration,

@@ -20,6 +20,13 @@ from exo_pin.conventions import JOINTS
 from exo_pin.exceptions import ModelError, ParameterError, ShapeError
 from exo_pin.model.meshes import confine_meshes
 from exo_pin.model.parameters import DeviceParameters, LegParameters, default_subject
+from exo_pin.model.text_files import URDF_MAX_BYTES, read_text
+from exo_pin.model.urdf_checks import (
+    check_inertials,
+    check_limits_are_radians,
+    check_origins,
+    parse_float,
+)
 from exo_pin.model.urdf_gen import (
     ANKLE_FRAME,
     HIP_AXIS,
@@ -54,13 +61,6 @@ def as_joint_vector(name: str, value: object) -> np.ndarray:
     if not np.all(np.isfinite(arr)):
         raise ShapeError(f"{name}={arr.tolist()} contains non-finite values")
     return arr
-
-
-def _float(what: str, text: str | None, default: str) -> float:
-    try:
-        return float(text if text is not None else default)
-    except ValueError as exc:
-        raise ModelError(f"{what}={text!r} is not a number") from exc
 
 
 def _parse_urdf(text: str) -> tuple[ET.Element, DeviceParameters]:
@@ -103,11 +103,11 @@ def _parse_urdf(text: str) -> tuple[ET.Element, DeviceParameters]:
             ("effort", effort),
             ("velocity", velocity),
         ):
-            out.append(_float(f"joint {name!r} <limit {key}>", limit.get(key), "nan"))
+            out.append(parse_float(f"joint {name!r} <limit {key}>", limit.get(key), "nan"))
         dyn = joints[name].find("dynamics")
         for key, out in (("damping", damping), ("friction", friction)):
             out.append(
-                _float(f"joint {name!r} <dynamics {key}>", dyn.get(key), "0")
+                parse_float(f"joint {name!r} <dynamics {key}>", dyn.get(key), "0")
                 if dyn is not None
                 else 0.0
             )
@@ -116,13 +116,16 @@ def _parse_urdf(text: str) -> tuple[ET.Element, DeviceParameters]:
         joint = trans.find("joint")
         reduction = trans.find("actuator/mechanicalReduction")
         if joint is not None and reduction is not None and joint.get("name") in JOINT_NAMES:
-            ratios[JOINT_NAMES.index(str(joint.get("name")))] = _float(
+            ratios[JOINT_NAMES.index(str(joint.get("name")))] = parse_float(
                 f"transmission of {joint.get('name')!r} <mechanicalReduction>", reduction.text, ""
             )
     values = {"lower": lower, "upper": upper, "effort": effort, "velocity": velocity}
     for key, vals in values.items():
         if not all(math.isfinite(v) for v in vals):
             raise ModelError(f"<limit {key}> missing or non-finite in URDF: {vals}")
+    check_limits_are_radians(JOINT_NAMES, lower, upper)
+    check_origins(root)
+    check_inertials(root)
     try:
         device = DeviceParameters(
             transmission_ratio=(ratios[0], ratios[1]),
@@ -171,7 +174,10 @@ class ExoLegModel:
     def __init__(
         self, urdf_text: str, source: str = "<text>", urdf_dir: str | Path | None = None
     ) -> None:
-        root, device = _parse_urdf(urdf_text)
+        try:
+            root, device = _parse_urdf(urdf_text)
+        except ModelError as exc:
+            raise ModelError(f"{source}: {exc}") from None
         self.urdf_dir = None if urdf_dir is None else Path(urdf_dir)
         confine_meshes(root, self.urdf_dir, source)  # refuse meshes outside the allowed folders
         try:
@@ -388,7 +394,8 @@ def load_model(
         path = Path(source)
         if not path.is_file():
             raise ModelError(f"URDF file {str(path)!r} does not exist")
-        return ExoLegModel(path.read_text(), source=str(path), urdf_dir=path.parent)
+        text = read_text(path, ModelError, "URDF", URDF_MAX_BYTES)
+        return ExoLegModel(text, source=str(path), urdf_dir=path.parent)
     raise ModelError(
         f"source={source!r} ({type(source).__name__}) must be None, a URDF path, URDF text, or "
         "LegParameters"

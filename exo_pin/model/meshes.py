@@ -19,14 +19,10 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 from functools import cache
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import pinocchio as pin
 
 from exo_pin.exceptions import ModelError
-
-if TYPE_CHECKING:
-    from exo_pin.model.leg import ExoLegModel
 
 #: This package's data folder and the project's URDF folder (always allowed).
 PACKAGE_MESH_ROOTS = (
@@ -125,22 +121,30 @@ def confine_meshes(root: ET.Element, urdf_dir: Path | None, source: str = "<URDF
     return len(meshes)
 
 
-def visual_geometry(leg: ExoLegModel) -> pin.GeometryModel:
-    """Pinocchio's visual geometry of ``leg``, every mesh path confined (:func:`confine_meshes`).
+def visual_geometry(
+    model: pin.Model, urdf: str, urdf_dir: Path | None, source: str
+) -> pin.GeometryModel:
+    """Pinocchio's visual geometry of a leg, every mesh path confined (:func:`confine_meshes`).
+
+    Args:
+        model: The leg's Pinocchio model (``ExoLegModel.model``).
+        urdf: Its URDF text.
+        urdf_dir: The folder its mesh paths are relative to (``None``: URDF text, no folder).
+        source: The URDF's name, for messages.
 
     Raises:
         ModelError: a mesh is refused, or Pinocchio cannot read an allowed one.
     """
-    root = ET.fromstring(leg.urdf)
-    confine_meshes(root, leg.urdf_dir, leg.source)
+    root = ET.fromstring(urdf)
+    confine_meshes(root, urdf_dir, source)
     text = ET.tostring(root, encoding="unicode")
     try:
-        return pin.buildGeomFromUrdfString(leg.model, text, pin.GeometryType.VISUAL)
+        return pin.buildGeomFromUrdfString(model, text, pin.GeometryType.VISUAL)
     except (RuntimeError, ValueError) as exc:
         # coal's message spans lines (source file, function, message, hint): keep the message.
         lines = str(exc).split("message:", 1)[-1].splitlines()
         kept = [s.strip() for s in lines if s.strip() and not s.strip().startswith("Hint")]
         detail = " ".join(kept)
         raise ModelError(
-            f"{leg.source}: Pinocchio could not build the visual geometry: {detail}"
+            f"{source}: Pinocchio could not build the visual geometry: {detail}"
         ) from exc

@@ -232,7 +232,8 @@ class LegViewer:
     ) -> None:
         self.leg = model if model is not None else load_model()
         model_ = self.leg.model
-        self.visual_model = visual_geometry(self.leg)  # meshes confined to the allowed folders
+        leg = self.leg  # its meshes are confined to the allowed folders
+        self.visual_model = visual_geometry(leg.model, leg.urdf, leg.urdf_dir, leg.source)
         self.visualizer = visualizer
         # Only the visual geometry is drawn (the collision shapes would be hidden duplicates).
         self.pin_viz = MeshcatVisualizer(model_, None, self.visual_model)

@@ -140,7 +140,9 @@ class RerunLeg:
                     index=int(joint.idx_q),
                 )
             )
-        self.geometry = visual_geometry(leg)  # meshes confined to the allowed folders
+        self.geometry = visual_geometry(
+            leg.model, leg.urdf, leg.urdf_dir, leg.source
+        )  # meshes confined to the allowed folders
         self._archetypes: dict[tuple[int, ...] | None, dict[int, list[Any]]] = {}
 
     def log_geometry(

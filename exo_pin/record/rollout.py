@@ -42,7 +42,7 @@ import numpy as np
 
 from exo_pin.exceptions import CheckpointError
 from exo_pin.model.parameters import LegParameters
-from exo_pin.record.rollout_io import check_rollout_values, read_npz_members
+from exo_pin.record.rollout_io import SIGNAL_BOUNDS, check_rollout_values, read_npz_members
 
 SCHEMA_VERSION = 1
 JOINT_ARRAYS = (
@@ -191,5 +191,11 @@ class Rollout:
             rollout = cls(**contents, meta=meta)
         except (CheckpointError, TypeError, ValueError) as exc:
             raise CheckpointError(f"rollout file {str(path)!r}: {exc}") from exc
-        check_rollout_values(rollout, f"rollout file {str(path)!r}")
+        arrays = {"time": rollout.time, **{k: getattr(rollout, k) for k in SIGNAL_BOUNDS}}
+        where = f"rollout file {str(path)!r}"
+        check_rollout_values(arrays, rollout.meta, where)
+        try:
+            rollout.subject()
+        except CheckpointError as exc:
+            raise CheckpointError(f"{where}: {exc}") from exc
         return rollout

@@ -20,16 +20,13 @@ import io
 import math
 import zipfile
 import zlib
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import IO, TYPE_CHECKING, cast
+from typing import IO, Any, cast
 
 import numpy as np
 
 from exo_pin.exceptions import CheckpointError
-
-if TYPE_CHECKING:
-    from exo_pin.record.rollout import Rollout
 
 #: Largest ``meta`` JSON string accepted [bytes of the stored array].
 MAX_META_BYTES = 2**20
@@ -189,15 +186,26 @@ def _first_bad(mask: np.ndarray) -> tuple[int, ...]:
     return tuple(int(i) for i in np.argwhere(mask)[0])
 
 
-def check_rollout_values(rollout: Rollout, where: str) -> None:
+def check_rollout_values(
+    arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any], where: str
+) -> None:
     """Refuse values no rollout holds: NaN/inf, non-increasing time, beyond :data:`SIGNAL_BOUNDS`,
     an invalid stored subject or ``control_dt``.
+
+    Args:
+        arrays: The rollout's arrays by name (at least ``time`` and those of
+            :data:`SIGNAL_BOUNDS`).
+        meta: The rollout's metadata.
+        where: The file, for messages.
+
+    The stored subject's values are checked here; whether they make a valid leg is
+    ``Rollout.subject()``'s check (called by ``Rollout.load`` after this).
 
     Raises:
         CheckpointError: naming the array, the first bad index and its value.
     """
     for key, (bound, unit) in SIGNAL_BOUNDS.items():
-        values = getattr(rollout, key)
+        values = arrays[key]
         bad_nan = np.isnan(values) if key != "scale" else np.zeros(values.shape, bool)
         if np.any(bad_nan):
             at = _first_bad(bad_nan)
@@ -210,14 +218,15 @@ def check_rollout_values(rollout: Rollout, where: str) -> None:
                 f"{where}: array {key!r} holds {float(values[at])!r}{unit} at index {list(at)}, "
                 f"beyond any physical value (|{key}| <= {bound:g}{unit})"
             )
-    steps = np.diff(rollout.time)
+    time = arrays["time"]
+    steps = np.diff(time)
     if np.any(steps <= 0.0):
         k = int(np.flatnonzero(steps <= 0.0)[0])
         raise CheckpointError(
             f"{where}: array 'time' is not strictly increasing: time[{k + 1}]="
-            f"{float(rollout.time[k + 1])!r} s after time[{k}]={float(rollout.time[k])!r} s"
+            f"{float(time[k + 1])!r} s after time[{k}]={float(time[k])!r} s"
         )
-    control_dt = rollout.meta.get("control_dt")
+    control_dt = meta.get("control_dt")
     if control_dt is not None and not (
         isinstance(control_dt, int | float)
         and not isinstance(control_dt, bool)
@@ -226,7 +235,7 @@ def check_rollout_values(rollout: Rollout, where: str) -> None:
         raise CheckpointError(
             f"{where}: meta['control_dt']={control_dt!r} must be a number in (0, 1] s"
         )
-    params = rollout.meta.get("subject_parameters")
+    params = meta.get("subject_parameters")
     if params is not None:
         if not isinstance(params, dict):
             raise CheckpointError(
@@ -243,7 +252,3 @@ def check_rollout_values(rollout: Rollout, where: str) -> None:
                     f"{where}: meta['subject_parameters'][{name!r}]={value!r} is impossible for "
                     f"a leg (expected 0 < value <= {MAX_LEG_PARAMETER:g} kg, m or kg m^2)"
                 )
-        try:
-            rollout.subject()
-        except CheckpointError as exc:
-            raise CheckpointError(f"{where}: {exc}") from exc

@@ -17,6 +17,7 @@ from scipy.signal import butter, filtfilt, savgol_filter
 
 from exo_pin.conventions import JOINTS
 from exo_pin.exceptions import IdentificationError, ParameterError
+from exo_pin.sysid.checks import check_sample_rate
 from exo_pin.sysid.device_log import DeviceLog
 
 #: Fewest samples left for the fit after trimming the filter's edges.
@@ -86,6 +87,7 @@ def check_length(log: DeviceLog, s: FilterSettings) -> tuple[float, int]:
             f"too few samples: {log.source} has N={n} samples; identification needs at least "
             f"{need} ({MIN_FIT_SAMPLES} to fit plus {trim} trimmed at each end for the filters)"
         )
+    check_sample_rate(log, rate)
     if not 0.0 < s.cutoff < 0.5 * rate:
         raise IdentificationError(f"cutoff={s.cutoff!r} Hz must be in (0, {0.5 * rate:g}) Hz")
     return rate, trim

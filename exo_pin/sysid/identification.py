@@ -42,6 +42,7 @@ from exo_pin.sysid.base_parameters import (
     parameter_scale,
     split_masses,
 )
+from exo_pin.sysid.checks import check_torques
 from exo_pin.sysid.device_log import DeviceLog
 from exo_pin.sysid.filtering import (
     FilterSettings,
@@ -270,12 +271,16 @@ def identify(
         The result, with a valid ``leg``.
 
     Raises:
-        IdentificationError: too few samples, a joint not excited, an ill-conditioned regressor
-            (the poorly determined parameters are named), or data that no physical leg explains.
+        IdentificationError: too few samples, a log sampled slower than ``MIN_SAMPLE_RATE``, a
+            torque column that is zero throughout, a joint not excited, an ill-conditioned
+            regressor (the poorly determined parameters are named), or data that no physical leg
+            explains. A result far from the prior is returned: check it with
+            :func:`far_from_prior` before using it.
     """
     prior = prior if prior is not None else nominal.parameters
     l_t, l_s = nominal.parameters.l_t, nominal.parameters.l_s
     settings = settings or FilterSettings()
+    check_torques(log)
     regressor = Regressor(nominal, lateral=lateral, friction=friction)
     Y, states, rate = _fit_data(log, regressor, settings)
     y = states.tau.reshape(-1)

@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 
 from exo_pin.exceptions import CheckpointError
+from exo_pin.record.pd_rollout import simulate_pd_rollout
 from exo_pin.record.rollout import FLAG_ARRAYS, JOINT_ARRAYS, SCALAR_ARRAYS, Rollout
-from tools.bench_recording import simulate_pd_rollout
 from tools.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]

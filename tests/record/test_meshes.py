@@ -94,7 +94,7 @@ def test_meshes_beside_the_urdf_and_from_example_robot_data_are_drawn(tmp_path) 
     for filename, expected in (("meshes/pelvis.stl", tmp_path / "meshes" / "pelvis.stl"),
                                (ERD_MESH, stl.resolve())):  # fmt: skip
         leg = load_model(_urdf(tmp_path, filename))
-        geometry = visual_geometry(leg)
+        geometry = visual_geometry(leg.model, leg.urdf, leg.urdf_dir, leg.source)
         paths = [o.meshPath for o in geometry.geometryObjects if o.meshPath.startswith("/")]
         assert paths == [str(expected)], paths
 
