@@ -267,6 +267,42 @@ def metrics_from_rollouts(rollouts: Sequence[Rollout]) -> dict[str, Any]:
     }
 
 
+def walk_metrics(rollout: Rollout, reference: Any) -> dict[str, Any]:
+    """Gait metrics (:func:`exo_pin.gait.metrics.gait_metrics`) of a rollout on a walk."""
+    from exo_pin.gait.leader import leader_motion
+    from exo_pin.gait.metrics import gait_metrics
+
+    template = leader_motion("gait", 1.0, 6)(np.arange(512) / 512.0)
+    return gait_metrics(
+        rollout.time, rollout.q, rollout.q_des, reference.walk, template,
+        phase_log=reference.phase_log,
+    )  # fmt: skip
+
+
+def pool_walk_metrics(episodes: list[dict[str, Any]]) -> dict[str, Any]:
+    """Pool per-episode gait metrics: phase errors over all events, others averaged."""
+    n = sum(e["phase_error_pct"]["events"] for e in episodes)
+    sq = sum(e["phase_error_pct"]["rms"] ** 2 * e["phase_error_pct"]["events"] for e in episodes
+             if e["phase_error_pct"]["events"])  # fmt: skip
+    maxes = [e["phase_error_pct"]["max"] for e in episodes if e["phase_error_pct"]["events"]]
+    return {
+        "phase_error_pct": {
+            "rms": float(np.sqrt(sq / n)) if n else float("nan"),
+            "max": float(max(maxes)) if maxes else float("nan"),
+            "events": int(n),
+        },
+        "symmetry_error_deg": {
+            j: float(np.nanmean([e["symmetry_error_deg"][j] for e in episodes])) for j in JOINTS
+        },
+        "rmse_by_phase_deg": {
+            j: np.nanmean([e["rmse_by_phase_deg"][j] for e in episodes], axis=0).tolist()
+            for j in JOINTS
+        },
+        "stop_detection_strides": [x for e in episodes for x in e["stop_detection_strides"]],
+        "episodes": episodes,
+    }
+
+
 def evaluate_controller(
     controller: Controller,
     config: EnvConfig,
@@ -275,11 +311,15 @@ def evaluate_controller(
 ) -> dict[str, Any]:
     """Metrics (:func:`metrics_from_rollouts`), ``"rollouts"`` and the subjects' ``"models"``."""
     env = ExoLeaderFollowerEnv(config)
-    rollouts, models = [], []
+    rollouts, models, walking = [], [], []
     for s in seeds:
         rollouts.append(run_episode(env, controller, s, subject))
         models.append(env.episode.model)
-    return {**metrics_from_rollouts(rollouts), "rollouts": rollouts, "models": models}
+        ref = env.episode.reference
+        if ref.walk is not None:
+            walking.append(walk_metrics(rollouts[-1], ref))
+    extra = {"walking": pool_walk_metrics(walking)} if walking else {}
+    return {**metrics_from_rollouts(rollouts), **extra, "rollouts": rollouts, "models": models}
 
 
 def validation_metrics(
@@ -313,6 +353,7 @@ def evaluation_config(
     cycle_duration: float = CYCLE_DURATION,
     subjects: SubjectDistribution | None = None,
     feasibility: str | None = None,
+    delay: str = "fixed",
 ) -> EnvConfig:
     """The env configuration of an evaluation (default scenario unless ``clean``).
 
@@ -327,7 +368,10 @@ def evaluation_config(
         feasibility = "fit" if str(reference) == "eq8" else "affine"
     changes: dict[str, Any] = {
         "reference": ReferenceConfig(
-            source=str(reference), cycle_duration=cycle_duration, feasibility=feasibility
+            source=str(reference),
+            cycle_duration=cycle_duration,
+            feasibility=feasibility,
+            delay=delay,
         ),
         "episode_duration": episode_duration,
     }
@@ -359,6 +403,7 @@ def evaluate(
     episode_duration: float = EPISODE_DURATION,
     cycle_duration: float = CYCLE_DURATION,
     feasibility: str | None = None,
+    delay: str = "fixed",
 ) -> dict[str, Any]:
     """Run every controller on the same ``n_subjects`` episodes (same seeds, same subjects).
 
@@ -384,6 +429,7 @@ def evaluate(
         episode_duration=episode_duration,
         cycle_duration=cycle_duration,
         feasibility=feasibility,
+        delay=delay,
     )
     seeds = [evaluation_seed(seed, i) for i in range(n_subjects)]
     results: dict[str, Any] = {}
@@ -400,6 +446,7 @@ def evaluate(
             "reference": str(reference),
             "cycle_duration_s": cycle_duration,
             "feasibility": config.reference.feasibility,
+            "delay": delay,
             "episode_duration_s": episode_duration,
             "subject_file": None if subject_file is None else str(subject_file),
             "subjects": [r.meta["subject"] for r in first],

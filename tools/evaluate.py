@@ -34,7 +34,18 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         "--controllers", default="pd,ct,td3", help="comma-separated specs (default pd,ct,td3)"
     )
     parser.add_argument(
-        "--reference", default="gait", help="gait (bundled real cycle), eq8, or a CSV path"
+        "--reference",
+        default="gait",
+        help="gait (bundled real cycle), eq8, a CSV path, or walk[:profile[:seed]] (profiles "
+        "steady, accelerating, decelerating, stop_and_go; without a seed, one walk per episode "
+        "drawn from the episode's seed)",
+    )
+    parser.add_argument(
+        "--delay",
+        choices=("fixed", "phase"),
+        default="fixed",
+        help="fixed: half the --cycle (the paper's); phase: half a stride behind the leader's "
+        "estimated phase (--cycle is the initial guess)",
     )
     parser.add_argument(
         "--cycle", type=float, default=CYCLE_DURATION, help="gait cycle duration [s]"
@@ -225,6 +236,7 @@ def run(args: argparse.Namespace) -> int:
             episode_duration=args.duration,
             cycle_duration=args.cycle,
             feasibility=args.feasibility,
+            delay=args.delay,
         )
         cfg = result["config"]
         print(
@@ -234,6 +246,16 @@ def run(args: argparse.Namespace) -> int:
             f"scenario {cfg['scenario']}, evaluation seed {cfg['seed']}"
         )
         print(format_table(result["controllers"]))
+        for name, res in result["controllers"].items():
+            if "walking" in res:
+                w = res["walking"]
+                pe = w["phase_error_pct"]
+                print(
+                    f"{name}: phase error {pe['rms']:.2f} % rms, {pe['max']:.2f} % max over "
+                    f"{pe['events']} events; symmetry error hip/knee "
+                    f"{w['symmetry_error_deg']['hip']:.2f} / {w['symmetry_error_deg']['knee']:.2f}"
+                    f" deg (delay {cfg['delay']})"
+                )
         for path in write_outputs(result, args):
             print(f"wrote {path}")
     except ExoPinError as exc:

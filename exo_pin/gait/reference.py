@@ -23,7 +23,7 @@ import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pinocchio as pin
@@ -31,7 +31,9 @@ import pinocchio as pin
 from exo_pin.conventions import CONTROL_RATE, CYCLE_DURATION, IMU_RATE
 from exo_pin.exceptions import LeaderReferenceError, ParameterError
 from exo_pin.gait.leader import DENSE_SAMPLES, LeaderMotion, leader_motion
+from exo_pin.gait.phase import ESTIMATORS
 from exo_pin.gait.smoothing import affine_rescale, quasi_interpolate, soft_saturate
+from exo_pin.gait.walks import parse_walk
 from exo_pin.model.parameters import DeviceParameters
 
 if TYPE_CHECKING:
@@ -39,6 +41,8 @@ if TYPE_CHECKING:
 
 #: Feasibility maps (see :func:`build_reference`).
 FEASIBILITY_MODES = ("soft", "affine", "fit", "none")
+#: Delay modes (see :class:`ReferenceConfig`).
+DELAY_MODES = ("fixed", "phase")
 #: Look-ahead of the quasi-interpolant, in IMU periods.
 LOOKAHEAD_SAMPLES = 3
 
@@ -78,6 +82,15 @@ class ReferenceConfig:
         rom_margin: Distance kept from each end of the range of motion [rad].
         soft_width: Width of the soft saturation's knee [rad] (larger: smoother, less exact).
         check_velocity: Raise if the desired velocity exceeds the device's limit.
+        delay: ``"fixed"`` (the paper's: half the nominal cycle) or ``"phase"`` (the leader's
+            motion at its estimated phase minus one half, :mod:`exo_pin.gait.phase_reference`).
+        estimator: Phase estimator of ``delay="phase"``: ``"events"`` or ``"oscillators"``.
+        max_delay_rate: Fastest decrease of the phase-mode delay [s/s] (the replay then runs
+            at most this fraction faster than the leader).
+        max_range_rate: Fastest change of the phase-mode running range [rad/s].
+        hold_ramp: Time to blend into (or out of) the held posture while standing [s].
+
+    ``source`` may also be ``"walk[:profile[:seed]]"`` (:mod:`exo_pin.gait.walks`).
     """
 
     source: str = "gait"
@@ -91,12 +104,21 @@ class ReferenceConfig:
     rom_margin: float = math.radians(3.0)
     soft_width: float = math.radians(4.0)
     check_velocity: bool = True
+    delay: str = "fixed"
+    estimator: str = "events"
+    max_delay_rate: float = 0.08
+    max_range_rate: float = 0.2
+    hold_ramp: float = 0.8
 
     def __post_init__(self) -> None:
         if not isinstance(self.source, str | os.PathLike):
             raise ParameterError(f"source={self.source!r} must be 'gait', 'eq8' or a CSV path")
         source = os.fspath(self.source)
-        if source not in ("gait", "eq8") and not Path(source).is_file():
+        if (
+            source not in ("gait", "eq8")
+            and parse_walk(source) is None
+            and not Path(source).is_file()
+        ):
             raise LeaderReferenceError(
                 f"source={source!r} is neither 'gait', 'eq8' nor an existing CSV file"
             )
@@ -120,6 +142,15 @@ class ReferenceConfig:
             or self.harmonics < 1
         ):
             raise ParameterError(f"harmonics={self.harmonics!r} must be None or an integer >= 1")
+        if self.delay not in DELAY_MODES:
+            raise ParameterError(f"delay={self.delay!r}; expected one of {list(DELAY_MODES)}")
+        if self.estimator not in ESTIMATORS:
+            raise ParameterError(
+                f"estimator={self.estimator!r}; expected one of {sorted(ESTIMATORS)}"
+            )
+        _finite("max_delay_rate", self.max_delay_rate, positive=True)
+        _finite("max_range_rate", self.max_range_rate, positive=True)
+        _finite("hold_ramp", self.hold_ramp, positive=True)
         if self.feasibility not in FEASIBILITY_MODES:
             raise ParameterError(
                 f"feasibility={self.feasibility!r}; expected one of {list(FEASIBILITY_MODES)}"
@@ -164,6 +195,9 @@ class ReferenceTrajectory:
         leader_min: The leader's smallest angle over a cycle, before the map [rad].
         leader_max: The leader's largest angle over a cycle, before the map [rad].
         source: Name of the leader source.
+        walk: The :class:`~exo_pin.gait.walks.Walk` (ground truth) when the source is a walk.
+        phase_log: ``delay="phase"``: per IMU sample, the knot time ``tau``, ``delay``, ``hold``
+            weight, estimated ``phase`` and ``period``, ``walking`` flag and ``imu_time``.
     """
 
     control_dt: float
@@ -186,6 +220,8 @@ class ReferenceTrajectory:
     leader_min: np.ndarray = field(default_factory=lambda: _frozen([np.nan, np.nan]))
     leader_max: np.ndarray = field(default_factory=lambda: _frozen([np.nan, np.nan]))
     source: str = ""
+    walk: Any = None
+    phase_log: dict[str, np.ndarray] | None = None
 
     def __post_init__(self) -> None:
         arrays = ("time", "q", "v", "a", "imu_time", "imu_q", "lower", "upper")
@@ -316,6 +352,7 @@ def build_reference(
     preview: float,
     rng: np.random.Generator | None,
     device: DeviceParameters | None = None,
+    walk_seed: int | None = None,
 ) -> ReferenceTrajectory:
     """Build the follower's desired trajectory for one episode.
 
@@ -326,6 +363,7 @@ def build_reference(
             causal: at most ``T/2 - imu_latency - 3 / imu_rate`` (on the control grid).
         rng: Generator for the IMU noise; may be ``None`` only when ``imu_noise_std == 0``.
         device: Range of motion to stay inside (default: Table 1).
+        walk_seed: Seed of a ``"walk:<profile>"`` source that names none (default 0).
 
     Returns:
         The trajectory on the control grid ``0, dt, ..`` covering ``duration + preview``.
@@ -341,6 +379,10 @@ def build_reference(
             f"imu_noise_std={config.imu_noise_std!r} rad > 0 needs a seeded rng, got rng=None"
         )
     device = device or DeviceParameters()
+    if config.delay == "phase" or parse_walk(config.source) is not None:
+        from exo_pin.gait.phase_reference import build_phase_reference
+
+        return build_phase_reference(config, duration, preview, rng, device, walk_seed)
     leader = leader_motion(config.source, config.cycle_duration, config.harmonics)
     T = leader.cycle_duration
     dt = 1.0 / config.control_rate

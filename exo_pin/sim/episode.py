@@ -14,6 +14,7 @@ import numpy as np
 
 from exo_pin.exceptions import ParameterError
 from exo_pin.gait.reference import ReferenceTrajectory, build_reference
+from exo_pin.gait.walks import parse_walk
 from exo_pin.model.leg import ExoLegModel, load_model
 from exo_pin.model.parameters import LegParameters, load_parameters
 from exo_pin.sim.config import EnvConfig
@@ -80,11 +81,21 @@ class EpisodeFactory:
 
     def _build_reference(self, rng: np.random.Generator) -> ReferenceTrajectory:
         cfg = self.config
-        deterministic = cfg.reference.imu_noise_std == 0.0
+        walk = parse_walk(cfg.reference.source)
+        per_episode = walk is not None and walk[1] is None  # "walk:<profile>": one per episode
+        deterministic = cfg.reference.imu_noise_std == 0.0 and not per_episode
         if deterministic and self._reference is not None:
             return self._reference
+        walk_seed = int(rng.integers(2**31)) if per_episode else None
         preview = (int(self.preview_offsets[-1]) + 1) * cfg.control_dt
-        ref = build_reference(cfg.reference, cfg.episode_duration, preview, rng, device=cfg.device)
+        ref = build_reference(
+            cfg.reference,
+            cfg.episode_duration,
+            preview,
+            rng,
+            device=cfg.device,
+            walk_seed=walk_seed,
+        )
         if deterministic:
             self._reference = ref
         return ref

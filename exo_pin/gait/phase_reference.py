@@ -1,0 +1,264 @@
+"""The follower's reference from the estimated gait phase (``ReferenceConfig(delay="phase")``).
+
+The follower's desired angle at time t is the leader's motion at its estimated phase minus one
+half: the leader's 50 Hz samples, reconstructed at 500 Hz (:func:`quasi_interpolate`), read at
+``s(t) = t - D(t)``, where the delay ``D`` is what the phase estimator (:mod:`exo_pin.gait.phase`)
+knew when the sample before ``t - preview`` arrived. After each sample ``j`` (arriving at
+``a_j``) the estimator predicts the phase ``p`` at ``tau_j = a_j + preview + 2 h`` and gives back
+the past time ``s_j`` at which it believes the leader was at ``p - 1/2``; ``D_j = tau_j - s_j``,
+bounded below by ``preview + 3 h + latency`` (so every sample read has arrived), shrinking by at
+most ``max_delay_rate`` per second (the replay runs at ``1 - dD/dt`` of the leader's speed, so
+this bounds how much faster than the leader the follower is asked to move) and growing by at
+most :data:`MAX_DELAY_GROWTH` per second. ``D(t)`` is the uniform cubic B-spline with control points
+``D_j`` at ``tau_j`` (C2; at time t it reads only ticks that arrived before ``t - preview``).
+
+The feasibility map is the affine map of the running range of the samples (last 1.5 estimated
+strides, frozen while not walking), smoothed the same way, then the soft guard into the range of
+motion. While the estimator is not ``walking`` (standing, or starting again and not yet locked)
+the desired blends (weight ramped over ``hold_ramp`` s, same B-spline) into the neutral posture
+:data:`HOLD_POSE`; the delay is held meanwhile, so the replay stays continuous. When the estimator
+locks again while the posture is fully held, the delay jumps to its new value (invisible: the
+replay's weight is zero) and the hold is released three samples later.
+
+With a walk (:mod:`exo_pin.gait.walks`) and ``delay="fixed"``, the paper's setting on a walk:
+the delay is half the nominal cycle and the map uses the walk's whole range (known in advance).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from exo_pin.exceptions import LeaderReferenceError
+from exo_pin.gait.leader import leader_motion
+from exo_pin.gait.phase import make_estimator
+from exo_pin.gait.smoothing import quasi_interpolate, soft_saturate
+from exo_pin.gait.walks import make_walk, parse_walk
+from exo_pin.model.parameters import DeviceParameters
+
+if TYPE_CHECKING:
+    from exo_pin.gait.reference import ReferenceConfig, ReferenceTrajectory
+
+#: Neutral standing posture held while the leader stands (hip, knee) [rad].
+HOLD_POSE = (0.0, math.radians(8.0))
+#: Fastest growth of the delay [s/s] (slows the replay down by at most this fraction).
+MAX_DELAY_GROWTH = 0.25
+#: Time the estimator sees before t = 0 [s].
+WARM_UP = 2.9
+
+
+def _bspline(
+    points: np.ndarray, first_time: float, h: float, t: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Uniform cubic B-spline with control points ``points[m]`` at ``first_time + m h``."""
+    u = (t - first_time) / h
+    seg = np.floor(u).astype(np.int64)
+    f = (u - seg)[:, None]
+    if seg.min() - 1 < 0 or seg.max() + 2 >= len(points):
+        raise LeaderReferenceError("internal: evaluation times outside the delay's knots")
+    p0, p1, p2, p3 = (points[seg - 1 + m] for m in range(4))
+    g = 1.0 - f
+    x = (g**3 * p0 + (3 * f**3 - 6 * f**2 + 4) * p1 + (-3 * f**3 + 3 * f**2 + 3 * f + 1) * p2
+         + f**3 * p3) / 6.0  # fmt: skip
+    dx = (-(g**2) * p0 + (3 * f**2 - 4 * f) * p1 + (-3 * f**2 + 2 * f + 1) * p2 + f**2 * p3) / (
+        2.0 * h
+    )
+    ddx = (g * p0 + (3 * f - 2) * p1 + (1 - 3 * f) * p2 + f * p3) / h**2
+    return x, dx, ddx
+
+
+def _toward(previous: np.ndarray, target: np.ndarray, step: float) -> np.ndarray:
+    return previous + np.clip(target - previous, -step, step)
+
+
+def estimate_schedule(
+    config: ReferenceConfig,
+    imu_time: np.ndarray,
+    imu_q: np.ndarray,
+    preview: float,
+    initial_range: tuple[np.ndarray, np.ndarray],
+) -> dict[str, np.ndarray]:
+    """Run the estimator over the samples in arrival order; per tick: delay, hold weight, range.
+
+    Returns:
+        Arrays per sample ``j``: ``tau`` (knot time) [s], ``delay`` [s], ``hold`` [-], ``lo`` and
+        ``hi`` (n, 2) [rad], and the estimate ``phase`` [strides], ``period`` [s], ``walking``.
+    """
+    h = 1.0 / config.imu_rate
+    latency = math.ceil(config.imu_latency * config.control_rate - 1e-9) / config.control_rate
+    est = make_estimator(
+        config.estimator, initial_period=config.cycle_duration, sample_rate=config.imu_rate
+    )
+    d_min = preview + 3 * h + latency
+    d = max(round(config.cycle_duration / 2 * config.control_rate) / config.control_rate, d_min)
+    hold, locked, release = 1.0, False, 0
+    lo, hi = initial_range[0].copy(), initial_range[1].copy()
+    m = len(imu_time)
+    out = {k: np.empty(m) for k in ("tau", "delay", "hold", "phase", "period")}
+    out["lo"], out["hi"] = np.empty((m, 2)), np.empty((m, 2))
+    out["walking"] = np.zeros(m, dtype=bool)
+    range_step = config.max_range_rate * h
+    for j in range(m):
+        e = est.update(imu_time[j], imu_q[j, 0], imu_q[j, 1])
+        tau = imu_time[j] + latency + preview + 2 * h
+        walking = e.state == "walking" and math.isfinite(e.phase)
+        if walking:
+            s = est.time_at_phase(est.predict(tau) - 0.5)
+            target = max(tau - s, d_min)
+            if hold >= 1.0 and not locked:  # fully held: the delay may jump, then hold 3 ticks
+                d, locked, release = target, True, j + 3
+            step = float(np.clip(target - d, -config.max_delay_rate * h, MAX_DELAY_GROWTH * h))
+            d = max(d + step, d_min)
+            window = imu_time > imu_time[j] - 1.5 * e.period
+            window[j + 1 :] = False
+            recent = imu_q[window]
+            lo = _toward(lo, recent.min(axis=0), range_step)
+            hi = _toward(hi, recent.max(axis=0), range_step)
+        else:
+            locked = False
+        release_now = walking and j >= release
+        hold = float(np.clip(hold + (-h if release_now else h) / config.hold_ramp, 0.0, 1.0))
+        out["tau"][j], out["delay"][j], out["hold"][j] = tau, d, hold
+        out["lo"][j], out["hi"][j] = lo, hi
+        out["phase"][j], out["period"][j], out["walking"][j] = e.phase, e.period, walking
+    return out
+
+
+def _affine_timevarying(
+    q: np.ndarray,
+    v: np.ndarray,
+    a: np.ndarray,
+    lo: tuple[np.ndarray, ...],
+    hi: tuple[np.ndarray, ...],
+    lower: np.ndarray,
+    upper: np.ndarray,
+    dt: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``y = A(t) + G(t) q`` mapping the running range [lo, hi] onto its part inside the band."""
+    lo0, hi0 = lo[0], hi[0]
+    span = np.maximum(hi0 - lo0, 1e-3)
+    gain = (np.minimum(hi0, upper) - np.maximum(lo0, lower)) / span
+    offset = np.maximum(lo0, lower) - lo0 * gain
+    g1, g2 = np.gradient(gain, dt, axis=0), None
+    g2 = np.gradient(g1, dt, axis=0)
+    o1 = np.gradient(offset, dt, axis=0)
+    o2 = np.gradient(o1, dt, axis=0)
+    return (
+        offset + gain * q,
+        o1 + g1 * q + gain * v,
+        o2 + g2 * q + 2.0 * g1 * v + gain * a,
+    )
+
+
+def build_phase_reference(
+    config: ReferenceConfig,
+    duration: float,
+    preview: float,
+    rng: np.random.Generator | None,
+    device: DeviceParameters,
+    walk_seed: int | None = None,
+) -> ReferenceTrajectory:
+    """The desired trajectory for ``delay="phase"`` (any source) or a walk source (either delay).
+
+    Args: as :func:`exo_pin.gait.reference.build_reference`; ``walk_seed`` overrides the walk's
+    seed (drawn per episode by the env when the source names none).
+    """
+    from exo_pin.gait.reference import LOOKAHEAD_SAMPLES, ReferenceTrajectory
+
+    dt, h = 1.0 / config.control_rate, 1.0 / config.imu_rate
+    ratio = config.steps_per_sample
+    preview_steps = math.ceil(preview / dt - 1e-9)
+    preview = preview_steps * dt
+    latency_steps = math.ceil(config.imu_latency / dt - 1e-9)
+    n = math.ceil((duration + preview) / dt - 1e-9) + 1
+    walk_spec = parse_walk(config.source)
+    walk = None
+    if walk_spec is not None:
+        profile, seed = walk_spec
+        seed = walk_seed if walk_seed is not None else (seed if seed is not None else 0)
+        walk = make_walk(profile, seed, n * dt + 1.0, reference_period=config.cycle_duration,
+                         device=device)  # fmt: skip
+        leader_fn = walk.angles_at
+        name, t_first = walk.name, float(walk.time[0])
+    else:
+        motion = leader_motion(config.source, config.cycle_duration, config.harmonics)
+        leader_fn, name, t_first = motion, motion.name, -WARM_UP - 1.0
+    j0 = math.ceil((t_first + 1e-9) / h)
+    j1 = (n - 1) // ratio + LOOKAHEAD_SAMPLES + 1
+    j = np.arange(j0, j1 + 1)
+    imu_time = j * h
+    imu_q = leader_fn(imu_time)
+    if config.imu_noise_std > 0.0:
+        if rng is None:
+            raise LeaderReferenceError("imu_noise_std > 0 needs a seeded rng, got rng=None")
+        imu_q = imu_q + rng.normal(0.0, config.imu_noise_std, imu_q.shape)
+    template = leader_motion("gait", config.cycle_duration, 6)(
+        np.linspace(0, config.cycle_duration, 512)
+    )
+    t_grid = np.arange(n) * dt
+    info: dict[str, Any] = {}
+    if config.delay == "fixed":  # a walk with the paper's fixed half-cycle delay
+        from exo_pin.gait.reference import desired_from_samples
+
+        delay_steps = round(config.cycle_duration / 2.0 / dt)
+        dense = walk.angles if walk is not None else leader_fn(t_grid)
+        rng_ = (dense.min(axis=0), dense.max(axis=0))
+        q, v, a = desired_from_samples(config, imu_q, j0, n, delay_steps, device=device,
+                                       leader_range=rng_)  # fmt: skip
+        s = t_grid - delay_steps * dt
+        delay0 = delay_steps * dt
+    else:
+        sched = estimate_schedule(config, imu_time, imu_q, preview,
+                                  (template.min(axis=0), template.max(axis=0)))  # fmt: skip
+        tau0 = float(sched["tau"][0])
+        delay, d1, d2 = _bspline(sched["delay"][:, None], tau0, h, t_grid)
+        delay, d1, d2 = delay[:, 0], d1[:, 0], d2[:, 0]
+        s = t_grid - delay
+        y, y1, y2 = quasi_interpolate(imu_q, j0, h, s)
+        speed = (1.0 - d1)[:, None]
+        q, v, a = y, y1 * speed, y2 * speed**2 - y1 * d2[:, None]
+        lo = _bspline(sched["lo"], tau0, h, t_grid)
+        hi = _bspline(sched["hi"], tau0, h, t_grid)
+        lower, upper = device.lower + config.rom_margin, device.upper - config.rom_margin
+        q, v, a = _affine_timevarying(q, v, a, lo, hi, lower, upper, dt)
+        if config.rom_margin > 0.0:
+            q, v, a = soft_saturate(q, v, a, device.lower, device.upper, config.rom_margin / 4.0)
+        w, w1, w2 = (x[:, 0][:, None] for x in _bspline(sched["hold"][:, None], tau0, h, t_grid))
+        gap = np.asarray(HOLD_POSE) - q
+        q, v, a = q + w * gap, v + w1 * gap - w * v, a + w2 * gap - 2.0 * w1 * v - w * a
+        info = {k: sched[k] for k in ("tau", "delay", "hold", "phase", "period", "walking")}
+        info["imu_time"] = imu_time
+        delay0 = float(delay[0])
+    _check(config, q, v, t_grid, device)
+    targets = np.searchsorted(s, imu_time)
+    return ReferenceTrajectory(
+        control_dt=dt, time=t_grid, q=q, v=v, a=a, imu_time=imu_time, imu_q=imu_q,
+        imu_steps=j * ratio + latency_steps, cycle_duration=config.cycle_duration,
+        delay=delay0, delay_steps=round(delay0 / dt), imu_target_steps=targets,
+        lookahead=LOOKAHEAD_SAMPLES * h, max_preview_steps=preview_steps,
+        preview_steps=preview_steps, lower=device.lower + config.rom_margin,
+        upper=device.upper - config.rom_margin, leader_min=imu_q.min(axis=0),
+        leader_max=imu_q.max(axis=0), source=name, walk=walk, phase_log=info or None,
+    )  # fmt: skip
+
+
+def _check(
+    config: ReferenceConfig, q: np.ndarray, v: np.ndarray, t: np.ndarray, device: DeviceParameters
+) -> None:
+    outside = np.any((q < device.lower) | (q > device.upper), axis=1)
+    if np.any(outside):
+        k = int(np.flatnonzero(outside)[0])
+        raise LeaderReferenceError(
+            f"the desired angle {q[k].tolist()} rad at t={t[k]:.4g} s leaves the range of motion "
+            f"[{device.lower.tolist()}, {device.upper.tolist()}] rad (delay={config.delay!r})"
+        )
+    fast = np.abs(v) > device.velocity_limit
+    if config.check_velocity and np.any(fast):
+        k, joint = (int(x[0]) for x in np.nonzero(fast))
+        raise LeaderReferenceError(
+            f"the desired {('hip', 'knee')[joint]} velocity {v[k, joint]:.3f} rad/s at "
+            f"t={t[k]:.4g} s exceeds the device limit {float(device.velocity_limit[joint])!r} "
+            f"rad/s (source {config.source!r}, delay={config.delay!r})"
+        )
