@@ -8,9 +8,11 @@ knew when the sample before ``t - preview`` arrived. After each sample ``j`` (ar
 the past time ``s_j`` at which it believes the leader was at ``p - 1/2``; ``D_j = tau_j - s_j``,
 bounded below by ``preview + 3 h + latency`` (so every sample read has arrived), shrinking by at
 most ``max_delay_rate`` per second (the replay runs at ``1 - dD/dt`` of the leader's speed, so
-this bounds how much faster than the leader the follower is asked to move) and growing by at
-most :data:`MAX_DELAY_GROWTH` per second. ``D(t)`` is the uniform cubic B-spline with control points
-``D_j`` at ``tau_j`` (C2; at time t it reads only ticks that arrived before ``t - preview``).
+this bounds how much faster than the leader the follower is asked to move), growing by at
+most :data:`MAX_DELAY_GROWTH` per second, and with ``|d2D/dt2| <= MAX_DELAY_ACCEL`` (the desired
+acceleration then gains at most that times the leader's velocity). ``D(t)`` is the uniform
+cubic B-spline with control points ``D_j`` at ``tau_j`` (C2; at time t it reads only ticks that
+arrived before ``t - preview``).
 
 The feasibility map is the affine map of the running range of the samples (last 1.5 estimated
 strides, frozen while not walking), smoothed the same way, then the soft guard into the range of
@@ -18,7 +20,8 @@ motion. While the estimator is not ``walking`` (standing, or starting again and 
 the desired blends (weight ramped over ``hold_ramp`` s, same B-spline) into the neutral posture
 :data:`HOLD_POSE`; the delay is held meanwhile, so the replay stays continuous. When the estimator
 locks again while the posture is fully held, the delay jumps to its new value (invisible: the
-replay's weight is zero) and the hold is released three samples later.
+replay's weight is zero) and the hold is released five samples later (the B-splines of the
+delay and of the weight each span four samples).
 
 With a walk (:mod:`exo_pin.gait.walks`) and ``delay="fixed"``, the paper's setting on a walk:
 the delay is half the nominal cycle and the map uses the walk's whole range (known in advance).
@@ -30,6 +33,7 @@ import math
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from scipy.special import expit
 
 from exo_pin.exceptions import LeaderReferenceError
 from exo_pin.gait.leader import leader_motion
@@ -45,6 +49,10 @@ if TYPE_CHECKING:
 HOLD_POSE = (0.0, math.radians(8.0))
 #: Fastest growth of the delay [s/s] (slows the replay down by at most this fraction).
 MAX_DELAY_GROWTH = 0.25
+#: Largest second derivative of the delay [s/s^2].
+MAX_DELAY_ACCEL = 1.0
+#: Width of the smooth max / min of the running range and the band [rad].
+RANGE_KNEE = math.radians(0.5)
 #: Time the estimator sees before t = 0 [s].
 WARM_UP = 2.9
 
@@ -67,6 +75,24 @@ def _bspline(
     )
     ddx = (g * p0 + (3 * f - 2) * p1 + (1 - 3 * f) * p2 + f * p3) / h**2
     return x, dx, ddx
+
+
+def _track(
+    d: float, rate: float, target: float, max_shrink: float, h: float
+) -> tuple[float, float]:
+    """One step of a rate- and acceleration-limited tracker of ``target`` (no overshoot).
+
+    The rate [s/s] lies in ``[-max_shrink, MAX_DELAY_GROWTH]``, changes by at most
+    ``MAX_DELAY_ACCEL h`` per step, and is at most ``sqrt(2 MAX_DELAY_ACCEL |error|)`` (so it can
+    stop at the target).
+    """
+    error = target - d
+    brake = math.sqrt(2.0 * MAX_DELAY_ACCEL * abs(error))
+    wanted = float(np.clip(math.copysign(brake, error), -max_shrink, MAX_DELAY_GROWTH))
+    rate = float(np.clip(wanted, rate - MAX_DELAY_ACCEL * h, rate + MAX_DELAY_ACCEL * h))
+    if abs(error) <= abs(rate) * h and abs(rate) <= MAX_DELAY_ACCEL * h:
+        return target, 0.0
+    return d + rate * h, rate
 
 
 def _toward(previous: np.ndarray, target: np.ndarray, step: float) -> np.ndarray:
@@ -93,7 +119,7 @@ def estimate_schedule(
     )
     d_min = preview + 3 * h + latency
     d = max(round(config.cycle_duration / 2 * config.control_rate) / config.control_rate, d_min)
-    hold, locked, release = 1.0, False, 0
+    hold, locked, release, rate = 1.0, False, 0, 0.0
     lo, hi = initial_range[0].copy(), initial_range[1].copy()
     m = len(imu_time)
     out = {k: np.empty(m) for k in ("tau", "delay", "hold", "phase", "period")}
@@ -104,13 +130,15 @@ def estimate_schedule(
         e = est.update(imu_time[j], imu_q[j, 0], imu_q[j, 1])
         tau = imu_time[j] + latency + preview + 2 * h
         walking = e.state == "walking" and math.isfinite(e.phase)
+        target = d  # not walking: the delay comes to rest where it is
         if walking:
             s = est.time_at_phase(est.predict(tau) - 0.5)
             target = max(tau - s, d_min)
-            if hold >= 1.0 and not locked:  # fully held: the delay may jump, then hold 3 ticks
-                d, locked, release = target, True, j + 3
-            step = float(np.clip(target - d, -config.max_delay_rate * h, MAX_DELAY_GROWTH * h))
-            d = max(d + step, d_min)
+            if hold >= 1.0 and not locked:  # fully held: the delay may jump; hold 5 more ticks
+                d, rate, locked, release = target, 0.0, True, j + 5
+        d, rate = _track(d, rate, target, config.max_delay_rate, h)
+        d = max(d, d_min)
+        if walking:
             window = imu_time > imu_time[j] - 1.5 * e.period
             window[j + 1 :] = False
             recent = imu_q[window]
@@ -126,30 +154,97 @@ def estimate_schedule(
     return out
 
 
+def _smooth_max(
+    x: tuple[np.ndarray, np.ndarray, np.ndarray], bound: np.ndarray, width: float
+) -> list[np.ndarray]:
+    """``bound + width softplus((x - bound) / width)`` and its first two time derivatives."""
+    z = (x[0] - bound) / width
+    sig = expit(z)
+    return [
+        bound + width * np.logaddexp(0.0, z),
+        sig * x[1],
+        sig * (1.0 - sig) / width * x[1] ** 2 + sig * x[2],
+    ]
+
+
 def _affine_timevarying(
     q: np.ndarray,
     v: np.ndarray,
     a: np.ndarray,
-    lo: tuple[np.ndarray, ...],
-    hi: tuple[np.ndarray, ...],
+    lo: tuple[np.ndarray, np.ndarray, np.ndarray],
+    hi: tuple[np.ndarray, np.ndarray, np.ndarray],
     lower: np.ndarray,
     upper: np.ndarray,
-    dt: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``y = A(t) + G(t) q`` mapping the running range [lo, hi] onto its part inside the band."""
-    lo0, hi0 = lo[0], hi[0]
-    span = np.maximum(hi0 - lo0, 1e-3)
-    gain = (np.minimum(hi0, upper) - np.maximum(lo0, lower)) / span
-    offset = np.maximum(lo0, lower) - lo0 * gain
-    g1, g2 = np.gradient(gain, dt, axis=0), None
-    g2 = np.gradient(g1, dt, axis=0)
-    o1 = np.gradient(offset, dt, axis=0)
-    o2 = np.gradient(o1, dt, axis=0)
-    return (
-        offset + gain * q,
-        o1 + g1 * q + gain * v,
-        o2 + g2 * q + 2.0 * g1 * v + gain * a,
-    )
+    """``y = A(t) + G(t) q`` mapping the running range [lo, hi] onto its part inside the band.
+
+    The part inside the band is ``[max(lo, lower), min(hi, upper)]`` with a smooth max and min
+    (softplus of width :data:`RANGE_KNEE`), so the map stays C2 when the range crosses the band.
+    ``lo`` and ``hi`` carry their first two time derivatives; those of ``A`` and ``G`` follow
+    analytically (no finite differences, which would read the next grid point).
+    """
+    low = _smooth_max(lo, lower, RANGE_KNEE)
+    high = [-x for x in _smooth_max(tuple(-x for x in hi), -upper, RANGE_KNEE)]  # type: ignore[arg-type]
+    num = [hk - lk for hk, lk in zip(high, low, strict=True)]
+    den = [hk - lk for hk, lk in zip(hi, lo, strict=True)]
+    den[0] = np.maximum(den[0], 1e-3)
+    g0 = num[0] / den[0]
+    g1 = (num[1] - g0 * den[1]) / den[0]
+    g2 = (num[2] - g0 * den[2] - 2.0 * g1 * den[1]) / den[0]
+    o0 = low[0] - lo[0] * g0
+    o1 = low[1] - lo[1] * g0 - lo[0] * g1
+    o2 = low[2] - lo[2] * g0 - 2.0 * lo[1] * g1 - lo[0] * g2
+    return o0 + g0 * q, o1 + g1 * q + g0 * v, o2 + g2 * q + 2.0 * g1 * v + g0 * a
+
+
+def desired_from_phase(
+    config: ReferenceConfig,
+    imu_time: np.ndarray,
+    imu_q: np.ndarray,
+    first_index: int,
+    n_steps: int,
+    preview: float,
+    *,
+    device: DeviceParameters,
+    initial_range: tuple[np.ndarray, np.ndarray],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+    """The phase-mode desired (q, v, a) on the control grid from the IMU samples.
+
+    Args:
+        config: Rates, latency, estimator, rate limits, feasibility margin.
+        imu_time: Measurement times (M,) [s] of the samples, ``first_index + m`` over the rate.
+        imu_q: Samples (M, 2) [rad].
+        first_index: Index of ``imu_q[0]``.
+        n_steps: Points of the control grid ``k / control_rate``.
+        preview: The longest preview the controller reads [s] (the schedule is that far ahead).
+        device: Range of motion.
+        initial_range: The initial guess of the leader's (min, max) [rad] (the template's).
+
+    Returns:
+        Desired angle, velocity, acceleration (each (n_steps, 2)), the replay times ``s(t)``
+        (n_steps,) [s] and the estimator log (see :attr:`ReferenceTrajectory.phase_log`).
+    """
+    dt, h = 1.0 / config.control_rate, 1.0 / config.imu_rate
+    t_grid = np.arange(n_steps) * dt
+    sched = estimate_schedule(config, imu_time, imu_q, preview, initial_range)
+    tau0 = float(sched["tau"][0])
+    delay, d1, d2 = (x[:, 0] for x in _bspline(sched["delay"][:, None], tau0, h, t_grid))
+    s = t_grid - delay
+    y, y1, y2 = quasi_interpolate(imu_q, first_index, h, s)
+    speed = (1.0 - d1)[:, None]
+    q, v, a = y, y1 * speed, y2 * speed**2 - y1 * d2[:, None]
+    lo = _bspline(sched["lo"], tau0, h, t_grid)
+    hi = _bspline(sched["hi"], tau0, h, t_grid)
+    lower, upper = device.lower + config.rom_margin, device.upper - config.rom_margin
+    q, v, a = _affine_timevarying(q, v, a, lo, hi, lower, upper)
+    if config.rom_margin > 0.0:
+        q, v, a = soft_saturate(q, v, a, device.lower, device.upper, config.rom_margin / 4.0)
+    w, w1, w2 = (x[:, 0][:, None] for x in _bspline(sched["hold"][:, None], tau0, h, t_grid))
+    gap = np.asarray(HOLD_POSE) - q
+    q, v, a = q + w * gap, v + w1 * gap - w * v, a + w2 * gap - 2.0 * w1 * v - w * a
+    info = {k: sched[k] for k in ("tau", "delay", "hold", "phase", "period", "walking")}
+    info["imu_time"] = np.asarray(imu_time)
+    return q, v, a, s, info
 
 
 def build_phase_reference(
@@ -210,27 +305,11 @@ def build_phase_reference(
         s = t_grid - delay_steps * dt
         delay0 = delay_steps * dt
     else:
-        sched = estimate_schedule(config, imu_time, imu_q, preview,
-                                  (template.min(axis=0), template.max(axis=0)))  # fmt: skip
-        tau0 = float(sched["tau"][0])
-        delay, d1, d2 = _bspline(sched["delay"][:, None], tau0, h, t_grid)
-        delay, d1, d2 = delay[:, 0], d1[:, 0], d2[:, 0]
-        s = t_grid - delay
-        y, y1, y2 = quasi_interpolate(imu_q, j0, h, s)
-        speed = (1.0 - d1)[:, None]
-        q, v, a = y, y1 * speed, y2 * speed**2 - y1 * d2[:, None]
-        lo = _bspline(sched["lo"], tau0, h, t_grid)
-        hi = _bspline(sched["hi"], tau0, h, t_grid)
-        lower, upper = device.lower + config.rom_margin, device.upper - config.rom_margin
-        q, v, a = _affine_timevarying(q, v, a, lo, hi, lower, upper, dt)
-        if config.rom_margin > 0.0:
-            q, v, a = soft_saturate(q, v, a, device.lower, device.upper, config.rom_margin / 4.0)
-        w, w1, w2 = (x[:, 0][:, None] for x in _bspline(sched["hold"][:, None], tau0, h, t_grid))
-        gap = np.asarray(HOLD_POSE) - q
-        q, v, a = q + w * gap, v + w1 * gap - w * v, a + w2 * gap - 2.0 * w1 * v - w * a
-        info = {k: sched[k] for k in ("tau", "delay", "hold", "phase", "period", "walking")}
-        info["imu_time"] = imu_time
-        delay0 = float(delay[0])
+        initial = (template.min(axis=0), template.max(axis=0))
+        q, v, a, s, info = desired_from_phase(
+            config, imu_time, imu_q, j0, n, preview, device=device, initial_range=initial
+        )
+        delay0 = float(t_grid[0] - s[0])
     _check(config, q, v, t_grid, device)
     targets = np.searchsorted(s, imu_time)
     return ReferenceTrajectory(

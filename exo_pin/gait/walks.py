@@ -216,7 +216,7 @@ def make_walk(
         period = base_period + slowed
         rate = (1.0 - stop_w) / period
         phase = np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * WALK_DT)])
-        phase -= phase[np.searchsorted(t, 0.0)]  # phase 0 (heel strike) at t = 0
+        phase -= np.interp(0.0, t, phase)  # phase 0 (heel strike) at t = 0
         scale = 1.0 + np.outer(speed_of(period, reference_period) - REFERENCE_SPEED, RANGE_SLOPE)
         walking = mean + scale * (cycle(phase) - mean)
         w = stop_w[:, None]
