@@ -1,9 +1,11 @@
 """Benchmark: the phase-mode reference on generated walks (issue 12's targets), printed as JSON.
 
     python -m tools.bench_walking [--seeds 2] [--duration 20] [--controllers pd,td3]
+                                  [--scenario clean|default]
 
 For each profile (steady, accelerating, decelerating, stop_and_go) and walk seed, every controller
-runs one clean episode (no wearer torque, no disturbance; the committed default subject) with
+runs one episode (``--scenario clean``, the default: no wearer torque, no disturbance; or the
+default scenario's wearer and disturbances; the committed default subject) with
 ``delay="phase"`` (event estimator) and, for comparison, PD with the paper's ``delay="fixed"``.
 Reported per controller and delay mode: the phase error at the follower's swing knee peaks (% of a
 stride, once 3 strides have passed since a start; RMS and max over all events), symmetry error,
@@ -73,7 +75,7 @@ def estimator_figures(seeds: list[int], duration: float) -> dict[str, Any]:
 
 
 def run_walks(
-    controllers: list[str], seeds: list[int], duration: float
+    controllers: list[str], seeds: list[int], duration: float, scenario: str = "clean"
 ) -> dict[str, dict[str, Any]]:
     """Closed-loop figures per (controller, delay) over every profile and seed."""
     runs = [(c, "phase") for c in controllers] + [("pd", "fixed")]
@@ -85,7 +87,8 @@ def run_walks(
         for profile in PROFILES:
             for seed in seeds:
                 ref = ReferenceConfig(source=f"walk:{profile}:{seed}", delay=delay)
-                cfg = replace(EnvConfig.clean(), reference=ref, episode_duration=duration)
+                base = EnvConfig.clean() if scenario == "clean" else EnvConfig()
+                cfg = replace(base, reference=ref, episode_duration=duration)
                 res = evaluate_controller(make_controller(spec), cfg, [seed])
                 w = res["walking"]["episodes"][0]
                 rows.append({"profile": profile, "seed": seed, **w})
@@ -135,6 +138,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, default=2, help="walk seeds per profile")
     parser.add_argument("--duration", type=float, default=20.0, help="episode length [s]")
     parser.add_argument("--controllers", default="pd,td3", help="comma-separated specs")
+    parser.add_argument(
+        "--scenario",
+        choices=("clean", "default"),
+        default="clean",
+        help="clean (no wearer torque, no disturbance) or the default scenario",
+    )
     args = parser.parse_args(argv)
     seeds = list(range(args.seeds))
     controllers = [c for c in args.controllers.split(",") if c]
@@ -142,8 +151,9 @@ def main(argv: list[str] | None = None) -> int:
         "targets": TARGETS,
         "seeds": seeds,
         "duration_s": args.duration,
+        "scenario": args.scenario,
         "estimators": estimator_figures(seeds, args.duration),
-        "closed_loop": run_walks(controllers, seeds, args.duration),
+        "closed_loop": run_walks(controllers, seeds, args.duration, args.scenario),
     }
     print(json.dumps(result, indent=2))
     return 0
