@@ -273,10 +273,11 @@ def walk_metrics(rollout: Rollout, reference: Any) -> dict[str, Any]:
     from exo_pin.gait.metrics import gait_metrics
 
     template = leader_motion("gait", 1.0, 6)(np.arange(512) / 512.0)
-    return gait_metrics(
+    metrics = gait_metrics(
         rollout.time, rollout.q, rollout.q_des, reference.walk, template,
         phase_log=reference.phase_log,
     )  # fmt: skip
+    return {**metrics, "ground_truth": reference.walk.truth}
 
 
 def pool_walk_metrics(episodes: list[dict[str, Any]]) -> dict[str, Any]:
@@ -299,6 +300,7 @@ def pool_walk_metrics(episodes: list[dict[str, Any]]) -> dict[str, Any]:
             for j in JOINTS
         },
         "stop_detection_strides": [x for e in episodes for x in e["stop_detection_strides"]],
+        "ground_truth": episodes[0].get("ground_truth", ""),
         "episodes": episodes,
     }
 
@@ -354,6 +356,8 @@ def evaluation_config(
     subjects: SubjectDistribution | None = None,
     feasibility: str | None = None,
     delay: str = "fixed",
+    columns: tuple[str, str] = ("hip_flexion_r", "knee_angle_r"),
+    knee_sign: float = 1.0,
 ) -> EnvConfig:
     """The env configuration of an evaluation (default scenario unless ``clean``).
 
@@ -372,6 +376,8 @@ def evaluation_config(
             cycle_duration=cycle_duration,
             feasibility=feasibility,
             delay=delay,
+            columns=columns,
+            knee_sign=knee_sign,
         ),
         "episode_duration": episode_duration,
     }
@@ -404,6 +410,8 @@ def evaluate(
     cycle_duration: float = CYCLE_DURATION,
     feasibility: str | None = None,
     delay: str = "fixed",
+    columns: tuple[str, str] = ("hip_flexion_r", "knee_angle_r"),
+    knee_sign: float = 1.0,
 ) -> dict[str, Any]:
     """Run every controller on the same ``n_subjects`` episodes (same seeds, same subjects).
 
@@ -430,6 +438,8 @@ def evaluate(
         cycle_duration=cycle_duration,
         feasibility=feasibility,
         delay=delay,
+        columns=columns,
+        knee_sign=knee_sign,
     )
     seeds = [evaluation_seed(seed, i) for i in range(n_subjects)]
     results: dict[str, Any] = {}

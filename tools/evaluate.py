@@ -48,6 +48,20 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         "estimated phase (--cycle is the initial guess)",
     )
     parser.add_argument(
+        "--columns",
+        nargs=2,
+        default=("hip_flexion_r", "knee_angle_r"),
+        metavar=("HIP", "KNEE"),
+        help="hip and knee columns of an OpenSim .mot/.sto --reference",
+    )
+    parser.add_argument(
+        "--knee-sign",
+        type=float,
+        choices=(1.0, -1.0),
+        default=1.0,
+        help="-1 if the .mot knee angle is negative in flexion (OpenSim gait2392)",
+    )
+    parser.add_argument(
         "--cycle", type=float, default=CYCLE_DURATION, help="gait cycle duration [s]"
     )
     parser.add_argument(
@@ -237,6 +251,8 @@ def run(args: argparse.Namespace) -> int:
             cycle_duration=args.cycle,
             feasibility=args.feasibility,
             delay=args.delay,
+            columns=tuple(args.columns),
+            knee_sign=args.knee_sign,
         )
         cfg = result["config"]
         print(
@@ -254,7 +270,7 @@ def run(args: argparse.Namespace) -> int:
                     f"{name}: phase error {pe['rms']:.2f} % rms, {pe['max']:.2f} % max over "
                     f"{pe['events']} events; symmetry error hip/knee "
                     f"{w['symmetry_error_deg']['hip']:.2f} / {w['symmetry_error_deg']['knee']:.2f}"
-                    f" deg (delay {cfg['delay']})"
+                    f" deg (delay {cfg['delay']}; ground truth: {w['ground_truth']})"
                 )
         for path in write_outputs(result, args):
             print(f"wrote {path}")

@@ -65,6 +65,8 @@ def main(argv: list[str] | None = None) -> int:
         runs[delay] = (res["rollouts"][0], env.episode.reference)
     rollout, reference = runs["phase"]
     walk, log = reference.walk, reference.phase_log
+    if log is None:
+        raise SystemExit("internal: the phase-mode reference has no phase log")
     fig, axes = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
     ticks = log["imu_time"]
     shown = (ticks >= 0) & (ticks <= args.duration)

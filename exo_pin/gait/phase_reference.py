@@ -38,6 +38,12 @@ from scipy.special import expit
 from exo_pin.exceptions import LeaderReferenceError
 from exo_pin.gait.leader import leader_motion
 from exo_pin.gait.phase import make_estimator
+from exo_pin.gait.recording import (
+    RECORDING_LEAD,
+    is_recording,
+    read_opensim_motion,
+    recording_walk,
+)
 from exo_pin.gait.smoothing import quasi_interpolate, soft_saturate
 from exo_pin.gait.walks import make_walk, parse_walk
 from exo_pin.model.parameters import DeviceParameters
@@ -277,6 +283,17 @@ def build_phase_reference(
                          device=device)  # fmt: skip
         leader_fn = walk.angles_at
         name, t_first = walk.name, float(walk.time[0])
+    elif is_recording(config.source):
+        time, angles = read_opensim_motion(config.source, config.columns, config.knee_sign)
+        walk = recording_walk(time, angles, config.source, config.cycle_duration)
+        needed = n * dt + (LOOKAHEAD_SAMPLES + 2) * h
+        if walk.time[-1] < needed:
+            raise LeaderReferenceError(
+                f"{config.source}: the recording covers {walk.time[-1]:.4g} s after its first "
+                f"{RECORDING_LEAD} s; the episode needs {needed:.4g} s (shorten the episode)"
+            )
+        leader_fn = walk.angles_at
+        name, t_first = walk.name, float(walk.time[0])
     else:
         motion = leader_motion(config.source, config.cycle_duration, config.harmonics)
         leader_fn, name, t_first = motion, motion.name, -WARM_UP - 1.0
@@ -298,7 +315,7 @@ def build_phase_reference(
         from exo_pin.gait.reference import desired_from_samples
 
         delay_steps = round(config.cycle_duration / 2.0 / dt)
-        dense = walk.angles if walk is not None else leader_fn(t_grid)
+        dense = walk.angles if walk is not None else leader_fn(t_grid)  # known in advance
         rng_ = (dense.min(axis=0), dense.max(axis=0))
         q, v, a = desired_from_samples(config, imu_q, j0, n, delay_steps, device=device,
                                        leader_range=rng_)  # fmt: skip

@@ -32,6 +32,7 @@ from exo_pin.conventions import CONTROL_RATE, CYCLE_DURATION, IMU_RATE
 from exo_pin.exceptions import LeaderReferenceError, ParameterError
 from exo_pin.gait.leader import DENSE_SAMPLES, LeaderMotion, leader_motion
 from exo_pin.gait.phase import ESTIMATORS
+from exo_pin.gait.recording import is_recording
 from exo_pin.gait.smoothing import affine_rescale, quasi_interpolate, soft_saturate
 from exo_pin.gait.walks import parse_walk
 from exo_pin.model.parameters import DeviceParameters
@@ -89,8 +90,12 @@ class ReferenceConfig:
             at most this fraction faster than the leader).
         max_range_rate: Fastest change of the phase-mode running range [rad/s].
         hold_ramp: Time to blend into (or out of) the held posture while standing [s].
+        columns: (hip, knee) columns of an OpenSim ``.mot`` / ``.sto`` source.
+        knee_sign: ``1`` if that file's knee angle is positive in flexion, ``-1`` if negative
+            (OpenSim gait2392).
 
-    ``source`` may also be ``"walk[:profile[:seed]]"`` (:mod:`exo_pin.gait.walks`).
+    ``source`` may also be ``"walk[:profile[:seed]]"`` (:mod:`exo_pin.gait.walks`) or an OpenSim
+    ``.mot`` / ``.sto`` recording (:mod:`exo_pin.gait.recording`, replayed once, not repeated).
     """
 
     source: str = "gait"
@@ -109,6 +114,8 @@ class ReferenceConfig:
     max_delay_rate: float = 0.08
     max_range_rate: float = 0.2
     hold_ramp: float = 0.8
+    columns: tuple[str, str] = ("hip_flexion_r", "knee_angle_r")
+    knee_sign: float = 1.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.source, str | os.PathLike):
@@ -379,7 +386,11 @@ def build_reference(
             f"imu_noise_std={config.imu_noise_std!r} rad > 0 needs a seeded rng, got rng=None"
         )
     device = device or DeviceParameters()
-    if config.delay == "phase" or parse_walk(config.source) is not None:
+    if (
+        config.delay == "phase"
+        or parse_walk(config.source) is not None
+        or is_recording(config.source)
+    ):
         from exo_pin.gait.phase_reference import build_phase_reference
 
         return build_phase_reference(config, duration, preview, rng, device, walk_seed)

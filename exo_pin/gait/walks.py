@@ -89,6 +89,8 @@ class Walk:
         starts: Times [s] at which a walking bout starts (the grid's start, each restart).
         stops: Times [s] at which the leader comes to rest.
         lengthened_by: Time added to every stride for the velocity limit [s] (0: none).
+        name: ``walk:<profile>:<seed>`` or the recording's path.
+        truth: Where the ground truth comes from (generated, or an offline estimate).
     """
 
     profile: str
@@ -103,6 +105,7 @@ class Walk:
     stops: tuple[float, ...]
     lengthened_by: float = 0.0
     name: str = field(default="")
+    truth: str = "generated: the walk's own phase and stride time"
 
     def _interp(self, values: np.ndarray, t: np.ndarray | float) -> np.ndarray:
         t = np.asarray(t, dtype=np.float64)

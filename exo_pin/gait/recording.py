@@ -1,0 +1,187 @@
+"""Lab recordings as what they are: OpenSim motion files, any length, any stride time, pauses.
+
+:func:`read_opensim_motion` reads an OpenSim ``.mot`` / ``.sto`` file (inverse-kinematics output):
+a header ended by ``endheader`` (``inDegrees=yes|no`` honoured; absent means degrees, OpenSim's
+default for ``.mot``), a tab- or space-separated row of column names starting with ``time``,
+then numeric rows. The hip and knee columns are chosen by name (default ``hip_flexion_r`` and
+``knee_angle_r``). Knee sign: this project's knee angle is positive in flexion (the bundled
+cycle's, the URDF's); OpenSim's gait2392 model has ``knee_angle`` negative in flexion (pass
+``knee_sign=-1``), Rajagopal 2015's positive (the default ``knee_sign=1``).
+
+:func:`recording_walk` turns a recording into a :class:`~exo_pin.gait.walks.Walk` whose ground
+truth is the *offline, non-causal* estimate (said so in :attr:`Walk.truth`): phase linear between
+the hip-flexion peaks found over the whole recording, standing where the hip moves less than 5 deg
+over a centred window of 0.6 strides. Episode time 0 is the recording's start plus
+:data:`RECORDING_LEAD` (the estimator's history). The recording is not repeated: an episode must
+end before the recording does.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from exo_pin.exceptions import LeaderReferenceError
+from exo_pin.gait.phase import _default_template, template_phases
+from exo_pin.gait.walks import WALK_DT, Walk
+
+#: File suffixes read as OpenSim motion files.
+OPENSIM_SUFFIXES = (".mot", ".sto")
+#: Default (hip, knee) columns.
+OPENSIM_COLUMNS = ("hip_flexion_r", "knee_angle_r")
+#: Recording time before episode time 0 [s].
+RECORDING_LEAD = 3.0
+#: Fewest rows accepted.
+MIN_ROWS = 8
+
+
+def is_recording(source: str) -> bool:
+    """True when ``source`` names an OpenSim motion file."""
+    return Path(source).suffix.lower() in OPENSIM_SUFFIXES
+
+
+def read_opensim_motion(
+    path: str | os.PathLike,
+    columns: tuple[str, str] = OPENSIM_COLUMNS,
+    knee_sign: float = 1.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Read an OpenSim ``.mot`` / ``.sto`` file.
+
+    Args:
+        path: The file.
+        columns: Names of the (hip, knee) columns.
+        knee_sign: ``1`` if the file's knee angle is positive in flexion, ``-1`` if negative.
+
+    Returns:
+        ``(time [s] (n,), angles [rad] (n, 2))``, knee positive in flexion.
+
+    Raises:
+        LeaderReferenceError: no ``endheader``, a missing column (the columns found are listed),
+            a non-numeric or non-finite value (line, column, value), time not strictly
+            increasing, fewer than 8 rows, or a bad ``inDegrees`` / ``knee_sign``.
+    """
+    path = Path(path)
+    if knee_sign not in (1, -1, 1.0, -1.0):
+        raise LeaderReferenceError(f"knee_sign={knee_sign!r} must be 1 or -1")
+    lines = path.read_text().splitlines()
+    in_degrees = True
+    end = None
+    for i, line in enumerate(lines):
+        text = line.strip()
+        if text.lower() == "endheader":
+            end = i
+            break
+        if text.lower().startswith("indegrees="):
+            value = text.split("=", 1)[1].strip().lower()
+            if value not in ("yes", "no"):
+                raise LeaderReferenceError(
+                    f"{path}: line {i + 1}: inDegrees={value!r}; expected 'yes' or 'no'"
+                )
+            in_degrees = value == "yes"
+    if end is None or end + 1 >= len(lines):
+        raise LeaderReferenceError(f"{path}: no 'endheader' line followed by column names")
+    names = lines[end + 1].split()
+    for name in ("time", *columns):
+        if name not in names:
+            raise LeaderReferenceError(
+                f"{path}: missing column {name!r}; found {names} (choose columns=(hip, knee))"
+            )
+    picks = [names.index(c) for c in ("time", *columns)]
+    rows = [(k, line.split()) for k, line in enumerate(lines[end + 2 :], start=end + 3)]
+    rows = [(k, r) for k, r in rows if r]
+    if len(rows) < MIN_ROWS:
+        raise LeaderReferenceError(f"{path}: {len(rows)} rows; at least {MIN_ROWS} are needed")
+    data = np.empty((len(rows), 3))
+    for i, (k, row) in enumerate(rows):
+        for j, col in enumerate(picks):
+            text = row[col] if col < len(row) else ""
+            try:
+                data[i, j] = float(text)
+            except ValueError:
+                raise LeaderReferenceError(
+                    f"{path}: line {k}, column {names[col]!r}: {text!r} is not a number"
+                ) from None
+            if not math.isfinite(data[i, j]):
+                raise LeaderReferenceError(
+                    f"{path}: line {k}, column {names[col]!r}: {text!r} is NaN or infinite"
+                )
+    bad = np.flatnonzero(np.diff(data[:, 0]) <= 0)
+    if bad.size:
+        k = rows[int(bad[0]) + 1][0]
+        raise LeaderReferenceError(
+            f"{path}: line {k}: time {data[bad[0] + 1, 0]!r} is not after {data[bad[0], 0]!r}"
+        )
+    angles = data[:, 1:] * (math.pi / 180.0 if in_degrees else 1.0)
+    angles[:, 1] *= knee_sign
+    return data[:, 0], angles
+
+
+def _hip_peaks(time: np.ndarray, hip: np.ndarray, window: float) -> np.ndarray:
+    """Hip-flexion peaks over a whole recording (running midline over ``window`` s, centred)."""
+    n = max(3, int(round(window / (time[1] - time[0]))))
+    pad = np.pad(hip, n // 2, mode="edge")
+    view = np.lib.stride_tricks.sliding_window_view(pad, n)[: len(hip)]
+    hi, lo = view.max(axis=1), view.min(axis=1)
+    mid, span = 0.5 * (hi + lo), hi - lo
+    peaks: list[float] = []
+    armed = False
+    for k in range(1, len(hip) - 1):
+        if hip[k] < mid[k]:
+            armed = True
+        local_max = hip[k - 1] < hip[k] >= hip[k + 1]
+        high = span[k] > math.radians(5.0) and hip[k] > mid[k] + 0.25 * span[k]
+        if armed and local_max and high and (not peaks or time[k] - peaks[-1] > 0.4):
+            peaks.append(float(time[k]))
+            armed = False
+    return np.array(peaks)
+
+
+def recording_walk(time: np.ndarray, angles: np.ndarray, name: str, initial_period: float) -> Walk:
+    """A recording as a :class:`Walk` with offline (non-causal) ground truth.
+
+    Raises:
+        LeaderReferenceError: fewer than two hip-flexion peaks (no stride to measure).
+    """
+    t = time - time[0] - RECORDING_LEAD
+    grid = np.arange(t[0], t[-1] + WALK_DT / 2, WALK_DT)
+    spline = CubicSpline(t, angles, axis=0)
+    q, v = spline(grid), spline(grid, 1)
+    peak_phase, _ = template_phases(_default_template())
+    window = 1.5 * initial_period
+    peaks = _hip_peaks(grid, q[:, 0], window)
+    if len(peaks) < 2:
+        raise LeaderReferenceError(
+            f"{name}: {len(peaks)} hip-flexion peak(s) found; at least two strides are needed"
+        )
+    index = peak_phase + np.arange(len(peaks), dtype=float)
+    durations = np.diff(peaks)
+    phase = np.interp(grid, peaks, index)
+    before, after = grid < peaks[0], grid > peaks[-1]
+    phase[before] = index[0] - (peaks[0] - grid[before]) / durations[0]
+    phase[after] = index[-1] + (grid[after] - peaks[-1]) / durations[-1]
+    period = np.interp(grid, peaks[1:], durations)
+    n = max(3, int(round(0.6 * initial_period / WALK_DT)))
+    pad = np.pad(q[:, 0], n // 2, mode="edge")
+    view = np.lib.stride_tricks.sliding_window_view(pad, n)[: len(grid)]
+    standing = ((view.max(axis=1) - view.min(axis=1)) < math.radians(5.0)).astype(float)
+    edges = np.flatnonzero(np.diff(standing) != 0) + 1
+    starts = [float(grid[0])] + [float(grid[k]) for k in edges if standing[k] == 0.0]
+    stops = [float(grid[k]) for k in edges if standing[k] == 1.0]
+    return Walk(
+        profile="recording",
+        seed=0,
+        time=grid,
+        angles=q,
+        velocity=v,
+        phase=phase,
+        period=period,
+        standing=standing,
+        starts=tuple(starts),
+        stops=tuple(stops),
+        name=name,
+        truth="offline (non-causal) estimate: phase linear between hip-flexion peaks",
+    )

@@ -1,0 +1,87 @@
+"""OpenSim motion files: read with their header and sign conventions, replayed as a walk."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from exo_pin.exceptions import LeaderReferenceError
+from exo_pin.gait.recording import RECORDING_LEAD, read_opensim_motion
+from exo_pin.gait.reference import ReferenceConfig, build_reference
+from exo_pin.gait.walks import make_walk
+
+
+def _write_mot(path: Path, time, hip, knee, *, degrees=True, knee_name="knee_angle_r") -> Path:
+    scale = 180.0 / np.pi if degrees else 1.0
+    header = [
+        "Coordinates",
+        "version=1",
+        f"nRows={len(time)}",
+        "nColumns=4",
+        f"inDegrees={'yes' if degrees else 'no'}",
+        "endheader",
+        f"time\tpelvis_tilt\thip_flexion_r\t{knee_name}",
+    ]
+    rows = [f"{t:.5f}\t0.0\t{h * scale:.6f}\t{k * scale:.6f}" for t, h, k in zip(time, hip, knee)]
+    path.write_text("\n".join(header + rows) + "\n")
+    return path
+
+
+@pytest.fixture
+def decelerating_mot(tmp_path):
+    walk = make_walk("decelerating", 1, 14.0)
+    t = np.arange(walk.time[0], 13.9, 0.01)  # a 100 Hz lab recording
+    q = walk.angles_at(t)
+    # gait2392 convention: knee negative in flexion
+    path = _write_mot(tmp_path / "ik.mot", t + 7.0, q[:, 0], -q[:, 1])
+    return walk, t, q, path
+
+
+def test_reads_degrees_columns_and_knee_sign(decelerating_mot):
+    _, t, q, path = decelerating_mot
+    time, angles = read_opensim_motion(path, knee_sign=-1)
+    np.testing.assert_allclose(time, t + 7.0, atol=1e-5)
+    np.testing.assert_allclose(angles, q, atol=1e-7)
+
+
+def test_radians_header_is_honoured(tmp_path):
+    t = np.arange(0, 1.0, 0.01)
+    path = _write_mot(tmp_path / "rad.sto", t, np.sin(t), np.cos(t), degrees=False)
+    _, angles = read_opensim_motion(path)
+    np.testing.assert_allclose(angles[:, 0], np.sin(t), atol=1e-6)
+
+
+def test_bad_files_name_file_line_and_column(tmp_path):
+    t = np.arange(0, 1.0, 0.01)
+    path = _write_mot(tmp_path / "k.mot", t, t, t, knee_name="knee_angle_l")
+    with pytest.raises(LeaderReferenceError, match=r"k.mot: missing column 'knee_angle_r'; found"):
+        read_opensim_motion(path)
+    lines = path.read_text().splitlines()
+    fields = lines[11].split("\t")
+    fields[2] = "abc"
+    lines[11] = "\t".join(fields)
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(LeaderReferenceError, match=r"line 12, column 'hip_flexion_r': 'abc'"):
+        read_opensim_motion(path, columns=("hip_flexion_r", "knee_angle_l"))
+    (tmp_path / "h.mot").write_text("no header here\n1 2 3\n")
+    with pytest.raises(LeaderReferenceError, match="no 'endheader'"):
+        read_opensim_motion(tmp_path / "h.mot")
+
+
+def test_a_recording_is_replayed_once_with_offline_ground_truth(decelerating_mot):
+    walk, t, _, path = decelerating_mot
+    config = ReferenceConfig(source=str(path), delay="phase", knee_sign=-1)
+    ref = build_reference(config, 8.0, 0.102, None)
+    rec = ref.walk
+    assert "offline" in rec.truth
+    # episode time 0 is the recording's start + RECORDING_LEAD
+    shift = (t[0] + RECORDING_LEAD) - 0.0
+    probe = np.linspace(0.0, 8.0, 30)
+    np.testing.assert_allclose(rec.angles_at(probe), walk.angles_at(probe + shift), atol=1e-4)
+    # the offline phase follows the walk's true phase (up to a constant number of strides)
+    err = rec.phase_at(probe) - walk.phase_at(probe + shift)
+    assert np.ptp(err) < 0.02
+    with pytest.raises(LeaderReferenceError, match="the episode needs"):
+        build_reference(config, 30.0, 0.102, None)
