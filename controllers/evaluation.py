@@ -311,17 +311,25 @@ def evaluate_controller(
     seeds: Sequence[int],
     subject: Any = None,
 ) -> dict[str, Any]:
-    """Metrics (:func:`metrics_from_rollouts`), ``"rollouts"`` and the subjects' ``"models"``."""
+    """Metrics (:func:`metrics_from_rollouts`), ``"rollouts"``, the subjects' ``"models"`` and
+    the episodes' ``"references"``; on walks also ``"walking"`` (:func:`pool_walk_metrics`)."""
     env = ExoLeaderFollowerEnv(config)
-    rollouts, models, walking = [], [], []
+    rollouts, models, walking, references = [], [], [], []
     for s in seeds:
         rollouts.append(run_episode(env, controller, s, subject))
         models.append(env.episode.model)
         ref = env.episode.reference
+        references.append(ref)
         if ref.walk is not None:
             walking.append(walk_metrics(rollouts[-1], ref))
     extra = {"walking": pool_walk_metrics(walking)} if walking else {}
-    return {**metrics_from_rollouts(rollouts), **extra, "rollouts": rollouts, "models": models}
+    return {
+        **metrics_from_rollouts(rollouts),
+        **extra,
+        "rollouts": rollouts,
+        "models": models,
+        "references": references,
+    }
 
 
 def validation_metrics(
@@ -417,8 +425,9 @@ def evaluate(
 
     Returns:
         ``{"config": {...}, "seeds": [...], "controllers": {name: metrics}, "rollouts":
-        {name: [Rollout, ...]}, "models": [ExoLegModel per episode]}``; metrics as
-        :func:`metrics_from_rollouts`.
+        {name: [Rollout, ...]}, "models": [ExoLegModel per episode], "references":
+        [ReferenceTrajectory per episode]}``; metrics as :func:`metrics_from_rollouts` (plus
+        ``"walking"`` on walks and recordings).
     """
     if isinstance(n_subjects, bool) or not isinstance(n_subjects, int) or n_subjects < 1:
         raise ParameterError(f"n_subjects={n_subjects!r} must be an integer >= 1")
@@ -445,10 +454,12 @@ def evaluate(
     results: dict[str, Any] = {}
     rollouts: dict[str, list[Rollout]] = {}
     models: list[Any] = []
+    references: list[Any] = []
     for controller in controllers:
         res = evaluate_controller(controller, config, seeds)
         rollouts[controller.name] = res.pop("rollouts")
         models = res.pop("models")
+        references = res.pop("references")
         results[controller.name] = res
     first = next(iter(rollouts.values()))
     return {
@@ -470,6 +481,7 @@ def evaluate(
         "controllers": results,
         "rollouts": rollouts,
         "models": models,
+        "references": references,
     }
 
 

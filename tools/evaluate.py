@@ -194,7 +194,14 @@ def record(result: dict[str, Any], path: Path, episodes: str = "all") -> Path:
         for i, entity in enumerate(names[name]):
             rollouts[entity] = eps[i]
             models.append(result["models"][i])
-    return record_rollouts(rollouts, path, model=models)
+
+    def gait(rec: Any) -> None:  # the estimated phase and delay of each episode (phase mode)
+        from exo_pin.record.rerun_gait import log_gait
+
+        for i, ref in enumerate(result.get("references", [])):
+            log_gait(rec, f"ep{i:02d}", ref)
+
+    return record_rollouts(rollouts, path, model=models, extra=gait)
 
 
 def save_rollouts(result: dict[str, Any], folder: Path) -> list[Path]:
@@ -210,7 +217,7 @@ def save_rollouts(result: dict[str, Any], folder: Path) -> list[Path]:
 
 def json_ready(result: dict[str, Any]) -> dict[str, Any]:
     """The result without rollouts and models (what ``--json`` writes)."""
-    return {k: v for k, v in result.items() if k not in ("rollouts", "models")}
+    return {k: v for k, v in result.items() if k not in ("rollouts", "models", "references")}
 
 
 def write_outputs(result: dict[str, Any], args: argparse.Namespace) -> list[Path]:

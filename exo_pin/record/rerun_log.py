@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import json
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Literal
 
@@ -366,12 +366,13 @@ def record_rollouts(
     leg_rate: float | None = LEG_RATE,
     application_id: str = APPLICATION_ID,
     recording_id: str | None = None,
+    extra: Callable[[rr.RecordingStream], object] | None = None,
 ) -> Path:
     """Write rollouts to one ``.rrd`` file, with the default blueprint (:func:`build_blueprint`).
 
     The file is written to ``<path>.tmp`` and renamed when complete, so a failure leaves no
     partial recording. See :func:`log_rollouts` for the arguments and the module docstring for
-    the entity layout.
+    the entity layout. ``extra`` (if given) logs more into the same stream before it is closed.
 
     Returns:
         The path written.
@@ -389,6 +390,8 @@ def record_rollouts(
         log_rollouts(
             rec, names, model=model, urdf_text=urdf_text, desired_leg=desired_leg, leg_rate=leg_rate
         )
+        if extra is not None:
+            extra(rec)
         rec.flush()
         rec.disconnect()
         tmp.replace(path)
