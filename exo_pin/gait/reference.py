@@ -158,6 +158,11 @@ class ReferenceConfig:
         _finite("max_delay_rate", self.max_delay_rate, positive=True)
         _finite("max_range_rate", self.max_range_rate, positive=True)
         _finite("hold_ramp", self.hold_ramp, positive=True)
+        if self.knee_sign not in (1, -1):
+            raise ParameterError(f"knee_sign={self.knee_sign!r} must be 1 or -1")
+        if len(self.columns) != 2 or not all(isinstance(c, str) and c for c in self.columns):
+            raise ParameterError(f"columns={self.columns!r} must be two column names (hip, knee)")
+        object.__setattr__(self, "columns", tuple(self.columns))
         if self.feasibility not in FEASIBILITY_MODES:
             raise ParameterError(
                 f"feasibility={self.feasibility!r}; expected one of {list(FEASIBILITY_MODES)}"

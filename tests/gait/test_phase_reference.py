@@ -25,6 +25,10 @@ def test_default_delay_is_the_papers_fixed_one():
         ReferenceConfig(delay="later")
     with pytest.raises(ParameterError, match="estimator='kalman'"):
         ReferenceConfig(estimator="kalman")
+    with pytest.raises(ParameterError, match="knee_sign=2"):
+        ReferenceConfig(knee_sign=2)
+    with pytest.raises(ParameterError, match="columns=\\('hip',\\) must be two"):
+        ReferenceConfig(columns=("hip",))  # type: ignore[arg-type]
 
 
 def test_phase_mode_equals_fixed_on_the_steady_cycle():

@@ -24,7 +24,10 @@ def _write_mot(path: Path, time, hip, knee, *, degrees=True, knee_name="knee_ang
         "endheader",
         f"time\tpelvis_tilt\thip_flexion_r\t{knee_name}",
     ]
-    rows = [f"{t:.5f}\t0.0\t{h * scale:.6f}\t{k * scale:.6f}" for t, h, k in zip(time, hip, knee)]
+    rows = [
+        f"{t:.5f}\t0.0\t{h * scale:.6f}\t{k * scale:.6f}"
+        for t, h, k in zip(time, hip, knee, strict=True)
+    ]
     path.write_text("\n".join(header + rows) + "\n")
     return path
 
