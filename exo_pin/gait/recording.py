@@ -9,9 +9,10 @@ cycle's, the URDF's); OpenSim's gait2392 model has ``knee_angle`` negative in fl
 ``knee_sign=-1``), Rajagopal 2015's positive (the default ``knee_sign=1``).
 
 :func:`recording_walk` turns a recording into a :class:`~exo_pin.gait.walks.Walk` whose ground
-truth is the *offline, non-causal* estimate (said so in :attr:`Walk.truth`): phase linear between
-the hip-flexion peaks found over the whole recording, standing where the hip moves less than 5 deg
-over a centred window of 0.6 strides. Episode time 0 is the recording's start plus
+truth is the *offline, non-causal* estimate (said so in :attr:`Walk.truth`): standing where the hip
+moves less than 5 deg over a centred window of 0.6 strides, and the phase advancing linearly in
+the time spent moving between the hip-flexion peaks found over the whole recording (frozen while
+standing). Episode time 0 is the recording's start plus
 :data:`RECORDING_LEAD` (the estimator's history). The recording is not repeated: an episode must
 end before the recording does.
 """
@@ -157,17 +158,20 @@ def recording_walk(time: np.ndarray, angles: np.ndarray, name: str, initial_peri
         raise LeaderReferenceError(
             f"{name}: {len(peaks)} hip-flexion peak(s) found; at least two strides are needed"
         )
-    index = peak_phase + np.arange(len(peaks), dtype=float)
-    durations = np.diff(peaks)
-    phase = np.interp(grid, peaks, index)
-    before, after = grid < peaks[0], grid > peaks[-1]
-    phase[before] = index[0] - (peaks[0] - grid[before]) / durations[0]
-    phase[after] = index[-1] + (grid[after] - peaks[-1]) / durations[-1]
-    period = np.interp(grid, peaks[1:], durations)
     n = max(3, int(round(0.6 * initial_period / WALK_DT)))
     pad = np.pad(q[:, 0], n // 2, mode="edge")
     view = np.lib.stride_tricks.sliding_window_view(pad, n)[: len(grid)]
     standing = ((view.max(axis=1) - view.min(axis=1)) < math.radians(5.0)).astype(float)
+    # The phase advances with the time spent moving: frozen while standing, linear in between.
+    moving = np.concatenate([[0.0], np.cumsum(1.0 - standing[1:]) * WALK_DT])
+    at_peaks = np.interp(peaks, grid, moving)
+    index = peak_phase + np.arange(len(peaks), dtype=float)
+    durations = np.diff(at_peaks)
+    phase = np.interp(moving, at_peaks, index)
+    before, after = grid < peaks[0], grid > peaks[-1]
+    phase[before] = index[0] - (at_peaks[0] - moving[before]) / durations[0]
+    phase[after] = index[-1] + (moving[after] - at_peaks[-1]) / durations[-1]
+    period = np.interp(grid, peaks[1:], durations)
     edges = np.flatnonzero(np.diff(standing) != 0) + 1
     starts = [float(grid[0])] + [float(grid[k]) for k in edges if standing[k] == 0.0]
     stops = [float(grid[k]) for k in edges if standing[k] == 1.0]
@@ -183,5 +187,5 @@ def recording_walk(time: np.ndarray, angles: np.ndarray, name: str, initial_peri
         starts=tuple(starts),
         stops=tuple(stops),
         name=name,
-        truth="offline (non-causal) estimate: phase linear between hip-flexion peaks",
+        truth="offline (non-causal) estimate: phase linear in moving time between hip peaks",
     )
