@@ -366,6 +366,7 @@ def evaluation_config(
     delay: str = "fixed",
     columns: tuple[str, str] = ("hip_flexion_r", "knee_angle_r"),
     knee_sign: float = 1.0,
+    side: str = "L",
 ) -> EnvConfig:
     """The env configuration of an evaluation (default scenario unless ``clean``).
 
@@ -386,6 +387,7 @@ def evaluation_config(
             delay=delay,
             columns=columns,
             knee_sign=knee_sign,
+            side=side,
         ),
         "episode_duration": episode_duration,
     }
@@ -420,6 +422,7 @@ def evaluate(
     delay: str = "fixed",
     columns: tuple[str, str] = ("hip_flexion_r", "knee_angle_r"),
     knee_sign: float = 1.0,
+    side: str = "L",
 ) -> dict[str, Any]:
     """Run every controller on the same ``n_subjects`` episodes (same seeds, same subjects).
 
@@ -449,6 +452,7 @@ def evaluate(
         delay=delay,
         columns=columns,
         knee_sign=knee_sign,
+        side=side,
     )
     seeds = [evaluation_seed(seed, i) for i in range(n_subjects)]
     results: dict[str, Any] = {}

@@ -36,7 +36,8 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     parser.add_argument(
         "--reference",
         default="gait",
-        help="gait (bundled real cycle), eq8, a CSV path, or walk[:profile[:seed]] (profiles "
+        help="gait (bundled real cycle), eq8, a CSV path, an OpenSim .mot/.sto or .c3d recording "
+        "(replayed once), or walk[:profile[:seed]] (profiles "
         "steady, accelerating, decelerating, stop_and_go; without a seed, one walk per episode "
         "drawn from the episode's seed)",
     )
@@ -60,6 +61,9 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         choices=(1.0, -1.0),
         default=1.0,
         help="-1 if the .mot knee angle is negative in flexion (OpenSim gait2392)",
+    )
+    parser.add_argument(
+        "--side", choices=("L", "R"), default="L", help="side of a .c3d --reference's angles"
     )
     parser.add_argument(
         "--cycle", type=float, default=CYCLE_DURATION, help="gait cycle duration [s]"
@@ -260,6 +264,7 @@ def run(args: argparse.Namespace) -> int:
             delay=args.delay,
             columns=tuple(args.columns),
             knee_sign=args.knee_sign,
+            side=args.side,
         )
         cfg = result["config"]
         print(

@@ -41,7 +41,7 @@ from exo_pin.gait.phase import make_estimator
 from exo_pin.gait.recording import (
     RECORDING_LEAD,
     is_recording,
-    read_opensim_motion,
+    read_recording,
     recording_walk,
 )
 from exo_pin.gait.smoothing import quasi_interpolate, soft_saturate
@@ -284,7 +284,7 @@ def build_phase_reference(
         leader_fn = walk.angles_at
         name, t_first = walk.name, float(walk.time[0])
     elif is_recording(config.source):
-        time, angles = read_opensim_motion(config.source, config.columns, config.knee_sign)
+        time, angles = read_recording(config.source, config.columns, config.knee_sign, config.side)
         walk = recording_walk(time, angles, config.source, config.cycle_duration)
         needed = n * dt + (LOOKAHEAD_SAMPLES + 2) * h
         if walk.time[-1] < needed:

@@ -1,4 +1,7 @@
-"""Lab recordings as what they are: OpenSim motion files, any length, any stride time, pauses.
+"""Lab recordings as what they are: OpenSim motion files and C3D, any length, stride time, pauses.
+
+:func:`read_c3d_angles` reads a C3D file's joint angles stored as model outputs (Plug-in Gait's
+``LHipAngles`` / ``LKneeAngles`` points, or ``R...``: choose the side), through ``ezc3d``.
 
 :func:`read_opensim_motion` reads an OpenSim ``.mot`` / ``.sto`` file (inverse-kinematics output):
 a header ended by ``endheader`` (``inDegrees=yes|no`` honoured; absent means degrees, OpenSim's
@@ -32,6 +35,8 @@ from exo_pin.gait.walks import WALK_DT, Walk
 
 #: File suffixes read as OpenSim motion files.
 OPENSIM_SUFFIXES = (".mot", ".sto")
+#: File suffix read as a C3D file (``ezc3d``).
+C3D_SUFFIX = ".c3d"
 #: Default (hip, knee) columns.
 OPENSIM_COLUMNS = ("hip_flexion_r", "knee_angle_r")
 #: Recording time before episode time 0 [s].
@@ -41,8 +46,68 @@ MIN_ROWS = 8
 
 
 def is_recording(source: str) -> bool:
-    """True when ``source`` names an OpenSim motion file."""
-    return Path(source).suffix.lower() in OPENSIM_SUFFIXES
+    """True when ``source`` names an OpenSim motion file or a C3D file."""
+    return Path(source).suffix.lower() in (*OPENSIM_SUFFIXES, C3D_SUFFIX)
+
+
+def read_recording(
+    path: str | os.PathLike,
+    columns: tuple[str, str] = OPENSIM_COLUMNS,
+    knee_sign: float = 1.0,
+    side: str = "L",
+) -> tuple[np.ndarray, np.ndarray]:
+    """Read an OpenSim motion file or a C3D file (by suffix); see the two readers."""
+    if Path(path).suffix.lower() == C3D_SUFFIX:
+        return read_c3d_angles(path, side=side, knee_sign=knee_sign)
+    return read_opensim_motion(path, columns, knee_sign)
+
+
+def read_c3d_angles(
+    path: str | os.PathLike, side: str = "L", knee_sign: float = 1.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """Hip and knee flexion from a C3D file's model outputs (Plug-in Gait ``<side>HipAngles``,
+    ``<side>KneeAngles``; the sagittal component X, in degrees, flexion positive), via ``ezc3d``.
+
+    Labels may carry a subject prefix (``Subject:LHipAngles``). Frames are timed from the
+    header's first frame at ``POINT:RATE``.
+
+    Raises:
+        LeaderReferenceError: unreadable file, missing channel (the labels found are listed), a
+            missing (NaN) value (channel and frame), fewer than 8 frames, a bad side or sign.
+    """
+    import ezc3d
+
+    path = Path(path)
+    if side not in ("L", "R"):
+        raise LeaderReferenceError(f"side={side!r}; expected 'L' or 'R'")
+    if knee_sign not in (1, -1, 1.0, -1.0):
+        raise LeaderReferenceError(f"knee_sign={knee_sign!r} must be 1 or -1")
+    try:
+        c3d = ezc3d.c3d(str(path))
+    except (RuntimeError, OSError, ValueError) as exc:
+        raise LeaderReferenceError(f"{path}: not a readable C3D file ({exc})") from None
+    labels = [str(x) for x in c3d["parameters"]["POINT"]["LABELS"]["value"]]
+    points = np.asarray(c3d["data"]["points"])
+    rate = float(np.asarray(c3d["parameters"]["POINT"]["RATE"]["value"]).ravel()[0])
+    first = int(c3d["header"]["points"]["first_frame"])
+    picked = []
+    for channel in (f"{side}HipAngles", f"{side}KneeAngles"):
+        found = [i for i, lab in enumerate(labels) if lab.split(":")[-1].strip() == channel]
+        if not found:
+            raise LeaderReferenceError(f"{path}: no point {channel!r}; labels found: {labels}")
+        values = points[0, found[0], :]
+        bad = np.flatnonzero(~np.isfinite(values))
+        if bad.size:
+            raise LeaderReferenceError(
+                f"{path}: channel {channel!r}, frame {first + int(bad[0])}: value missing (NaN)"
+            )
+        picked.append(values)
+    if points.shape[2] < MIN_ROWS:
+        raise LeaderReferenceError(f"{path}: {points.shape[2]} frames; at least {MIN_ROWS}")
+    time = (first + np.arange(points.shape[2])) / rate
+    angles = np.radians(np.stack(picked, axis=1))
+    angles[:, 1] *= knee_sign
+    return time, angles
 
 
 def read_opensim_motion(

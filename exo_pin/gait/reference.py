@@ -93,9 +93,10 @@ class ReferenceConfig:
         columns: (hip, knee) columns of an OpenSim ``.mot`` / ``.sto`` source.
         knee_sign: ``1`` if that file's knee angle is positive in flexion, ``-1`` if negative
             (OpenSim gait2392).
+        side: ``"L"`` or ``"R"``: the Plug-in Gait angles read from a ``.c3d`` source.
 
     ``source`` may also be ``"walk[:profile[:seed]]"`` (:mod:`exo_pin.gait.walks`) or an OpenSim
-    ``.mot`` / ``.sto`` recording (:mod:`exo_pin.gait.recording`, replayed once, not repeated).
+    ``.mot`` / ``.sto`` or ``.c3d`` recording (:mod:`exo_pin.gait.recording`, replayed once).
     """
 
     source: str = "gait"
@@ -116,6 +117,7 @@ class ReferenceConfig:
     hold_ramp: float = 0.8
     columns: tuple[str, str] = ("hip_flexion_r", "knee_angle_r")
     knee_sign: float = 1.0
+    side: str = "L"
 
     def __post_init__(self) -> None:
         if not isinstance(self.source, str | os.PathLike):
@@ -158,6 +160,8 @@ class ReferenceConfig:
         _finite("max_delay_rate", self.max_delay_rate, positive=True)
         _finite("max_range_rate", self.max_range_rate, positive=True)
         _finite("hold_ramp", self.hold_ramp, positive=True)
+        if self.side not in ("L", "R"):
+            raise ParameterError(f"side={self.side!r}; expected 'L' or 'R'")
         if self.knee_sign not in (1, -1):
             raise ParameterError(f"knee_sign={self.knee_sign!r} must be 1 or -1")
         if len(self.columns) != 2 or not all(isinstance(c, str) and c for c in self.columns):

@@ -88,3 +88,36 @@ def test_a_recording_is_replayed_once_with_offline_ground_truth(decelerating_mot
     assert np.ptp(err) < 0.02
     with pytest.raises(LeaderReferenceError, match="the episode needs"):
         build_reference(config, 30.0, 0.102, None)
+
+
+def _write_c3d(path: Path, time, hip_deg, knee_deg, labels=("Subj:LHipAngles", "Subj:LKneeAngles")):
+    ezc3d = pytest.importorskip("ezc3d")
+    c3d = ezc3d.c3d()
+    c3d["parameters"]["POINT"]["RATE"]["value"] = [100]
+    c3d["parameters"]["POINT"]["LABELS"]["value"] = labels
+    points = np.zeros((4, 2, len(time)))
+    points[0, 0], points[0, 1], points[3] = hip_deg, knee_deg, 1.0
+    c3d["data"]["points"] = points
+    c3d.write(str(path))
+    return path
+
+
+def test_c3d_plug_in_gait_angles(tmp_path, decelerating_mot):
+    walk, t, q, _ = decelerating_mot
+    path = _write_c3d(tmp_path / "pig.c3d", t, np.degrees(q[:, 0]), np.degrees(q[:, 1]))
+    from exo_pin.gait.recording import read_c3d_angles
+
+    time, angles = read_c3d_angles(path, side="L")
+    np.testing.assert_allclose(time, np.arange(len(t)) / 100.0)
+    np.testing.assert_allclose(angles, q, atol=1e-5)
+    with pytest.raises(LeaderReferenceError, match=r"no point 'RHipAngles'; labels found"):
+        read_c3d_angles(path, side="R")
+    ref = build_reference(ReferenceConfig(source=str(path), delay="phase"), 6.0, 0.102, None)
+    assert "offline" in ref.walk.truth
+    bad = np.degrees(q[:, 0])
+    bad[42] = np.nan
+    path = _write_c3d(tmp_path / "gap.c3d", t, bad, np.degrees(q[:, 1]))
+    with pytest.raises(
+        LeaderReferenceError, match=r"channel 'LHipAngles', frame 42: value missing"
+    ):
+        read_c3d_angles(path)
