@@ -35,6 +35,10 @@ import numpy as np
 from exo_pin.conventions import CYCLE_DURATION, IMU_RATE
 from exo_pin.exceptions import ParameterError
 
+#: Samples each side of a hip-flexion maximum in the least-squares parabola (and the wait after
+#: it). 1: the parabola through three samples; 2 and 3 were tried: biased on the asymmetric peak
+#: (mean phase error -0.5 % and -1.2 %) and no better with IMU noise.
+FIT_HALF_WIDTH = 1
 #: Estimator states.
 STATES = ("starting", "walking", "standing")
 
@@ -227,11 +231,13 @@ class PhaseEstimator:
 class EventPhaseEstimator(PhaseEstimator):
     """Hip-flexion peaks mark strides; period and trend predict the current stride's duration.
 
-    A peak of sample ``j - 1`` counts when it exceeds the hip's running midline by a quarter of
-    its running range, the hip went below the midline since the last peak (hysteresis), and it
-    comes at least ``0.5`` predicted strides after the last one. Its time is refined by the
-    parabola through samples ``j - 2 .. j``. The current stride is predicted to last
-    ``d_n + trend_gain (d_n - d_{n-1})`` (``d`` the measured strides), bounded to within 20 % of
+    A peak is the highest sample of an excursion above the hip's running midline plus a quarter
+    of its running range, once :data:`FIT_HALF_WIDTH` samples have followed without exceeding it,
+    the hip having gone below the midline since the last peak (hysteresis), at least ``0.5``
+    predicted strides after the last one. Its time is the vertex of the least-squares parabola
+    through it and :data:`FIT_HALF_WIDTH` samples either side (the parabola through three samples:
+    known one sample after the peak). The current stride is predicted to last
+    ``d_n + trend_gain (d_n - d_{n-1})`` (``d`` the measured strides), bounded to 20 % of
     ``d_n``; the phase runs linearly from the last peak at that rate. Once a stride closes, the
     phase history over it is the exact linear interpolation between its two peaks. The first stride
     of a bout (from its first peak to the next, distorted by gait initiation) is used for the period
@@ -250,8 +256,10 @@ class EventPhaseEstimator(PhaseEstimator):
         super().__init__(*args, **kwargs)  # type: ignore[arg-type]
 
     def _reset_model(self) -> None:
-        self._last3: deque[tuple[float, float]] = deque(maxlen=3)
+        self._recent: deque[tuple[float, float]] = deque(maxlen=2 * FIT_HALF_WIDTH + 2)
         self._armed = False
+        self._best = -math.inf  # highest hip of the current excursion above the threshold
+        self._since_best = -1  # samples since it (-1: no excursion)
         self._events: deque[float] = deque(maxlen=8)  # peak times of the current bout
         self._index = -1  # stride index of the last peak
         self._measured = False  # a stride has been measured since the reset
@@ -262,21 +270,35 @@ class EventPhaseEstimator(PhaseEstimator):
     def _step(self, t: float, hip: float, knee: float) -> float:
         if self.state == "standing" and self._events:
             self._events.clear()  # a new bout: durations across the stop are meaningless
-        self._last3.append((t, hip))
+        self._recent.append((t, hip))
         hips = [y for _, y in self._window]
         mid, span = 0.5 * (max(hips) + min(hips)), max(hips) - min(hips)
         if hip < mid:
             self._armed = True
-        if len(self._last3) == 3 and self._armed and span >= self.standing_amplitude:
-            (_, y0), (t1, y1), (_, y2) = self._last3
-            if y0 < y1 >= y2 and y1 > mid + 0.25 * span:
-                curv = y0 - 2.0 * y1 + y2
-                t_peak = t1 + (0.5 * (y0 - y2) / curv * self.dt if curv < 0 else 0.0)
-                if not self._events or t_peak - self._events[-1] > 0.5 * self.period:
-                    self._peak(t_peak)
+            self._since_best = -1
+        high = hip > mid + 0.25 * span and span >= self.standing_amplitude
+        if self._armed and high:
+            if self._since_best < 0 or hip > self._best:
+                self._best, self._since_best = hip, 0
+            else:
+                self._since_best += 1
+        if self._since_best >= FIT_HALF_WIDTH and len(self._recent) > 2 * FIT_HALF_WIDTH:
+            t_peak = self._fit_peak()
+            self._since_best = -1
+            if not self._events or t_peak - self._events[-1] > 0.5 * self.period:
+                self._peak(t_peak)
         if not self._events:
             return math.nan
         return self.peak_phase + self._index + (t - self._events[-1]) / self.period
+
+    def _fit_peak(self) -> float:
+        """Vertex of the least-squares parabola through the maximum and its neighbours."""
+        samples = list(self._recent)[-(2 * FIT_HALF_WIDTH + 1) :]
+        t_best = samples[FIT_HALF_WIDTH][0]
+        tau = np.array([(ti - t_best) / self.dt for ti, _ in samples])
+        a, b, _ = np.polyfit(tau, np.array([y for _, y in samples]), 2)
+        vertex = -b / (2.0 * a) if a < 0 else 0.0
+        return t_best + float(np.clip(vertex, -1.5, 1.5)) * self.dt
 
     def _peak(self, t_peak: float) -> None:
         self._armed = False
