@@ -35,7 +35,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from scipy.special import expit
 
-from exo_pin.exceptions import LeaderReferenceError
+from exo_pin.exceptions import LeaderReferenceError, ParameterError
 from exo_pin.gait.leader import leader_motion
 from exo_pin.gait.phase import make_estimator
 from exo_pin.gait.recording import (
@@ -268,6 +268,11 @@ def build_phase_reference(
     """
     from exo_pin.gait.reference import LOOKAHEAD_SAMPLES, ReferenceTrajectory
 
+    if config.delay == "phase" and config.feasibility != "affine":
+        raise ParameterError(
+            f"feasibility={config.feasibility!r} with delay='phase': the phase mode maps the "
+            "running range affinely (feasibility='affine')"
+        )
     dt, h = 1.0 / config.control_rate, 1.0 / config.imu_rate
     ratio = config.steps_per_sample
     preview_steps = math.ceil(preview / dt - 1e-9)

@@ -31,6 +31,12 @@ def test_default_delay_is_the_papers_fixed_one():
         ReferenceConfig(columns=("hip",))  # type: ignore[arg-type]
 
 
+def test_phase_mode_needs_the_affine_map():
+    config = ReferenceConfig(delay="phase", feasibility="soft")
+    with pytest.raises(ParameterError, match="feasibility='soft' with delay='phase'"):
+        build_reference(config, 2.0, PREVIEW, None)
+
+
 def test_phase_mode_equals_fixed_on_the_steady_cycle():
     fixed = build_reference(ReferenceConfig(), 8.0, PREVIEW, None)
     phase = build_reference(ReferenceConfig(delay="phase"), 8.0, PREVIEW, None)
