@@ -199,13 +199,16 @@ def record(result: dict[str, Any], path: Path, episodes: str = "all") -> Path:
             rollouts[entity] = eps[i]
             models.append(result["models"][i])
 
+    refs = result.get("references", [])
+    gait_names = [f"ep{i:02d}" for i, ref in enumerate(refs) if ref.phase_log is not None]
+
     def gait(rec: Any) -> None:  # the estimated phase and delay of each episode (phase mode)
         from exo_pin.record.rerun_gait import log_gait
 
-        for i, ref in enumerate(result.get("references", [])):
+        for i, ref in enumerate(refs):
             log_gait(rec, f"ep{i:02d}", ref)
 
-    return record_rollouts(rollouts, path, model=models, extra=gait)
+    return record_rollouts(rollouts, path, model=models, extra=gait, gait_views=gait_names)
 
 
 def save_rollouts(result: dict[str, Any], folder: Path) -> list[Path]:

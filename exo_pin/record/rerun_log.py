@@ -151,11 +151,13 @@ def leg_steps(rollout: Rollout, leg_rate: float | None = None) -> np.ndarray:
     return steps if steps[-1] == n - 1 else np.append(steps, n - 1)
 
 
-def build_blueprint(names: Sequence[str]) -> rrb.Blueprint:
+def build_blueprint(names: Sequence[str], gait: Sequence[str] = ()) -> rrb.Blueprint:
     """The default layout: the 3D leg and events on the left, time series on the right.
 
     Args:
         names: Controller names, as under ``/controllers``.
+        gait: Episode names under ``/gait`` (:mod:`exo_pin.record.rerun_gait`): adds tabs for
+            the gait phase estimate and the phase-mode delay.
     """
 
     def series(title: str, suffix: str) -> rrb.TimeSeriesView:
@@ -197,6 +199,7 @@ def build_blueprint(names: Sequence[str]) -> rrb.Blueprint:
                     *velocities,
                     series("Reward", "reward"),
                     series("Adapter scale a", "*/scale"),
+                    *_gait_views(gait),
                 ),
             ),
             column_shares=[1, 2],
@@ -205,6 +208,20 @@ def build_blueprint(names: Sequence[str]) -> rrb.Blueprint:
         rrb.SelectionPanel(state="collapsed"),
         rrb.TimePanel(timeline=TIMELINE, state="collapsed"),
     )
+
+
+def _gait_views(gait: Sequence[str]) -> list[rrb.TimeSeriesView]:
+    titles = {
+        "phase": "Gait phase (estimated, true) [-]",
+        "delay": "Delay (phase mode, true half stride) [s]",
+        "period": "Stride (estimated, true) [s]",
+        "hold": "Hold weight, leader standing [-]",
+    }
+    return [
+        rrb.TimeSeriesView(name=title, origin="/gait", contents=[f"/gait/{g}/{key}" for g in gait])
+        for key, title in titles.items()
+        if gait
+    ]
 
 
 def _rgba(color: tuple[int, ...]) -> int:
@@ -367,12 +384,15 @@ def record_rollouts(
     application_id: str = APPLICATION_ID,
     recording_id: str | None = None,
     extra: Callable[[rr.RecordingStream], object] | None = None,
+    gait_views: Sequence[str] = (),
 ) -> Path:
     """Write rollouts to one ``.rrd`` file, with the default blueprint (:func:`build_blueprint`).
 
     The file is written to ``<path>.tmp`` and renamed when complete, so a failure leaves no
     partial recording. See :func:`log_rollouts` for the arguments and the module docstring for
-    the entity layout. ``extra`` (if given) logs more into the same stream before it is closed.
+    the entity layout. ``extra`` (if given) logs more into the same stream before it is closed;
+    ``gait_views`` (episode names under ``/gait``) adds the gait tabs to the blueprint
+    (:func:`build_blueprint`).
 
     Returns:
         The path written.
@@ -386,7 +406,7 @@ def record_rollouts(
     rec = rr.RecordingStream(application_id, recording_id=recording_id, send_properties=False)
     try:
         names = _names(rollouts)
-        rec.save(tmp, default_blueprint=build_blueprint(list(names)))
+        rec.save(tmp, default_blueprint=build_blueprint(list(names), gait=gait_views))
         log_rollouts(
             rec, names, model=model, urdf_text=urdf_text, desired_leg=desired_leg, leg_rate=leg_rate
         )
