@@ -334,19 +334,69 @@ def metrics_from_rollouts(rollouts: Sequence[Rollout]) -> dict[str, Any]:
     }
 
 
+def walk_metrics(rollout: Rollout, reference: Any) -> dict[str, Any]:
+    """Gait metrics (:func:`exo_pin.gait.metrics.gait_metrics`) of a rollout on a walk."""
+    from exo_pin.gait.leader import leader_motion
+    from exo_pin.gait.metrics import gait_metrics
+
+    template = leader_motion("gait", 1.0, 6)(np.arange(512) / 512.0)
+    metrics = gait_metrics(
+        rollout.time, rollout.q, rollout.q_des, reference.walk, template,
+        phase_log=reference.phase_log,
+    )  # fmt: skip
+    return {**metrics, "ground_truth": reference.walk.truth}
+
+
+def pool_walk_metrics(episodes: list[dict[str, Any]]) -> dict[str, Any]:
+    """Pool per-episode gait metrics: phase errors over all events, others averaged."""
+    n = sum(e["phase_error_pct"]["events"] for e in episodes)
+    sq = sum(e["phase_error_pct"]["rms"] ** 2 * e["phase_error_pct"]["events"] for e in episodes
+             if e["phase_error_pct"]["events"])  # fmt: skip
+    maxes = [e["phase_error_pct"]["max"] for e in episodes if e["phase_error_pct"]["events"]]
+    return {
+        "phase_error_pct": {
+            "rms": float(np.sqrt(sq / n)) if n else float("nan"),
+            "max": float(max(maxes)) if maxes else float("nan"),
+            "events": int(n),
+        },
+        "symmetry_error_deg": {
+            j: float(np.nanmean([e["symmetry_error_deg"][j] for e in episodes])) for j in JOINTS
+        },
+        "rmse_by_phase_deg": {
+            j: np.nanmean([e["rmse_by_phase_deg"][j] for e in episodes], axis=0).tolist()
+            for j in JOINTS
+        },
+        "stop_detection_strides": [x for e in episodes for x in e["stop_detection_strides"]],
+        "ground_truth": episodes[0].get("ground_truth", ""),
+        "episodes": episodes,
+    }
+
+
 def evaluate_controller(
     controller: Controller,
     config: EnvConfig,
     seeds: Sequence[int],
     subject: Any = None,
 ) -> dict[str, Any]:
-    """Metrics (:func:`metrics_from_rollouts`), ``"rollouts"`` and the subjects' ``"models"``."""
+    """Metrics (:func:`metrics_from_rollouts`), ``"rollouts"``, the subjects' ``"models"`` and
+    the episodes' ``"references"``; on walks also ``"walking"`` (:func:`pool_walk_metrics`)."""
     env = ExoLeaderFollowerEnv(config)
-    rollouts, models = [], []
+    rollouts, models, walking, references = [], [], [], []
     for s in seeds:
         rollouts.append(run_episode(env, controller, s, subject))
         models.append(env.episode.model)
-    return {**metrics_from_rollouts(rollouts), "rollouts": rollouts, "models": models}
+        ref = env.episode.reference
+        references.append(ref)
+        if ref.walk is not None:
+            walking.append(walk_metrics(rollouts[-1], ref))
+    extra = {"walking": pool_walk_metrics(walking)} if walking else {}
+    return {
+        **metrics_from_rollouts(rollouts),
+        **extra,
+        "rollouts": rollouts,
+        "models": models,
+        "references": references,
+    }
 
 
 def validation_metrics(
@@ -384,6 +434,10 @@ def evaluation_config(
     cycle_duration: float = CYCLE_DURATION,
     subjects: SubjectDistribution | None = None,
     feasibility: str | None = None,
+    delay: str = "fixed",
+    columns: tuple[str, str] = ("hip_flexion_r", "knee_angle_r"),
+    knee_sign: float = 1.0,
+    side: str = "L",
 ) -> EnvConfig:
     """The env configuration of an evaluation (default scenario unless ``clean``).
 
@@ -398,7 +452,13 @@ def evaluation_config(
         feasibility = "fit" if str(reference) == "eq8" else "affine"
     changes: dict[str, Any] = {
         "reference": ReferenceConfig(
-            source=str(reference), cycle_duration=cycle_duration, feasibility=feasibility
+            source=str(reference),
+            cycle_duration=cycle_duration,
+            feasibility=feasibility,
+            delay=delay,
+            columns=columns,
+            knee_sign=knee_sign,
+            side=side,
         ),
         "episode_duration": episode_duration,
     }
@@ -430,14 +490,19 @@ def evaluate(
     episode_duration: float = EPISODE_DURATION,
     cycle_duration: float = CYCLE_DURATION,
     feasibility: str | None = None,
+    delay: str = "fixed",
+    columns: tuple[str, str] = ("hip_flexion_r", "knee_angle_r"),
+    knee_sign: float = 1.0,
+    side: str = "L",
 ) -> dict[str, Any]:
     """Run every controller on the same ``n_subjects`` episodes (same seeds, same subjects).
 
     Returns:
         ``{"config": {...}, "seeds": [...], "status": "ok" | "failed", "failed_controllers":
         [names], "controllers": {name: metrics}, "rollouts": {name: [Rollout, ...]}, "models":
-        [ExoLegModel per episode]}``; metrics as :func:`metrics_from_rollouts`. ``status`` is
-        ``"failed"`` when any controller has an episode that ended early.
+        [ExoLegModel per episode], "references": [ReferenceTrajectory per episode]}``; metrics
+        as :func:`metrics_from_rollouts` (plus ``"walking"`` on walks and recordings).
+        ``status`` is ``"failed"`` when any controller has an episode that ended early.
     """
     if isinstance(n_subjects, bool) or not isinstance(n_subjects, int) or n_subjects < 1:
         raise ParameterError(f"n_subjects={n_subjects!r} must be an integer >= 1")
@@ -456,15 +521,21 @@ def evaluate(
         episode_duration=episode_duration,
         cycle_duration=cycle_duration,
         feasibility=feasibility,
+        delay=delay,
+        columns=columns,
+        knee_sign=knee_sign,
+        side=side,
     )
     seeds = [evaluation_seed(seed, i) for i in range(n_subjects)]
     results: dict[str, Any] = {}
     rollouts: dict[str, list[Rollout]] = {}
     models: list[Any] = []
+    references: list[Any] = []
     for controller in controllers:
         res = evaluate_controller(controller, config, seeds)
         rollouts[controller.name] = res.pop("rollouts")
         models = res.pop("models")
+        references = res.pop("references")
         results[controller.name] = res
     first = next(iter(rollouts.values()))
     failed = [name for name, m in results.items() if m["status"] == "failed"]
@@ -473,6 +544,7 @@ def evaluate(
             "reference": str(reference),
             "cycle_duration_s": cycle_duration,
             "feasibility": config.reference.feasibility,
+            "delay": delay,
             "episode_duration_s": episode_duration,
             "subject_file": None if subject_file is None else str(subject_file),
             "subjects": [r.meta["subject"] for r in first],
@@ -488,6 +560,7 @@ def evaluate(
         "controllers": results,
         "rollouts": rollouts,
         "models": models,
+        "references": references,
     }
 
 

@@ -46,7 +46,36 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         "--controllers", default="pd,ct,td3", help="comma-separated specs (default pd,ct,td3)"
     )
     parser.add_argument(
-        "--reference", default="gait", help="gait (bundled real cycle), eq8, or a CSV path"
+        "--reference",
+        default="gait",
+        help="gait (bundled real cycle), eq8, a CSV path, an OpenSim .mot/.sto or .c3d recording "
+        "(replayed once), or walk[:profile[:seed]] (profiles "
+        "steady, accelerating, decelerating, stop_and_go; without a seed, one walk per episode "
+        "drawn from the episode's seed)",
+    )
+    parser.add_argument(
+        "--delay",
+        choices=("fixed", "phase"),
+        default="fixed",
+        help="fixed: half the --cycle (the paper's); phase: half a stride behind the leader's "
+        "estimated phase (--cycle is the initial guess)",
+    )
+    parser.add_argument(
+        "--columns",
+        nargs=2,
+        default=("hip_flexion_r", "knee_angle_r"),
+        metavar=("HIP", "KNEE"),
+        help="hip and knee columns of an OpenSim .mot/.sto --reference",
+    )
+    parser.add_argument(
+        "--knee-sign",
+        type=float,
+        choices=(1.0, -1.0),
+        default=1.0,
+        help="-1 if the .mot knee angle is negative in flexion (OpenSim gait2392)",
+    )
+    parser.add_argument(
+        "--side", choices=("L", "R"), default="L", help="side of a .c3d --reference's angles"
     )
     parser.add_argument(
         "--cycle", type=float, default=CYCLE_DURATION, help="gait cycle duration [s]"
@@ -218,7 +247,17 @@ def record(result: dict[str, Any], path: Path, episodes: str = "all") -> Path:
         for i, entity in enumerate(names[name]):
             rollouts[entity] = eps[i]
             models.append(result["models"][i])
-    return record_rollouts(rollouts, path, model=models)
+
+    refs = result.get("references", [])
+    gait_names = [f"ep{i:02d}" for i, ref in enumerate(refs) if ref.phase_log is not None]
+
+    def gait(rec: Any) -> None:  # the estimated phase and delay of each episode (phase mode)
+        from exo_pin.record.rerun_gait import log_gait
+
+        for i, ref in enumerate(refs):
+            log_gait(rec, f"ep{i:02d}", ref)
+
+    return record_rollouts(rollouts, path, model=models, extra=gait, gait_views=gait_names)
 
 
 def save_rollouts(result: dict[str, Any], folder: Path) -> list[Path]:
@@ -234,7 +273,7 @@ def save_rollouts(result: dict[str, Any], folder: Path) -> list[Path]:
 
 def json_ready(result: dict[str, Any]) -> dict[str, Any]:
     """The result without rollouts and models (what ``--json`` writes)."""
-    return {k: v for k, v in result.items() if k not in ("rollouts", "models")}
+    return {k: v for k, v in result.items() if k not in ("rollouts", "models", "references")}
 
 
 def write_outputs(result: dict[str, Any], args: argparse.Namespace) -> list[Path]:
@@ -274,6 +313,10 @@ def run(args: argparse.Namespace) -> int:
             episode_duration=args.duration,
             cycle_duration=args.cycle,
             feasibility=args.feasibility,
+            delay=args.delay,
+            columns=tuple(args.columns),
+            knee_sign=args.knee_sign,
+            side=args.side,
         )
         cfg = result["config"]
         print(
@@ -283,6 +326,16 @@ def run(args: argparse.Namespace) -> int:
             f"scenario {cfg['scenario']}, evaluation seed {cfg['seed']}"
         )
         print(format_table(result["controllers"]))
+        for name, res in result["controllers"].items():
+            if "walking" in res:
+                w = res["walking"]
+                pe = w["phase_error_pct"]
+                print(
+                    f"{name}: phase error {pe['rms']:.2f} % rms, {pe['max']:.2f} % max over "
+                    f"{pe['events']} events; symmetry error hip/knee "
+                    f"{w['symmetry_error_deg']['hip']:.2f} / {w['symmetry_error_deg']['knee']:.2f}"
+                    f" deg (delay {cfg['delay']}; ground truth: {w['ground_truth']})"
+                )
         for path in write_outputs(result, args):
             print(f"wrote {path}")
     except ExoPinError as exc:

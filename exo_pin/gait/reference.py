@@ -23,7 +23,7 @@ import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pinocchio as pin
@@ -37,7 +37,10 @@ from exo_pin.conventions import (
 )
 from exo_pin.exceptions import LeaderReferenceError, ParameterError
 from exo_pin.gait.leader import LeaderMotion, leader_motion
+from exo_pin.gait.phase import ESTIMATORS
+from exo_pin.gait.recording import is_recording
 from exo_pin.gait.smoothing import affine_rescale, quasi_interpolate, soft_saturate
+from exo_pin.gait.walks import parse_walk
 from exo_pin.model.parameters import DeviceParameters
 
 if TYPE_CHECKING:
@@ -48,6 +51,8 @@ if TYPE_CHECKING:
 MAX_HARMONICS = 50
 #: Feasibility maps (see :func:`build_reference`).
 FEASIBILITY_MODES = ("soft", "affine", "fit", "none")
+#: Delay modes (see :class:`ReferenceConfig`).
+DELAY_MODES = ("fixed", "phase")
 #: Look-ahead of the quasi-interpolant, in IMU periods.
 LOOKAHEAD_SAMPLES = 3
 #: Most check times evaluated at once (bounds the memory of a long recording's checks).
@@ -91,6 +96,20 @@ class ReferenceConfig:
         rom_margin: Distance kept from each end of the range of motion [rad].
         soft_width: Width of the soft saturation's knee [rad] (larger: smoother, less exact).
         check_velocity: Raise if the desired velocity exceeds the device's limit.
+        delay: ``"fixed"`` (the paper's: half the nominal cycle) or ``"phase"`` (the leader's
+            motion at its estimated phase minus one half, :mod:`exo_pin.gait.phase_reference`).
+        estimator: Phase estimator of ``delay="phase"``: ``"events"`` or ``"oscillators"``.
+        max_delay_rate: Fastest decrease of the phase-mode delay [s/s] (the replay then runs
+            at most this fraction faster than the leader).
+        max_range_rate: Fastest change of the phase-mode running range [rad/s].
+        hold_ramp: Time to blend into (or out of) the held posture while standing [s].
+        columns: (hip, knee) columns of an OpenSim ``.mot`` / ``.sto`` source.
+        knee_sign: ``1`` if that file's knee angle is positive in flexion, ``-1`` if negative
+            (OpenSim gait2392).
+        side: ``"L"`` or ``"R"``: the Plug-in Gait angles read from a ``.c3d`` source.
+
+    ``source`` may also be ``"walk[:profile[:seed]]"`` (:mod:`exo_pin.gait.walks`) or an OpenSim
+    ``.mot`` / ``.sto`` or ``.c3d`` recording (:mod:`exo_pin.gait.recording`, replayed once).
     """
 
     source: str = "gait"
@@ -104,12 +123,24 @@ class ReferenceConfig:
     rom_margin: float = math.radians(3.0)
     soft_width: float = math.radians(4.0)
     check_velocity: bool = True
+    delay: str = "fixed"
+    estimator: str = "events"
+    max_delay_rate: float = 0.08
+    max_range_rate: float = 0.2
+    hold_ramp: float = 0.8
+    columns: tuple[str, str] = ("hip_flexion_r", "knee_angle_r")
+    knee_sign: float = 1.0
+    side: str = "L"
 
     def __post_init__(self) -> None:
         if not isinstance(self.source, str | os.PathLike):
             raise ParameterError(f"source={self.source!r} must be 'gait', 'eq8' or a CSV path")
         source = os.fspath(self.source)
-        if source not in ("gait", "eq8") and not Path(source).is_file():
+        if (
+            source not in ("gait", "eq8")
+            and parse_walk(source) is None
+            and not Path(source).is_file()
+        ):
             raise LeaderReferenceError(
                 f"source={source!r} is neither 'gait', 'eq8' nor an existing CSV file"
             )
@@ -144,6 +175,22 @@ class ReferenceConfig:
                 f"(MAX_HARMONICS: {MAX_HARMONICS} harmonics of a 1.1 s stride reach 45 Hz, past "
                 "what a 50 Hz IMU carries)"
             )
+        if self.delay not in DELAY_MODES:
+            raise ParameterError(f"delay={self.delay!r}; expected one of {list(DELAY_MODES)}")
+        if self.estimator not in ESTIMATORS:
+            raise ParameterError(
+                f"estimator={self.estimator!r}; expected one of {sorted(ESTIMATORS)}"
+            )
+        _finite("max_delay_rate", self.max_delay_rate, positive=True)
+        _finite("max_range_rate", self.max_range_rate, positive=True)
+        _finite("hold_ramp", self.hold_ramp, positive=True)
+        if self.side not in ("L", "R"):
+            raise ParameterError(f"side={self.side!r}; expected 'L' or 'R'")
+        if self.knee_sign not in (1, -1):
+            raise ParameterError(f"knee_sign={self.knee_sign!r} must be 1 or -1")
+        if len(self.columns) != 2 or not all(isinstance(c, str) and c for c in self.columns):
+            raise ParameterError(f"columns={self.columns!r} must be two column names (hip, knee)")
+        object.__setattr__(self, "columns", tuple(self.columns))
         if self.feasibility not in FEASIBILITY_MODES:
             raise ParameterError(
                 f"feasibility={self.feasibility!r}; expected one of {list(FEASIBILITY_MODES)}"
@@ -188,6 +235,9 @@ class ReferenceTrajectory:
         leader_min: The leader's smallest angle over a cycle, before the map [rad].
         leader_max: The leader's largest angle over a cycle, before the map [rad].
         source: Name of the leader source.
+        walk: The :class:`~exo_pin.gait.walks.Walk` (ground truth) when the source is a walk.
+        phase_log: ``delay="phase"``: per IMU sample, the knot time ``tau``, ``delay``, ``hold``
+            weight, estimated ``phase`` and ``period``, ``walking`` flag and ``imu_time``.
     """
 
     control_dt: float
@@ -210,6 +260,8 @@ class ReferenceTrajectory:
     leader_min: np.ndarray = field(default_factory=lambda: _frozen([np.nan, np.nan]))
     leader_max: np.ndarray = field(default_factory=lambda: _frozen([np.nan, np.nan]))
     source: str = ""
+    walk: Any = None
+    phase_log: dict[str, np.ndarray] | None = None
 
     def __post_init__(self) -> None:
         arrays = ("time", "q", "v", "a", "imu_time", "imu_q", "lower", "upper")
@@ -352,6 +404,7 @@ def build_reference(
     preview: float,
     rng: np.random.Generator | None,
     device: DeviceParameters | None = None,
+    walk_seed: int | None = None,
 ) -> ReferenceTrajectory:
     """Build the follower's desired trajectory for one episode.
 
@@ -362,6 +415,7 @@ def build_reference(
             causal: at most ``T/2 - imu_latency - 3 / imu_rate`` (on the control grid).
         rng: Generator for the IMU noise; may be ``None`` only when ``imu_noise_std == 0``.
         device: Range of motion to stay inside (default: Table 1).
+        walk_seed: Seed of a ``"walk:<profile>"`` source that names none (default 0).
 
     Returns:
         The trajectory on the control grid ``0, dt, ..`` covering ``duration + preview``.
@@ -382,6 +436,14 @@ def build_reference(
             f"imu_noise_std={config.imu_noise_std!r} rad > 0 needs a seeded rng, got rng=None"
         )
     device = device or DeviceParameters()
+    if (
+        config.delay == "phase"
+        or parse_walk(config.source) is not None
+        or is_recording(config.source)
+    ):
+        from exo_pin.gait.phase_reference import build_phase_reference
+
+        return build_phase_reference(config, duration, preview, rng, device, walk_seed)
     leader = leader_motion(config.source, config.cycle_duration, config.harmonics)
     T = leader.cycle_duration
     dt = 1.0 / config.control_rate

@@ -31,11 +31,13 @@ PAIR_SERIES = ("desired", "actual")
 TORQUE_SERIES = ("command", "applied", "human", "disturbance")
 
 
-def build_blueprint(names: Sequence[str]) -> rrb.Blueprint:
+def build_blueprint(names: Sequence[str], gait: Sequence[str] = ()) -> rrb.Blueprint:
     """The default layout: the 3D leg and events on the left, time series on the right.
 
     Args:
         names: Controller names, as under ``/controllers``.
+        gait: Episode names under ``/gait`` (:mod:`exo_pin.record.rerun_gait`): adds tabs for
+            the gait phase estimate and the phase-mode delay.
     """
 
     def series(title: str, suffix: str) -> rrb.TimeSeriesView:
@@ -77,6 +79,7 @@ def build_blueprint(names: Sequence[str]) -> rrb.Blueprint:
                     *velocities,
                     series("Reward", "reward"),
                     series("Adapter scale a", "*/scale"),
+                    *_gait_views(gait),
                 ),
             ),
             column_shares=[1, 2],
@@ -85,3 +88,17 @@ def build_blueprint(names: Sequence[str]) -> rrb.Blueprint:
         rrb.SelectionPanel(state="collapsed"),
         rrb.TimePanel(timeline=TIMELINE, state="collapsed"),
     )
+
+
+def _gait_views(gait: Sequence[str]) -> list[rrb.TimeSeriesView]:
+    titles = {
+        "phase": "Gait phase (estimated, true) [-]",
+        "delay": "Delay (phase mode, true half stride) [s]",
+        "period": "Stride (estimated, true) [s]",
+        "hold": "Hold weight, leader standing [-]",
+    }
+    return [
+        rrb.TimeSeriesView(name=title, origin="/gait", contents=[f"/gait/{g}/{key}" for g in gait])
+        for key, title in titles.items()
+        if gait
+    ]

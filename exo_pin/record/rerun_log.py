@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import json
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -381,12 +381,16 @@ def record_rollouts(
     leg_rate: float | None = LEG_RATE,
     application_id: str = APPLICATION_ID,
     recording_id: str | None = None,
+    extra: Callable[[rr.RecordingStream], object] | None = None,
+    gait_views: Sequence[str] = (),
 ) -> Path:
     """Write rollouts to one ``.rrd`` file, with the default blueprint (:func:`build_blueprint`).
 
     The file is written to ``<path>.tmp`` and renamed when complete, so a failure leaves no
     partial recording. See :func:`log_rollouts` for the arguments and the module docstring for
-    the entity layout.
+    the entity layout. ``extra`` (if given) logs more into the same stream before it is closed;
+    ``gait_views`` (episode names under ``/gait``) adds the gait tabs to the blueprint
+    (:func:`build_blueprint`).
 
     Returns:
         The path written.
@@ -400,10 +404,12 @@ def record_rollouts(
     rec = rr.RecordingStream(application_id, recording_id=recording_id, send_properties=False)
     try:
         names = _names(rollouts)
-        rec.save(tmp, default_blueprint=build_blueprint(list(names)))
+        rec.save(tmp, default_blueprint=build_blueprint(list(names), gait=gait_views))
         log_rollouts(
             rec, names, model=model, urdf_text=urdf_text, desired_leg=desired_leg, leg_rate=leg_rate
         )
+        if extra is not None:
+            extra(rec)
         rec.flush()
         rec.disconnect()
         tmp.replace(path)

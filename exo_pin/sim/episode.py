@@ -14,6 +14,7 @@ import numpy as np
 
 from exo_pin.exceptions import ParameterError
 from exo_pin.gait.reference import ReferenceTrajectory, build_reference
+from exo_pin.gait.walks import parse_walk
 from exo_pin.model.leg import ExoLegModel, load_model
 from exo_pin.model.parameters import DeviceParameters, LegParameters, load_parameters
 from exo_pin.sim.config import EnvConfig
@@ -98,12 +99,22 @@ class EpisodeFactory:
     ) -> ReferenceTrajectory:
         """The desired trajectory inside ``device``'s range of motion (the episode subject's)."""
         cfg = self.config
-        deterministic = cfg.reference.imu_noise_std == 0.0
+        walk = parse_walk(cfg.reference.source)
+        per_episode = walk is not None and walk[1] is None  # "walk:<profile>": one per episode
+        deterministic = cfg.reference.imu_noise_std == 0.0 and not per_episode
         key = (device.rom_lower, device.rom_upper, device.max_velocity)
         if deterministic and key in self._references:
             return self._references[key]
+        walk_seed = int(rng.integers(2**31)) if per_episode else None
         preview = (int(self.preview_offsets[-1]) + 1) * cfg.control_dt
-        ref = build_reference(cfg.reference, cfg.episode_duration, preview, rng, device=device)
+        ref = build_reference(
+            cfg.reference,
+            cfg.episode_duration,
+            preview,
+            rng,
+            device=device,
+            walk_seed=walk_seed,
+        )
         if deterministic:
             self._references[key] = ref
         return ref
