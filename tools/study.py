@@ -117,11 +117,11 @@ def train_or_load(algorithm: str, seed: int, args: argparse.Namespace) -> Run:
     if algorithm == "ppo":
         from controllers.learning.ppo import train_ppo
 
-        metrics = train_ppo(config, folder, resume, progress=args.progress, command=command)
+        metrics = train_ppo(config, folder, resume=resume, progress=args.progress, command=command)
     else:
         from controllers.learning.td3 import train_td3
 
-        metrics = train_td3(config, folder, resume, progress=args.progress, command=command)
+        metrics = train_td3(config, folder, resume=resume, progress=args.progress, command=command)
     return Run(algorithm, seed, path, metrics, command, False, config.as_dict())
 
 

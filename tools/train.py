@@ -4,7 +4,7 @@ Examples::
 
     exo train td3 --reward sparse --seed 0 --steps 110000 --out runs/td3_sparse
     exo train td3 --reward sparse --seed 0 --steps 110000 --out runs/td3_sparse --resume
-    exo train td3 --set updates_per_frame=0.5 --set gamma=0.99 --out runs/try
+    exo train td3 --set optim.updates_per_frame=0.5 --set optim.gamma=0.99 --out runs/try
 
 Each algorithm is a module with ``build_parser(parser)`` and ``run(args)``, listed in
 :data:`TRAINERS`; adding one is one line there.

@@ -11,31 +11,37 @@ import json
 import shlex
 import sys
 from collections.abc import Callable
-from dataclasses import fields
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from exo_pin.exceptions import ExoPinError
 
+if TYPE_CHECKING:
+    from controllers.learning.config import TrainingConfig
 
-def parse_set(items: list[str], config_cls: type) -> dict[str, Any]:
+
+def parse_set(items: list[str], config_cls: type[TrainingConfig]) -> dict[str, Any]:
     """``["FIELD=JSON", ...]`` -> overrides of ``config_cls``'s fields (unknown fields raise).
 
-    A value that is not JSON is taken as a string; JSON lists become tuples.
+    ``FIELD`` is a path ``group.name`` (``optim.gamma``) or, as before the configurations were
+    grouped, the bare name (``gamma``); the result is keyed by the bare names (unique), so a
+    later option overrides an earlier one. A value that is not JSON is taken as a string; JSON
+    lists become tuples.
     """
-    names = {f.name for f in fields(config_cls)}
+    paths = config_cls.field_paths()
     out: dict[str, Any] = {}
     for item in items:
         key, sep, text = item.partition("=")
-        if not sep or key not in names:
+        if not sep or key not in paths:
             raise ExoPinError(
-                f"--set {item!r}: expected FIELD=VALUE with FIELD one of {sorted(names)}"
+                f"--set {item!r}: expected FIELD=VALUE with FIELD one of "
+                f"{config_cls.documented_names()} (or the bare name after the dot)"
             )
         try:
             value = json.loads(text)
         except json.JSONDecodeError:
             value = text
-        out[key] = tuple(value) if isinstance(value, list) else value
+        out[paths[key][1]] = tuple(value) if isinstance(value, list) else value
     return out
 
 
@@ -53,7 +59,10 @@ def add_arguments(
         action="append",
         default=[],
         metavar="FIELD=VALUE",
-        help=f"override any {config_name} field (JSON value), e.g. --set {set_example}",
+        help=(
+            f"override any {config_name} field (JSON value), by its path group.name or its "
+            f"bare name, e.g. --set {set_example}; the fields are listed in docs/training.md"
+        ),
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
@@ -62,7 +71,7 @@ def add_arguments(
 def run_training(
     args: argparse.Namespace,
     algorithm: str,
-    config_cls: type,
+    config_cls: type[TrainingConfig],
     train: Callable[..., dict[str, Any]],
     checkpoint: Callable[[Any], str],
 ) -> int:

@@ -9,7 +9,7 @@ resume state ``OUT/resume/``; ``--resume`` continues a killed run with the same 
 Examples::
 
     exo train ppo --seed 0 --steps 140800 --out runs/ppo
-    exo train ppo --reward dense --set num_envs=32 --set lr=0.001 --out runs/ppo_dense
+    exo train ppo --reward dense --set collector.num_envs=32 --set optim.lr=0.001 --out runs/dense
 """
 
 from __future__ import annotations
@@ -25,13 +25,13 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         prog="exo train ppo", description=__doc__.splitlines()[0]
     )
     steps_help = "control steps over all sub-envs (total_frames)"
-    return add_arguments(parser, "PPOConfig", steps_help, "num_envs=32")
+    return add_arguments(parser, "PPOConfig", steps_help, "collector.num_envs=32")
 
 
 def run(args: argparse.Namespace) -> int:
-    from controllers.learning.ppo import PPOConfig, train_ppo
+    from controllers.learning.ppo import CHECKPOINT_NAME, PPOConfig, train_ppo
 
-    return run_training(args, "ppo", PPOConfig, train_ppo, lambda config: "ppo.pt")
+    return run_training(args, "ppo", PPOConfig, train_ppo, lambda config: CHECKPOINT_NAME)
 
 
 def main(argv: list[str] | None = None) -> int:

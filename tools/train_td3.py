@@ -21,13 +21,13 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         "policy decisions (transitions) to collect, each held for action_repeat (10) "
         "control steps; default 33000 (150 episodes)"
     )
-    return add_arguments(parser, "TD3Config", steps_help, "gamma=0.99")
+    return add_arguments(parser, "TD3Config", steps_help, "optim.gamma=0.99")
 
 
 def run(args: argparse.Namespace) -> int:
-    from controllers.learning.td3 import TD3Config, train_td3
+    from controllers.learning.td3 import TD3Config, checkpoint_name, train_td3
 
-    return run_training(args, "td3", TD3Config, train_td3, lambda config: f"td3_{config.reward}.pt")
+    return run_training(args, "td3", TD3Config, train_td3, checkpoint_name)
 
 
 def main(argv: list[str] | None = None) -> int:

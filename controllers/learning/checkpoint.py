@@ -5,12 +5,19 @@
 * ``x.pt``: ``torch.save`` of ``{name: tensor}`` only (no modules, no pickled objects), read back
   with ``torch.load(..., weights_only=True)``, which refuses arbitrary pickles;
 * ``x.json``: ``{"format", "version", "sha256", "tensors": {name: {"shape", "dtype"}},
-  "config": ..., "metrics": ...}``, the training configuration and metrics, human-readable.
+  "observation_layout", "config": ..., "metrics": ...}``, the training configuration and
+  metrics, human-readable; ``observation_layout`` is the policy's observation
+  (:meth:`exo_pin.conventions.ObservationLayout.as_dict`: version, preview size, component names
+  and sizes).
 
 :func:`load_checkpoint` checks the file exists, is complete (its SHA-256 matches the sidecar's),
-and matches what the caller expects: tensor names and shapes, and the action bounds. Every
-failure is a :class:`~exo_pin.exceptions.CheckpointError` naming the file, the tensor or bound,
-and the value found against the value expected.
+and matches what the caller expects: tensor names and shapes, the action bounds and the
+observation layout. Every failure is a :class:`~exo_pin.exceptions.CheckpointError` naming the
+file, the tensor, bound or layout, and the value found against the value expected.
+
+A sidecar written before layouts were recorded (the shipped ``td3_sparse`` and ``ppo``
+adapters) has no ``observation_layout``: it means the version-1 layout
+(:func:`version_one_layout`) of the policy's preview size, which the tensor shapes confirm.
 """
 
 from __future__ import annotations
@@ -26,6 +33,7 @@ from typing import Any
 
 import torch
 
+from exo_pin.conventions import N_JOINTS, ObservationLayout
 from exo_pin.exceptions import CheckpointError
 
 #: Identifies the sidecar format.
@@ -42,12 +50,30 @@ class Checkpoint:
         state_dict: Tensors by name.
         config: The training configuration recorded with it.
         metrics: The metrics recorded with it.
+        layout: The observation layout recorded with it (``None`` for an older sidecar).
     """
 
     path: Path
     state_dict: dict[str, torch.Tensor]
     config: dict[str, Any] = field(default_factory=dict)
     metrics: dict[str, Any] = field(default_factory=dict)
+    layout: dict[str, Any] | None = None
+
+
+def version_one_layout(preview_points: int) -> dict[str, Any]:
+    """The observation of version 1 as ``ObservationLayout.as_dict`` records it.
+
+    Written out, not derived from :class:`~exo_pin.conventions.ObservationLayout`: it is what a
+    sidecar without ``observation_layout`` meant when it was written, whatever the layout
+    becomes later.
+    """
+    joints, preview = N_JOINTS, N_JOINTS * preview_points
+    sizes = {"q": joints, "v": joints, "a": joints, "q_des": preview, "v_des": preview}
+    return {
+        "version": 1,
+        "preview_points": preview_points,
+        "components": [{"name": name, "size": size} for name, size in sizes.items()],
+    }
 
 
 def sidecar_path(path: str | Path) -> Path:
@@ -78,6 +104,8 @@ def save_checkpoint(
     state_dict: Mapping[str, torch.Tensor],
     config: Mapping[str, Any],
     metrics: Mapping[str, Any],
+    *,
+    layout: ObservationLayout | None = None,
 ) -> Path:
     """Write weights and their JSON sidecar (both atomically: temporary file, then rename).
 
@@ -86,6 +114,8 @@ def save_checkpoint(
         state_dict: Tensors by name (e.g. ``module.state_dict()``); copied to CPU, detached.
         config: Training configuration (JSON-serialisable; paths and arrays are converted).
         metrics: Metrics (JSON-serialisable).
+        layout: The observation the policy reads (recorded; ``None`` for weights that are not
+            a policy).
 
     Returns:
         The weights path.
@@ -121,6 +151,7 @@ def save_checkpoint(
         "version": VERSION,
         "sha256": _sha256(tmp),
         "tensors": {k: {"shape": list(v.shape), "dtype": str(v.dtype)} for k, v in tensors.items()},
+        **({} if layout is None else {"observation_layout": layout.as_dict()}),
         **json.loads(meta_text),
     }
     side = sidecar_path(path)
@@ -186,6 +217,7 @@ def load_checkpoint(
     expected: Mapping[str, torch.Tensor | Sequence[int]] | None = None,
     *,
     bounds: Sequence[float] | None = None,
+    layout: ObservationLayout | None = None,
 ) -> Checkpoint:
     """Read a checkpoint written by :func:`save_checkpoint`, with the safe loader.
 
@@ -195,10 +227,15 @@ def load_checkpoint(
             load into, or ``{name: shape}``); ``None`` skips the check.
         bounds: The scale bounds ``(low, high)`` the caller needs; checked against the
             configuration's ``"bounds"`` and against ``low`` / ``high`` tensors if present.
+        layout: The observation the caller's environment gives; ``None``: the layout of the
+            preview size the checkpoint's policy records (``config["policy"]
+            ["preview_points"]``), if it records one. Checked against the sidecar's
+            ``observation_layout`` (:func:`version_one_layout` when it has none).
 
     Raises:
         CheckpointError: the file or its sidecar is missing, truncated, altered (checksum), not a
-            plain tensor dict, or its tensors or bounds differ from ``expected`` / ``bounds``.
+            plain tensor dict, or its tensors, bounds or observation layout differ from
+            ``expected`` / ``bounds`` / ``layout`` (the message names both layouts).
     """
     path = Path(path)
     if not path.is_file():
@@ -240,4 +277,28 @@ def load_checkpoint(
     config = dict(meta.get("config", {}))
     if bounds is not None:
         _check_bounds(path, loaded, config, bounds)
-    return Checkpoint(path, loaded, config, dict(meta.get("metrics", {})))
+    recorded = meta.get("observation_layout")
+    _check_layout(path, config, recorded, layout)
+    return Checkpoint(path, loaded, config, dict(meta.get("metrics", {})), recorded)
+
+
+def _check_layout(
+    path: Path,
+    config: Mapping[str, Any],
+    recorded: dict[str, Any] | None,
+    layout: ObservationLayout | None,
+) -> None:
+    if layout is None:
+        policy = config.get("policy")
+        preview = policy.get("preview_points") if isinstance(policy, dict) else None
+        if preview is None:
+            return  # not a policy: nothing reads an observation
+        try:
+            layout = ObservationLayout.of(int(preview))
+        except (TypeError, ValueError) as exc:
+            raise CheckpointError(
+                f"checkpoint {str(path)!r}: bad policy preview_points {preview!r}: {exc}"
+            ) from exc
+    if recorded is None:
+        recorded = version_one_layout(layout.preview_points)
+    layout.check_matches(recorded, f"checkpoint {str(path)!r}")

@@ -26,7 +26,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from exo_pin.conventions import PAPER_KD, PAPER_KP
+from exo_pin.conventions import N_JOINTS, PAPER_KD, PAPER_KP, ObservationLayout
 from exo_pin.exceptions import ParameterError
 from exo_pin.model.parameters import DeviceParameters
 
@@ -39,12 +39,15 @@ VELOCITY_ERROR_SCALE = 1.0
 
 
 def feature_size(preview_points: int) -> int:
-    """Number of features :class:`ObservationFeatures` produces."""
-    return 8 + 4 * preview_points
+    """Number of features :class:`ObservationFeatures` produces (the observation + PD torque)."""
+    return ObservationLayout.of(preview_points).size + N_JOINTS
 
 
 class ObservationFeatures(nn.Module):
     """Fixed normalisation of the flat observation (module docstring); batches broadcast.
+
+    The observation is read through :class:`~exo_pin.conventions.ObservationLayout`'s slices
+    (attribute ``layout``).
 
     Args:
         preview_points: The env's ``preview_points``.
@@ -69,6 +72,7 @@ class ObservationFeatures(nn.Module):
         if not isinstance(preview_points, int) or preview_points < 1:
             raise ParameterError(f"preview_points={preview_points!r} must be an integer >= 1")
         self.preview_points = preview_points
+        self.layout = ObservationLayout.of(preview_points)
         limit = DeviceParameters().torque_limit if torque_limit is None else torque_limit
         self.register_buffer("kp", torch.tensor(list(kp), dtype=torch.float32))
         self.register_buffer("kd", torch.tensor(list(kd), dtype=torch.float32))
@@ -79,12 +83,12 @@ class ObservationFeatures(nn.Module):
         self.out_features = feature_size(preview_points)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        p = self.preview_points
+        p, sl = self.preview_points, self.layout.slices
         s = self.scales
-        q, v, a = obs[..., 0:2], obs[..., 2:4], obs[..., 4:6]
+        q, v, a = obs[..., sl["q"]], obs[..., sl["v"]], obs[..., sl["a"]]
         lead = obs.shape[:-1]
-        q_des = obs[..., 6 : 6 + 2 * p].reshape(*lead, p, 2)
-        v_des = obs[..., 6 + 2 * p : 6 + 4 * p].reshape(*lead, p, 2)
+        q_des = obs[..., sl["q_des"]].reshape(*lead, p, N_JOINTS)
+        v_des = obs[..., sl["v_des"]].reshape(*lead, p, N_JOINTS)
         angle_err = (q_des - q.unsqueeze(-2)) / s[3]
         vel_err = (v_des - v.unsqueeze(-2)) / s[4]
         tau_pd = self.kp * (q_des[..., 0, :] - q) + self.kd * (v_des[..., 0, :] - v)
@@ -171,6 +175,7 @@ class NumpyScalePolicy:
     def __init__(self, policy: ScalePolicy) -> None:
         feats = policy.features
         self.preview_points = feats.preview_points
+        self._slices = feats.layout.slices
         self._kp = feats.kp.detach().double().numpy().copy()
         self._kd = feats.kd.detach().double().numpy().copy()
         self._limit = feats.torque_limit.detach().double().numpy().copy()
@@ -185,10 +190,10 @@ class NumpyScalePolicy:
 
     def features(self, obs: np.ndarray) -> np.ndarray:
         """:class:`ObservationFeatures` of one flat observation."""
-        p, s = self.preview_points, self._scales
-        q, v, a = obs[0:2], obs[2:4], obs[4:6]
-        q_des = obs[6 : 6 + 2 * p].reshape(p, 2)
-        v_des = obs[6 + 2 * p : 6 + 4 * p].reshape(p, 2)
+        p, s, sl = self.preview_points, self._scales, self._slices
+        q, v, a = obs[sl["q"]], obs[sl["v"]], obs[sl["a"]]
+        q_des = obs[sl["q_des"]].reshape(p, N_JOINTS)
+        v_des = obs[sl["v_des"]].reshape(p, N_JOINTS)
         tau_pd = self._kp * (q_des[0] - q) + self._kd * (v_des[0] - v)
         return np.concatenate(
             [
@@ -215,6 +220,11 @@ class QNetwork(nn.Module):
     """Critic ``Q(obs, a)``: features of the observation and the scale, through an MLP.
 
     The scale is centred on the middle of its bounds before entering the MLP.
+
+    Args:
+        features: The observation's normalisation (as the policy's: same preview and gains).
+        bounds: ``(low, high)`` of the scale.
+        hidden: Hidden layer widths.
     """
 
     action_mid: torch.Tensor
@@ -223,15 +233,12 @@ class QNetwork(nn.Module):
 
     def __init__(
         self,
-        preview_points: int,
+        features: ObservationFeatures,
         bounds: tuple[float, float],
         hidden: Sequence[int] = (256, 256),
-        kp: Sequence[float] = PAPER_KP,
-        kd: Sequence[float] = PAPER_KD,
-        torque_limit: Sequence[float] | None = None,
     ) -> None:
         super().__init__()
-        self.features = ObservationFeatures(preview_points, kp, kd, torque_limit)
+        self.features = features
         lo, hi = float(bounds[0]), float(bounds[1])
         self.register_buffer("action_mid", torch.full((2,), 0.5 * (lo + hi)))
         self.register_buffer("action_half", torch.full((2,), 0.5 * (hi - lo)))

@@ -37,6 +37,7 @@ from controllers.learning.networks import ObservationFeatures
 from controllers.learning.tcn import PAPER_CHANNELS, PAPER_DILATIONS, PAPER_KERNEL_SIZE, TCN
 from exo_pin.conventions import PAPER_KD, PAPER_KP
 from exo_pin.exceptions import CheckpointError, ParameterError
+from exo_pin.model.parameters import DeviceParameters
 
 if TYPE_CHECKING:
     from exo_pin.sim.env import ExoLeaderFollowerEnv
@@ -55,9 +56,13 @@ def architecture(
     kernel_size: int = PAPER_KERNEL_SIZE,
     kp: Sequence[float] = PAPER_KP,
     kd: Sequence[float] = PAPER_KD,
-    torque_limit: Sequence[float] = (33.8, 30.6),
+    torque_limit: Sequence[float] | None = None,
 ) -> dict[str, Any]:
-    """The JSON record that rebuilds the networks (stored in every PPO checkpoint)."""
+    """The JSON record that rebuilds the networks (stored in every PPO checkpoint).
+
+    ``torque_limit`` [N m] defaults to the device's (``DeviceParameters().torque_limit``).
+    """
+    limit = DeviceParameters().torque_limit if torque_limit is None else torque_limit
     if not isinstance(frames, int) or frames < 1:
         raise ParameterError(f"frames={frames!r} must be an integer >= 1")
     return {
@@ -69,7 +74,7 @@ def architecture(
         "kernel_size": int(kernel_size),
         "kp": [float(x) for x in kp],
         "kd": [float(x) for x in kd],
-        "torque_limit": [float(x) for x in torque_limit],
+        "torque_limit": [float(x) for x in limit],
     }
 
 

@@ -1,13 +1,15 @@
-"""Batched rollouts for PPO: the frame-stacking vector wrapper and the collection loop.
+"""Batched rollouts for PPO: the frame-stacking vector wrapper, the collection loop, the collector.
 
 :class:`FrameStackVectorWrapper` gives every sub-env of the vector env the last ``frames``
 observations (``gymnasium.wrappers.FrameStackObservation`` semantics, autoreset-aware);
 :func:`collect` steps all sub-envs with actions sampled from the Beta policy and returns a
-tensordict ready for torchrl's ``GAE`` and ``ClipPPOLoss``.
+tensordict ready for torchrl's ``GAE`` and ``ClipPPOLoss``; :class:`SynchronisedCollector`
+yields those batches episode after episode as a :class:`~controllers.learning.run.RunCollector`.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -20,6 +22,7 @@ from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import ProbabilisticActor
 
+from controllers.evaluation import training_seed
 from exo_pin.exceptions import ParameterError
 
 #: The log-probability key shared by the actor and the loss.
@@ -137,3 +140,57 @@ def collect(
         batch_size=[steps, n],
     )
     return data.transpose(0, 1).contiguous(), RolloutState(obs, restart)
+
+
+class SynchronisedCollector:
+    """PPO's batches: ``rollout_steps`` steps of every sub-env, episode after episode.
+
+    At the start of each synchronised episode all sub-envs are reset together, sub-env ``i`` of
+    episode ``e`` with ``training_seed(run_seed, e * num_envs + i)``; so at an episode's end the
+    collection resumes from the episode index alone (``boundary``: the iterations of one
+    episode).
+
+    Args:
+        env: The frame-stacked vector env.
+        actor: The Beta policy (sampled).
+        run_seed: The run's seed.
+        rollout_steps: Steps of every sub-env per batch.
+        iterations_per_episode: Batches per synchronised episode.
+        episodes: ``(first, stop)`` indices of the episodes to collect.
+    """
+
+    def __init__(
+        self,
+        env: FrameStackVectorWrapper,
+        actor: ProbabilisticActor,
+        run_seed: int,
+        rollout_steps: int,
+        iterations_per_episode: int,
+        episodes: tuple[int, int],
+    ) -> None:
+        self.env, self.actor, self.run_seed = env, actor, run_seed
+        self.rollout_steps, self.boundary = rollout_steps, iterations_per_episode
+        self.first, self.stop = episodes
+        self.episodes_done = self.first
+
+    def __iter__(self) -> Iterator[TensorDict]:
+        n = self.env.num_envs
+        for episode in range(self.first, self.stop):
+            seeds = [training_seed(self.run_seed, episode * n + i) for i in range(n)]
+            obs, _ = self.env.reset(seed=seeds)
+            state = RolloutState(obs, np.zeros(n, dtype=bool))
+            for iteration in range(self.boundary):
+                data, state = collect(self.env, self.actor, state, self.rollout_steps)
+                if iteration == self.boundary - 1:
+                    self.episodes_done = episode + 1
+                yield data
+
+    def progress(self) -> dict[str, int]:
+        """``{"episodes": synchronised episodes completed}``."""
+        return {"episodes": self.episodes_done}
+
+    def update_policy_weights_(self) -> None:
+        """Nothing to do: the rollouts use the learner's module itself."""
+
+    def shutdown(self) -> None:
+        """Nothing to release (the vector env steps in this process)."""

@@ -61,16 +61,16 @@ def write_resume(
         shutil.rmtree(old)
 
 
-def read_resume(out: Path, config: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
-    """Read ``out/resume/`` written by :func:`write_resume` for a run configured as ``config``.
+def read_resume(out: Path) -> tuple[dict[str, Any], dict[str, Any], Path]:
+    """Read ``out/resume/`` written by :func:`write_resume`.
 
     Returns:
-        ``(counters, state)``; ``counters["_folder"]`` is the folder read (its ``buffer/`` is
-        for ``TensorDictReplayBuffer.loads``).
+        ``(counters, state, folder)``: the counters (with the ``"config"`` they were written
+        with), the tensors and optimiser states, and the folder read (its ``buffer/`` is for
+        ``TensorDictReplayBuffer.loads``).
 
     Raises:
-        CheckpointError: no state, an unreadable state, or one written with another
-            configuration (the differing fields are named).
+        CheckpointError: no state, or an unreadable one.
     """
     folder = out / "resume"
     if not folder.is_dir() and (out / "resume.old").is_dir():
@@ -83,16 +83,7 @@ def read_resume(out: Path, config: Mapping[str, Any]) -> tuple[dict[str, Any], d
         state = torch.load(folder / STATE_FILE, map_location="cpu", weights_only=True)
     except (OSError, RuntimeError, EOFError, ValueError) as exc:
         raise CheckpointError(f"resume state in {str(folder)!r} is unreadable: {exc}") from exc
-    saved = counters.get("config") or {}
-    want = dict(config)
-    if saved != want:
-        diff = sorted(k for k in set(want) | set(saved) if saved.get(k) != want.get(k))
-        raise CheckpointError(
-            f"resume state in {str(folder)!r} was written with another configuration "
-            f"(fields differ: {diff}); resume with the same options"
-        )
-    counters["_folder"] = str(folder)
-    return counters, state
+    return counters, state, folder
 
 
 #: The best validated policy's weights during a run (``OUT/best_policy.pt``).
@@ -111,29 +102,3 @@ def restore_best_policy(out: Path, module: torch.nn.Module) -> None:
     best = out / BEST_POLICY_FILE
     if best.is_file():
         module.load_state_dict(torch.load(best, map_location="cpu", weights_only=True))
-
-
-def save_trained_policy(
-    path: Path,
-    module: torch.nn.Module,
-    config: Any,
-    algorithm: str,
-    architecture: Mapping[str, Any],
-    command: str | None,
-    metrics: Mapping[str, Any],
-) -> None:
-    """Write a finished run's policy checkpoint: weights plus the record every trainer stores.
-
-    The JSON record is the run's configuration (``config.as_dict()``) with ``algorithm``, the
-    policy ``architecture``, the scale ``bounds`` and the ``command`` that trained it.
-    """
-    from controllers.learning.checkpoint import save_checkpoint
-
-    record = {
-        **config.as_dict(),
-        "algorithm": algorithm,
-        "policy": dict(architecture),
-        "bounds": list(config.bounds),
-        "command": command,
-    }
-    save_checkpoint(path, module.state_dict(), record, metrics)

@@ -1,0 +1,268 @@
+"""Training configurations grouped by concern, as torchrl's ``config.yaml`` groups them.
+
+A trainer's configuration (``TD3Config``, ``PPOConfig``) is a frozen dataclass of run-level
+fields (``seed``, ``threads``, ``checkpoint_every``) and frozen groups: ``task`` (the adapter task,
+:class:`TaskConfig`, shared), ``collector``, ``optim``, ``network`` (the algorithm's own) and
+``evaluation`` (:class:`EvaluationConfig`, shared). Every field name is unique across the groups,
+so a field is named either by its path (``optim.gamma``, the documented name) or by its leaf
+(``gamma``, the name of the flat configurations before the grouping). Both work in the
+constructor, :meth:`TrainingConfig.from_dict` and ``exo train --set``; reading ``config.gamma``
+is a read-only alias of ``config.optim.gamma``.
+
+``as_dict()`` is the JSON record checkpoint sidecars and resume states keep: every field by its
+bare name, flat as before the grouping (old and new sidecars read alike); ``from_dict()`` reads
+it back into the groups, and also reads a nested ``{"optim": {...}, ...}`` form.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import MISSING, Field, asdict, dataclass, fields, is_dataclass, replace
+from functools import cache
+from typing import TYPE_CHECKING, Any, Self
+
+from exo_pin.conventions import CYCLE_DURATION, EPISODE_DURATION, PAPER_KD, PAPER_KP
+from exo_pin.exceptions import ParameterError
+from exo_pin.gait.reference import ReferenceConfig
+from exo_pin.sim.config import EnvConfig, SubjectDistribution
+
+__all__ = ["EvaluationConfig", "TaskConfig", "TrainingConfig", "check_ints"]
+
+
+def check_ints(group: Any, names: tuple[str, ...]) -> None:
+    """Raise :class:`ParameterError` naming the first of ``names`` that is not an int >= 1."""
+    for name in names:
+        value = getattr(group, name)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ParameterError(f"{name}={value!r} must be an integer >= 1")
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    """The adapter task a policy is trained on (the environment and the adapter wrapped on it).
+
+    Attributes:
+        bounds: ``(low, high)`` of the PD scale (TD3: the paper's ``(-0.1, 2)``; PPO: ``(0, 2)``).
+        reward: ``"sparse"`` (one reward per 10 actions, on the leader's IMU samples: the
+            paper's best) or ``"dense"`` (every control step).
+        episode_duration: Length of a training episode [s].
+        reference: Leader reference source (``"gait"``, ``"eq8"`` or a CSV path).
+        cycle_duration: Gait cycle duration [s].
+        body_mass: Range of the randomised subjects' body mass [kg].
+        height: Range of the randomised subjects' height [m].
+        scatter: Relative spread of each segment parameter around the anthropometric table.
+        reward_scale: Reward per radian of tracking error (the env's ``reward_scale``).
+        kp: PD proportional gains (hip, knee) [N m/rad] (eq. 7).
+        kd: PD derivative gains (hip, knee) [N m s/rad].
+    """
+
+    bounds: tuple[float, float]
+    reward: str = "sparse"
+    episode_duration: float = EPISODE_DURATION
+    reference: str = "gait"
+    cycle_duration: float = CYCLE_DURATION
+    body_mass: tuple[float, float] = (55.0, 95.0)
+    height: tuple[float, float] = (1.55, 1.90)
+    scatter: float = 0.1
+    reward_scale: float = 10.0
+    kp: tuple[float, float] = PAPER_KP
+    kd: tuple[float, float] = PAPER_KD
+
+    def __post_init__(self) -> None:
+        if self.reward not in ("dense", "sparse"):
+            raise ParameterError(f"reward={self.reward!r} must be 'dense' or 'sparse'")
+        if not self.reward_scale > 0.0:
+            raise ParameterError(f"reward_scale={self.reward_scale!r} must be > 0")
+        lo, hi = self.bounds
+        if not lo < hi:
+            raise ParameterError(f"bounds={self.bounds!r} must satisfy low < high")
+
+    def env_config(self) -> EnvConfig:
+        """The training environment: default scenario, randomised subjects, this reward."""
+        return EnvConfig(
+            reference=ReferenceConfig(source=self.reference, cycle_duration=self.cycle_duration),
+            subjects=SubjectDistribution(self.body_mass, self.height, self.scatter),
+            reward_mode=self.reward,
+            reward_scale=self.reward_scale,
+            episode_duration=self.episode_duration,
+        )
+
+
+@dataclass(frozen=True)
+class EvaluationConfig:
+    """When and how the deterministic policy is validated during a run.
+
+    Attributes:
+        eval_every: Validate every this many batches (TD3: episodes; PPO: iterations), and
+            after the last one.
+        eval_episodes: Validation episodes per validation (randomised, unseen subjects).
+    """
+
+    eval_every: int = 10
+    eval_episodes: int = 4
+
+    def __post_init__(self) -> None:
+        check_ints(self, ("eval_every", "eval_episodes"))
+
+
+def _tupled(value: Any) -> Any:
+    """JSON lists back to the tuples the dataclasses hold."""
+    return tuple(value) if isinstance(value, list) else value
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _jsonable(v) for k, v in value.items()}
+    return list(value) if isinstance(value, tuple) else value
+
+
+def _default(f: Field[Any]) -> Any:
+    if f.default is not MISSING:
+        return f.default
+    factory = f.default_factory
+    if not callable(factory):
+        raise TypeError(f"configuration field {f.name!r} has no default")
+    return factory()
+
+
+@dataclass(frozen=True, init=False)
+class TrainingConfig:
+    """Base of a trainer's grouped configuration (module docstring).
+
+    Construct it with any mix of group instances or mappings (``optim={...}``), paths
+    (``**{"optim.gamma": 0.9}``) and leaf names (``gamma=0.9``); a path or leaf overrides its
+    group's value. Unknown names raise :class:`ParameterError` naming them.
+
+    Attributes:
+        seed: Run seed: network initialisation, exploration, sampling and the training
+            episodes' env seeds.
+        threads: Torch intra-op threads (1 keeps runs bit-reproducible and the cost honest).
+        checkpoint_every: Write the resume state every this many resumable points (TD3: batches;
+            PPO: synchronised episodes).
+        task: The adapter task.
+        evaluation: The validation schedule.
+    """
+
+    seed: int = 0
+    threads: int = 1
+    checkpoint_every: int = 1
+    task: TaskConfig = TaskConfig(bounds=(0.0, 2.0))
+    evaluation: EvaluationConfig = EvaluationConfig()
+
+    def __init__(self, **values: Any) -> None:
+        cls = type(self)
+        paths = cls.field_paths()
+        unknown = sorted(k for k in values if k not in paths and k not in cls._top_names())
+        if unknown:
+            raise ParameterError(f"unknown {cls.__name__} fields {unknown}")
+        overrides: dict[str, dict[str, Any]] = {}
+        for key, value in values.items():
+            if key in paths and paths[key][0]:
+                group, leaf = paths[key]
+                if leaf in overrides.setdefault(group, {}):
+                    raise ParameterError(f"{cls.__name__} field {group}.{leaf} is given twice")
+                overrides[group][leaf] = _tupled(value)
+        for f in fields(cls):
+            default = _default(f)
+            value = values.get(f.name, default)
+            if is_dataclass(default):
+                if isinstance(value, Mapping):
+                    value = cls._group_from(f.name, default, value)
+                value = replace(value, **overrides.get(f.name, {}))
+            object.__setattr__(self, f.name, _tupled(value))
+        self.__post_init__()
+
+    def __post_init__(self) -> None:
+        check_ints(self, ("threads", "checkpoint_every"))
+
+    @classmethod
+    def _group_from(cls, name: str, default: Any, data: Mapping[str, Any]) -> Any:
+        known = {f.name for f in fields(default)}
+        unknown = sorted(f"{name}.{k}" for k in data if k not in known)
+        if unknown:
+            raise ParameterError(f"unknown {cls.__name__} fields {unknown}")
+        return replace(default, **{k: _tupled(v) for k, v in data.items()})
+
+    @classmethod
+    def _top_names(cls) -> frozenset[str]:
+        return frozenset(f.name for f in fields(cls))
+
+    @classmethod
+    @cache
+    def field_paths(cls) -> dict[str, tuple[str, str]]:
+        """Every settable name -> ``(group, leaf)`` (``group`` empty for a run-level field).
+
+        Holds the paths (``"optim.gamma"``), the leaves (``"gamma"``) and the run-level names.
+        """
+        out: dict[str, tuple[str, str]] = {}
+        for f in fields(cls):
+            default = _default(f)
+            if not is_dataclass(default):
+                out[f.name] = ("", f.name)
+                continue
+            for leaf in fields(default):
+                if leaf.name in out:
+                    raise TypeError(f"{cls.__name__}: field name {leaf.name!r} is not unique")
+                out[leaf.name] = out[f"{f.name}.{leaf.name}"] = (f.name, leaf.name)
+        return out
+
+    @classmethod
+    def documented_names(cls) -> list[str]:
+        """The names to document: run-level fields and ``group.leaf`` paths, in order."""
+        return [k for k, (group, _) in cls.field_paths().items() if not group or "." in k]
+
+    if not TYPE_CHECKING:
+
+        def __getattr__(self, name: str) -> Any:
+            path = type(self).field_paths().get(name)
+            if path is None or not path[0]:
+                raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+            return getattr(object.__getattribute__(self, path[0]), path[1])
+
+    def env_config(self) -> EnvConfig:
+        """The training environment (:meth:`TaskConfig.env_config`)."""
+        return self.task.env_config()
+
+    @property
+    def frames_per_batch(self) -> int:
+        """Transitions (frames) in one collector batch (each trainer defines it)."""
+        raise NotImplementedError
+
+    @property
+    def total_batches(self) -> int:
+        """Collector batches of the whole run (each trainer defines it)."""
+        raise NotImplementedError
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready dictionary of every field by its bare name (tuples as lists).
+
+        The record checkpoints and resume states keep: flat, as before the grouping, so old and
+        new sidecars read alike (``config["kp"]``); :meth:`from_dict` restores the groups.
+        """
+        out: dict[str, Any] = {}
+        for name, value in asdict(self).items():
+            out.update(_jsonable(value) if isinstance(value, dict) else {name: _jsonable(value)})
+        return out
+
+    @classmethod
+    def flatten(cls, data: Mapping[str, Any]) -> dict[str, Any]:
+        """Leaf name -> value of a recorded configuration, nested or flat; other keys dropped."""
+        paths = cls.field_paths()
+        out: dict[str, Any] = {}
+        for key, value in data.items():  # the groups first: a record may repeat a leaf beside
+            if key in cls._top_names() and isinstance(value, Mapping):
+                out.update({k: v for k, v in value.items() if k in paths})
+        for key, value in data.items():
+            if key in paths and not isinstance(value, Mapping):
+                out.setdefault(paths[key][1], value)
+        return out
+
+    def differing_fields(self, recorded: Mapping[str, Any]) -> list[str]:
+        """Leaf names whose value in ``recorded`` (nested or flat) differs from this one."""
+        mine, theirs = self.as_dict(), type(self).flatten(recorded)
+        return sorted(k for k in mine if _jsonable(theirs.get(k)) != mine[k])
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> Self:
+        """Inverse of :meth:`as_dict`; also reads the flat form (unknown keys raise, named)."""
+        return cls(**{k: _tupled(v) for k, v in data.items()})

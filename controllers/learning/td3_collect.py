@@ -1,0 +1,133 @@
+"""TD3's collection: the adapter task as a torchrl env and the collector of one episode per batch.
+
+:func:`make_env` wraps :class:`~exo_pin.sim.env.ExoLeaderFollowerEnv` in ``TimeLimit``,
+:class:`~exo_pin.sim.wrappers.PDAdapterWrapper` (the scale action), :class:`HoldScale` (one
+decision per ``action_repeat`` control steps) and :class:`EpisodeSeeder` (the ``n``-th episode's
+env seed is ``training_seed(run_seed, n)``), then torchrl's ``GymWrapper``, ``InitTracker`` and
+``RewardScaling``. :func:`make_collector` builds torchrl's ``Collector`` (a reset at each batch)
+behind the :class:`~controllers.learning.run.RunCollector` interface (:class:`EpisodeCollector`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import TYPE_CHECKING, Any
+
+import gymnasium as gym
+import numpy as np
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictSequential
+from torchrl.collectors import Collector
+from torchrl.envs import Compose, GymWrapper, InitTracker, RewardScaling, TransformedEnv
+
+from controllers.evaluation import training_seed
+from controllers.learning.td3_config import TD3Config
+from exo_pin.sim.env import ExoLeaderFollowerEnv
+from exo_pin.sim.wrappers import PDAdapterWrapper
+
+if TYPE_CHECKING:
+    from controllers.learning.run import TrainingRun
+
+__all__ = ["EpisodeCollector", "EpisodeSeeder", "HoldScale", "make_collector", "make_env"]
+
+
+class HoldScale(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]):
+    """Holds each scale for ``repeat`` control steps; the rewards of those steps are summed.
+
+    The PD torque is recomputed every control step by the wrapped
+    :class:`~exo_pin.sim.wrappers.PDAdapterWrapper`; only the scale is held. The episode may end
+    inside the repeat (the remaining steps are not run).
+    """
+
+    def __init__(self, env: gym.Env[np.ndarray, np.ndarray], repeat: int) -> None:
+        super().__init__(env)
+        self.repeat = int(repeat)
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        total = 0.0
+        for _ in range(self.repeat):
+            obs, reward, terminated, truncated, info = self.env.step(action)
+            total += float(reward)
+            if terminated or truncated:
+                break
+        return obs, total, terminated, truncated, info
+
+
+class EpisodeSeeder(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]):
+    """Seeds every reset with ``training_seed(run_seed, n)`` for the ``n``-th episode.
+
+    ``next_episode`` is part of the resume state: set it to continue the sequence.
+    """
+
+    def __init__(self, env: gym.Env[np.ndarray, np.ndarray], run_seed: int) -> None:
+        super().__init__(env)
+        self.run_seed = run_seed
+        self.next_episode = 0
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        episode_seed = training_seed(self.run_seed, self.next_episode)
+        self.next_episode += 1
+        return self.env.reset(seed=episode_seed, options=options)
+
+
+def make_env(config: TD3Config) -> tuple[TransformedEnv, EpisodeSeeder]:
+    """The adapter task as a torchrl env (``GymWrapper`` + ``InitTracker``) and its seeder."""
+    env_config, task = config.env_config(), config.task
+    base = ExoLeaderFollowerEnv(env_config)
+    limited = gym.wrappers.TimeLimit(base, max_episode_steps=env_config.max_episode_steps)
+    adapter = PDAdapterWrapper(limited, bounds=task.bounds, kp=task.kp, kd=task.kd)
+    repeat = config.collector.action_repeat
+    held = HoldScale(adapter, repeat) if repeat > 1 else adapter
+    seeder = EpisodeSeeder(held, config.seed)
+    env = TransformedEnv(
+        GymWrapper(seeder, device="cpu"),
+        Compose(InitTracker(), RewardScaling(loc=0.0, scale=config.optim.reward_multiplier)),
+    )
+    return env, seeder
+
+
+class EpisodeCollector:
+    """torchrl's ``Collector`` (one episode per batch) as a :class:`~controllers.learning.run.
+    RunCollector`: its progress is the seeder's next episode index."""
+
+    boundary = 1
+
+    def __init__(self, collector: Collector, seeder: EpisodeSeeder) -> None:
+        self.collector, self.seeder = collector, seeder
+
+    def __iter__(self) -> Iterator[TensorDictBase]:
+        return iter(self.collector)
+
+    def progress(self) -> dict[str, int]:
+        return {"next_episode": self.seeder.next_episode}
+
+    def update_policy_weights_(self) -> None:
+        self.collector.update_policy_weights_()
+
+    def shutdown(self) -> None:
+        self.collector.shutdown()
+
+
+def make_collector(
+    config: TD3Config,
+    env: TransformedEnv,
+    seeder: EpisodeSeeder,
+    policy: TensorDictSequential,
+    run: TrainingRun,
+) -> EpisodeCollector:
+    """The collector of the batches ``run`` still needs, continuing its episode sequence."""
+    frames_per_batch = config.frames_per_batch
+    collector = Collector(
+        env,
+        policy,
+        frames_per_batch=frames_per_batch,
+        total_frames=max(run.remaining_batches, 1) * frames_per_batch,
+        init_random_frames=max(0, config.collector.init_random_frames - run.counters["frames"]),
+        reset_at_each_iter=True,
+    )
+    # The collector may reset the env while it is built: put the episode sequence where the run
+    # stands, so a resumed run draws what an uninterrupted one would.
+    seeder.next_episode = run.counters.get("next_episode", 0)
+    return EpisodeCollector(collector, seeder)
