@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -109,3 +110,68 @@ def test_save_refuses_non_tensors_and_missing_folders(tmp_path: Path) -> None:
         save_checkpoint(tmp_path / "no" / "x.pt", {}, {}, {})
     with pytest.raises(CheckpointError, match="not JSON"):
         save_checkpoint(tmp_path / "x.pt", {}, {"f": object()}, {})
+
+
+# --- the observation layout -----------------------------------------------------------------------
+def test_layout_is_recorded_and_another_layout_is_refused_naming_both(tmp_path: Path) -> None:
+    from controllers.evaluation import make_controller
+    from exo_pin.conventions import ObservationLayout
+
+    policy = _policy()
+    config = {"policy": ARCH, "bounds": list(policy.bounds)}
+    path = save_checkpoint(
+        tmp_path / "p.pt", policy.state_dict(), config, {}, layout=ObservationLayout.of(6)
+    )
+    recorded = json.loads(sidecar_path(path).read_text())["observation_layout"]
+    assert recorded == ObservationLayout.of(6).as_dict()
+    assert recorded["version"] == 1 and recorded["preview_points"] == 6
+    assert [c["name"] for c in recorded["components"]] == ["q", "v", "a", "q_des", "v_des"]
+    assert load_checkpoint(path).layout == recorded
+    # a policy trained on another observation (a later version with one more component)
+    meta = json.loads(sidecar_path(path).read_text())
+    other = {**recorded, "version": 2}
+    other["components"] = [*recorded["components"], {"name": "phase", "size": 2}]
+    meta["observation_layout"] = other
+    sidecar_path(path).write_text(json.dumps(meta))  # the SHA-256 is of the .pt: still valid
+    expected = ObservationLayout.of(6).as_dict()
+    message = rf"observation layout {re.escape(str(other))} differs from the environment's " + (
+        re.escape(str(expected))
+    )
+    with pytest.raises(CheckpointError, match=message):
+        load_checkpoint(path)
+    with pytest.raises(CheckpointError, match="observation layout"):
+        scale_policy_from_checkpoint(path)
+    with pytest.raises(CheckpointError, match="retrain the policy"):
+        make_controller(f"td3:{path}")
+
+
+def test_sidecar_without_a_layout_is_the_version_one_layout_of_its_preview(tmp_path: Path) -> None:
+    from controllers.learning.checkpoint import version_one_layout
+    from exo_pin.conventions import ObservationLayout
+
+    path = _save(tmp_path, _policy())  # no layout: as written before layouts were recorded
+    assert "observation_layout" not in json.loads(sidecar_path(path).read_text())
+    assert version_one_layout(6) == ObservationLayout.of(6).as_dict()
+    assert load_checkpoint(path, layout=ObservationLayout.of(6)).layout is None
+    with pytest.raises(CheckpointError, match="'preview_points': 6.*'preview_points': 4"):
+        load_checkpoint(path, layout=ObservationLayout.of(4))
+    # weights that are not a policy read no observation: nothing to check
+    plain = save_checkpoint(tmp_path / "w.pt", {"w": torch.zeros(2)}, {}, {})
+    assert load_checkpoint(plain).layout is None
+
+
+@pytest.mark.parametrize("name", ["td3_sparse", "ppo"])
+def test_shipped_checkpoints_load_as_the_default_layout(name: str) -> None:
+    from controllers.evaluation import SHIPPED_TD3
+    from exo_pin.conventions import ObservationLayout
+    from exo_pin.sim.config import EnvConfig
+    from exo_pin.sim.spaces import observation_layout
+
+    path = SHIPPED_TD3.with_name(f"{name}.pt")
+    meta = json.loads(sidecar_path(path).read_text())
+    assert "observation_layout" not in meta  # shipped before layouts were recorded
+    env_layout = observation_layout(EnvConfig())
+    ckpt = load_checkpoint(path, layout=env_layout)
+    assert ckpt.config["policy"]["preview_points"] == env_layout.preview_points
+    with pytest.raises(CheckpointError, match="differs from the environment's"):
+        load_checkpoint(path, layout=ObservationLayout.of(env_layout.preview_points + 1))

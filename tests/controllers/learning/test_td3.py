@@ -12,6 +12,7 @@ import torch
 from controllers.adapter import scale_policy_from_checkpoint
 from controllers.evaluation import make_controller, training_seed, validation_seed
 from controllers.learning.td3 import TD3Config, make_actor, make_env, train_td3
+from exo_pin.conventions import ObservationLayout
 from exo_pin.exceptions import CheckpointError, ParameterError
 
 TINY = TD3Config(
@@ -46,6 +47,7 @@ def test_tiny_run_trains_and_writes_a_loadable_checkpoint(tmp_path: Path) -> Non
     side = json.loads((tmp_path / "td3_sparse.json").read_text())
     assert side["config"]["seed"] == 0 and side["config"]["bounds"] == [-0.1, 2.0]
     assert side["config"]["command"] == "test"
+    assert side["observation_layout"] == ObservationLayout.of(6).as_dict()
     assert side["metrics"]["wall_time_s"] > 0
     assert all(h["batch"] == i + 1 for i, h in enumerate(side["metrics"]["history"]))
     controller = make_controller(f"td3:{tmp_path / 'td3_sparse.pt'}")
