@@ -288,17 +288,17 @@ def _check_layout(
     recorded: dict[str, Any] | None,
     layout: ObservationLayout | None,
 ) -> None:
-    if layout is None:
-        policy = config.get("policy")
-        preview = policy.get("preview_points") if isinstance(policy, dict) else None
-        if preview is None:
-            return  # not a policy: nothing reads an observation
-        try:
-            layout = ObservationLayout.of(int(preview))
-        except (TypeError, ValueError) as exc:
-            raise CheckpointError(
-                f"checkpoint {str(path)!r}: bad policy preview_points {preview!r}: {exc}"
-            ) from exc
-    if recorded is None:
-        recorded = version_one_layout(layout.preview_points)
-    layout.check_matches(recorded, f"checkpoint {str(path)!r}")
+    policy = config.get("policy")
+    preview = policy.get("preview_points") if isinstance(policy, dict) else None
+    try:
+        own = None if preview is None else ObservationLayout.of(int(preview))
+    except (TypeError, ValueError) as exc:
+        raise CheckpointError(
+            f"checkpoint {str(path)!r}: bad policy preview_points {preview!r}: {exc}"
+        ) from exc
+    expected = layout or own
+    if expected is None:
+        return  # not a policy, and the caller needs no layout: nothing reads an observation
+    if recorded is None:  # written before layouts were recorded
+        recorded = version_one_layout((own or expected).preview_points)
+    expected.check_matches(recorded, f"checkpoint {str(path)!r}")
