@@ -1,7 +1,8 @@
-"""Learned PD adapters: networks, TCN, Beta policy, checkpoints, resume, TD3 and PPO training.
+"""Learned PD adapters: networks, TCN, Beta policy, checkpoints, the run object, TD3 and PPO.
 
-The trainers (``controllers.learning.td3``, ``controllers.learning.ppo``) import torchrl and are
-not imported here; import them explicitly.
+The trainers (``controllers.learning.td3``, ``controllers.learning.ppo``: ``make_*`` steps over
+``controllers.learning.run.TrainingRun``, configured by ``controllers.learning.config``) import
+torchrl and are not imported here; import them explicitly.
 """
 
 from controllers.learning.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
