@@ -54,6 +54,8 @@ def write_resume(
         buffer.dumps(tmp / BUFFER_DIR)
     (tmp / COUNTERS_FILE).write_text(json.dumps(counters, indent=2) + "\n")
     old = out / "resume.old"
+    if old.exists() and final.exists():
+        shutil.rmtree(old)  # left by a kill during the last write's clean-up: resume/ is whole
     if final.exists():
         final.replace(old)
     tmp.replace(final)
