@@ -24,7 +24,8 @@ import numpy as np
 from exo_pin.conventions import CYCLE_DURATION, JOINTS
 from exo_pin.exceptions import ExoPinError
 from exo_pin.gait.clipping import clipped_torque
-from exo_pin.gait.reference import FEASIBILITY_MODES, ReferenceConfig, build_reference
+from exo_pin.gait.reference import build_reference
+from exo_pin.gait.trajectory import FEASIBILITY_MODES, ReferenceConfig
 from exo_pin.model.leg import ExoLegModel, load_model
 
 

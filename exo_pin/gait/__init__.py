@@ -12,10 +12,10 @@ from exo_pin.gait.reference import ReferenceConfig, ReferenceTrajectory, build_r
 from exo_pin.gait.walks import PROFILES, Walk, make_walk
 
 __all__ = [
-    "PROFILES",
     "EventPhaseEstimator",
     "LeaderMotion",
     "OscillatorPhaseEstimator",
+    "PROFILES",
     "PhaseEstimate",
     "PhaseEstimator",
     "ReferenceConfig",

@@ -30,7 +30,7 @@ the delay is half the nominal cycle and the map uses the walk's whole range (kno
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from scipy.special import expit
@@ -45,11 +45,14 @@ from exo_pin.gait.recording import (
     recording_walk,
 )
 from exo_pin.gait.smoothing import quasi_interpolate, soft_saturate
+from exo_pin.gait.trajectory import (
+    LOOKAHEAD_SAMPLES,
+    ReferenceConfig,
+    ReferenceTrajectory,
+    desired_from_samples,
+)
 from exo_pin.gait.walks import make_walk, parse_walk
 from exo_pin.model.parameters import DeviceParameters
-
-if TYPE_CHECKING:
-    from exo_pin.gait.reference import ReferenceConfig, ReferenceTrajectory
 
 #: Neutral standing posture held while the leader stands (hip, knee) [rad].
 HOLD_POSE = (0.0, math.radians(8.0))
@@ -266,8 +269,6 @@ def build_phase_reference(
     Args: as :func:`exo_pin.gait.reference.build_reference`; ``walk_seed`` overrides the walk's
     seed (drawn per episode by the env when the source names none).
     """
-    from exo_pin.gait.reference import LOOKAHEAD_SAMPLES, ReferenceTrajectory
-
     if config.delay == "phase" and config.feasibility != "affine":
         raise ParameterError(
             f"feasibility={config.feasibility!r} with delay='phase': the phase mode maps the "
@@ -317,8 +318,6 @@ def build_phase_reference(
     t_grid = np.arange(n) * dt
     info: dict[str, Any] = {}
     if config.delay == "fixed":  # a walk with the paper's fixed half-cycle delay
-        from exo_pin.gait.reference import desired_from_samples
-
         delay_steps = round(config.cycle_duration / 2.0 / dt)
         dense = walk.angles if walk is not None else leader_fn(t_grid)  # known in advance
         rng_ = (dense.min(axis=0), dense.max(axis=0))

@@ -12,7 +12,8 @@ import pytest
 
 from exo_pin.conventions import CYCLE_DURATION_RANGE, MAX_EPISODE_DURATION
 from exo_pin.exceptions import ParameterError
-from exo_pin.gait.reference import MAX_HARMONICS, ReferenceConfig, build_reference
+from exo_pin.gait.reference import build_reference
+from exo_pin.gait.trajectory import MAX_HARMONICS, ReferenceConfig
 from exo_pin.sim.config import EnvConfig
 from tools.cli import main
 
