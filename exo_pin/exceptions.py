@@ -35,12 +35,17 @@ class IdentificationError(ExoPinError, ValueError):
     """System identification failed: data are ill-posed or give a non-physical model."""
 
 
+class OutputError(ExoPinError, ValueError):
+    """An output path cannot be written safely (missing folder, not a regular file, an input)."""
+
+
 __all__ = [
     "CheckpointError",
     "ExoPinError",
     "IdentificationError",
     "LeaderReferenceError",
     "ModelError",
+    "OutputError",
     "ParameterError",
     "ShapeError",
 ]

@@ -1,6 +1,8 @@
 """The ``exo`` command: one entry point, one subcommand per tool.
 
 Each subcommand lives in its own module under ``tools/`` with ``build_parser`` and ``run``.
+Every failure ends in one line on stderr and an exit code (:mod:`tools.errors`: 2 for bad input,
+1 for an internal error, with the traceback only under ``--debug`` or ``EXO_DEBUG=1``).
 """
 
 from __future__ import annotations
@@ -8,6 +10,8 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+
+from tools.errors import call, pop_debug
 
 #: subcommand -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
@@ -25,8 +29,12 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    parser = argparse.ArgumentParser(prog="exo", description="exo-pin command-line tools")
+    argv, debug = pop_debug(list(sys.argv[1:] if argv is None else argv))
+    parser = argparse.ArgumentParser(
+        prog="exo",
+        description="exo-pin command-line tools",
+        epilog="--debug (anywhere) or EXO_DEBUG=1: print the traceback of an internal error",
+    )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, (module, help_text) in SUBCOMMANDS.items():
         if argv and argv[0] != name:
@@ -35,7 +43,8 @@ def main(argv: list[str] | None = None) -> int:
         sub_parser = sub.add_parser(name, help=help_text, description=help_text)
         importlib.import_module(module).build_parser(sub_parser)
     args = parser.parse_args(argv)
-    return int(importlib.import_module(SUBCOMMANDS[args.command][0]).run(args))
+    tool = importlib.import_module(SUBCOMMANDS[args.command][0])
+    return call(f"exo {args.command}", lambda: int(tool.run(args)), debug)
 
 
 if __name__ == "__main__":

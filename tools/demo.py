@@ -15,13 +15,17 @@ import time
 from pathlib import Path
 
 from exo_pin.exceptions import ExoPinError
+from tools.arguments import MAX_SUBJECTS, bounded_int
+from tools.errors import main_for
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
     parser = parser or argparse.ArgumentParser(prog="exo demo", description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("demo_out"), help="output folder")
-    parser.add_argument("--subjects", type=int, default=3, help="randomised subjects")
-    parser.add_argument("--seed", type=int, default=0, help="evaluation seed")
+    parser.add_argument(
+        "--subjects", type=bounded_int(1, MAX_SUBJECTS), default=3, help="randomised subjects"
+    )
+    parser.add_argument("--seed", type=bounded_int(0), default=0, help="evaluation seed")
     parser.add_argument(
         "--controllers", default="pd,ct,td3", help="controllers (default pd,ct,td3)"
     )
@@ -64,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run(build_parser().parse_args(argv))
+    return main_for("exo demo", build_parser, run, argv)
 
 
 if __name__ == "__main__":

@@ -24,6 +24,18 @@ from typing import Any
 from exo_pin.conventions import CYCLE_DURATION, EPISODE_DURATION
 from exo_pin.exceptions import ExoPinError
 from exo_pin.sim.wearer import DisturbanceConfig, HumanConfig
+from tools.arguments import (
+    MAX_CYCLE_DURATION,
+    MAX_EPISODE_DURATION,
+    MAX_SUBJECTS,
+    bounded_int,
+    finite_float,
+)
+from tools.errors import main_for
+
+#: ``--duration`` and ``--cycle`` [s]: finite, positive, bounded.
+DURATION = finite_float(0.0, MAX_EPISODE_DURATION, low_open=True, unit="s")
+CYCLE = finite_float(0.0, MAX_CYCLE_DURATION, low_open=True, unit="s")
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
@@ -37,7 +49,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         "--reference", default="gait", help="gait (bundled real cycle), eq8, or a CSV path"
     )
     parser.add_argument(
-        "--cycle", type=float, default=CYCLE_DURATION, help="gait cycle duration [s]"
+        "--cycle", type=CYCLE, default=CYCLE_DURATION, help="gait cycle duration [s]"
     )
     parser.add_argument(
         "--feasibility",
@@ -46,21 +58,29 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     )
     parser.add_argument("--subject", type=Path, default=None, help="parameters file or URDF")
     parser.add_argument(
-        "--subjects", type=int, default=5, help="episodes (randomised subjects unless --subject)"
+        "--subjects",
+        type=bounded_int(1, MAX_SUBJECTS),
+        default=5,
+        help="episodes (randomised subjects unless --subject)",
     )
-    parser.add_argument("--seed", type=int, default=0, help="evaluation seed (>= 0)")
+    parser.add_argument("--seed", type=bounded_int(0), default=0, help="evaluation seed (>= 0)")
     parser.add_argument(
-        "--duration", type=float, default=EPISODE_DURATION, help="episode length [s]"
+        "--duration", type=DURATION, default=EPISODE_DURATION, help="episode length [s]"
     )
     scenario = parser.add_argument_group("scenario (default: the default scenario)")
     scenario.add_argument("--clean", action="store_true", help="no wearer torque, no disturbance")
     scenario.add_argument(
-        "--residual", type=float, default=None, help="residual voluntary fraction"
+        "--residual", type=finite_float(0.0, 1.0), default=None, help="residual voluntary fraction"
     )
-    scenario.add_argument("--push-rate", type=float, default=None, help="pushes per second")
+    scenario.add_argument(
+        "--push-rate",
+        type=finite_float(0.0, 100.0, unit="1/s"),
+        default=None,
+        help="pushes per second",
+    )
     scenario.add_argument(
         "--push-magnitude",
-        type=float,
+        type=finite_float(0.0, 1000.0, unit="N m"),
         nargs=2,
         default=None,
         metavar=("HIP", "KNEE"),
@@ -68,7 +88,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     )
     scenario.add_argument(
         "--noise",
-        type=float,
+        type=finite_float(0.0, 1000.0, unit="N m"),
         nargs=2,
         default=None,
         metavar=("HIP", "KNEE"),
@@ -243,7 +263,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run(build_parser().parse_args(argv))
+    return main_for("exo evaluate", build_parser, run, argv)
 
 
 if __name__ == "__main__":

@@ -20,7 +20,8 @@ import json
 import sys
 from pathlib import Path
 
-from exo_pin.exceptions import ExoPinError
+from exo_pin.exceptions import ExoPinError, ParameterError
+from exo_pin.io import atomic_path, check_output, is_stdout, write_text_output
 from exo_pin.model.leg import ExoLegModel, load_model
 from exo_pin.model.parameters import (
     DeviceParameters,
@@ -38,6 +39,10 @@ from exo_pin.sysid.base_parameters import (
 from exo_pin.sysid.device_log import DeviceLog, SensorNoise
 from exo_pin.sysid.excitation import design_excitation, simulate_excitation
 from exo_pin.sysid.identification import FilterSettings, identify, validate
+from tools.arguments import MAX_IDENTIFY_DURATION, bounded_int, finite_float
+from tools.errors import main_for
+
+SIM_DURATION = finite_float(0.0, MAX_IDENTIFY_DURATION, low_open=True, unit="s")
 
 
 def _leg_and_device(path: Path) -> tuple[LegParameters, DeviceParameters]:
@@ -63,7 +68,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     )
     add(
         "--perturb",
-        type=float,
+        type=finite_float(0.0, 0.9),
         default=0.15,
         help="relative perturbation of the default subject (default 0.15)",
     )
@@ -76,18 +81,43 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         help="nominal subject (parameters file or URDF) giving the device, the mass split and "
         "the controller's model; default: the default subject (with --log: the committed URDF)",
     )
-    add("--output", "-o", type=Path, default=None, help="URDF to write")
+    add("--output", "-o", type=Path, default=None, help="URDF to write ('-': standard output)")
     add("--save-log", type=Path, default=None, help="write the simulated excitation log (CSV)")
-    add("--seed", type=int, default=0, help="seed of subject, design and noise (default 0)")
-    add("--duration", type=float, default=20.0, help="simulated run length [s] (default 20)")
-    add("--base-frequency", type=float, default=0.2, help="excitation base frequency [Hz]")
-    add("--harmonics", type=int, default=5, help="excitation harmonics (default 5)")
-    add("--encoder-counts", type=int, default=2**14, help="encoder counts/rev (default 2^14)")
-    add("--encoder-noise", type=float, default=1e-4, help="encoder noise std [rad]")
-    add("--torque-noise", type=float, default=0.05, help="torque noise std [N m]")
+    add(
+        "--seed",
+        type=bounded_int(0),
+        default=0,
+        help="seed of subject, design and noise (default 0)",
+    )
+    add("--duration", type=SIM_DURATION, default=20.0, help="simulated run length [s] (default 20)")
+    add(
+        "--base-frequency",
+        type=finite_float(0.0, 50.0, low_open=True, unit="Hz"),
+        default=0.2,
+        help="excitation base frequency [Hz]",
+    )
+    add("--harmonics", type=bounded_int(2, 50), default=5, help="excitation harmonics (default 5)")
+    add(
+        "--encoder-counts",
+        type=bounded_int(0, 2**32),
+        default=2**14,
+        help="encoder counts/rev (default 2^14)",
+    )
+    add(
+        "--encoder-noise",
+        type=finite_float(0.0, 1.0, unit="rad"),
+        default=1e-4,
+        help="encoder noise std [rad]",
+    )
+    add(
+        "--torque-noise",
+        type=finite_float(0.0, 1000.0, unit="N m"),
+        default=0.05,
+        help="torque noise std [N m]",
+    )
     add(
         "--viscous",
-        type=float,
+        type=finite_float(0.0, 1000.0, unit="N m s/rad"),
         nargs=2,
         default=(0.3, 0.2),
         metavar=("HIP", "KNEE"),
@@ -95,13 +125,18 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     )
     add(
         "--coulomb",
-        type=float,
+        type=finite_float(0.0, 1000.0, unit="N m"),
         nargs=2,
         default=(0.4, 0.3),
         metavar=("HIP", "KNEE"),
         help="simulated Coulomb friction [N m]",
     )
-    add("--cutoff", type=float, default=3.0, help="low-pass cut-off [Hz] (default 3)")
+    add(
+        "--cutoff",
+        type=finite_float(0.0, 1000.0, low_open=True, unit="Hz"),
+        default=3.0,
+        help="low-pass cut-off [Hz] (default 3)",
+    )
     add("--lateral", action="store_true", help="also fit the lateral first moments")
     add("--json", action="store_true", help="print a JSON report instead of text")
     return parser
@@ -144,7 +179,19 @@ def _simulated(args: argparse.Namespace) -> tuple[DeviceLog, DeviceLog, ExoLegMo
     return runs[0][1].log, runs[1][1].log, nominal, truth
 
 
+def check_outputs(args: argparse.Namespace) -> None:
+    """Refuse bad ``--output`` / ``--save-log`` targets before any work (:mod:`exo_pin.io`)."""
+    inputs = [args.subject, args.log, args.validation_log, args.prior]
+    if args.output is not None:
+        check_output(args.output, inputs=inputs, what="--output URDF", allow_stdout=True)
+    if args.save_log is not None:
+        check_output(args.save_log, inputs=[*inputs, args.output], what="--save-log")
+        if args.log is not None:
+            raise ParameterError("--save-log writes the simulated run's log: not with --log")
+
+
 def run(args: argparse.Namespace) -> int:
+    check_outputs(args)
     try:
         truth: dict = {}
         if args.log is not None:
@@ -162,15 +209,15 @@ def run(args: argparse.Namespace) -> int:
         else:
             log, check, nominal, truth = _simulated(args)
             if args.save_log is not None:
-                log.to_csv(args.save_log)
+                with atomic_path(args.save_log) as tmp:
+                    log.to_csv(tmp)
         settings = FilterSettings(cutoff=args.cutoff)
         result = identify(log, nominal, settings=settings, lateral=args.lateral)
         validation = validate(result, check, settings)
         text = result.urdf(nominal.device, command="exo identify", source=str(log.source))
         if args.output is not None:
-            args.output.parent.mkdir(parents=True, exist_ok=True)
-            args.output.write_text(text)
-            load_model(args.output)
+            load_model(text)  # the URDF written must load
+            write_text_output(args.output, text)
     except ExoPinError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -186,29 +233,32 @@ def run(args: argparse.Namespace) -> int:
         "output": str(args.output) if args.output else None,
         "truth": truth or None,
     }
+    # with --output -, stdout carries the URDF: the report goes to stderr
+    stream = sys.stderr if is_stdout(args.output) else sys.stdout
     if args.json:
-        print(json.dumps(report, indent=2))
+        print(json.dumps(report, indent=2), file=stream)
         return 0
-    print(result.summary())
+    print(result.summary(), file=stream)
     if truth:
-        print("  truth (simulated subject):")
+        print("  truth (simulated subject):", file=stream)
         for name, value in truth["base"].items():
-            err = 100 * (result.base[name] - value) / value
-            print(
-                f"    {name:9s} = {value:+.5f}  (identified {result.base[name]:+.5f}, {err:+.2f} %)"
-            )
+            found = result.base[name]
+            err = 100 * (found - value) / value
+            line = f"    {name:9s} = {value:+.5f}  (identified {found:+.5f}, {err:+.2f} %)"
+            print(line, file=stream)
     print(
         f"validation on {check.source}: relative RMS torque error hip "
         f"{100 * validation.rel_rms[0]:.2f} %, knee {100 * validation.rel_rms[1]:.2f} %, "
-        f"both {100 * validation.rel_rms_total:.2f} %"
+        f"both {100 * validation.rel_rms_total:.2f} %",
+        file=stream,
     )
-    if args.output is not None:
+    if args.output is not None and not is_stdout(args.output):
         print(f"wrote {args.output}")
     return 0
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run(build_parser().parse_args(argv))
+    return main_for("exo identify", build_parser, run, argv)
 
 
 if __name__ == "__main__":

@@ -10,6 +10,7 @@ import numpy as np
 
 from exo_pin.exceptions import ExoPinError
 from exo_pin.model.leg import load_model
+from tools.errors import main_for
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
@@ -42,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run(build_parser().parse_args(argv))
+    return main_for("exo info", build_parser, run, argv)
 
 
 if __name__ == "__main__":

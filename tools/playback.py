@@ -31,6 +31,7 @@ from exo_pin.exceptions import CheckpointError, ExoPinError
 from exo_pin.model.leg import ExoLegModel, load_model
 from exo_pin.record.rerun_log import APPLICATION_ID, build_blueprint, log_rollouts, record_rollouts
 from exo_pin.record.rollout import Rollout
+from tools.errors import main_for
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
@@ -160,7 +161,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run(build_parser().parse_args(argv))
+    return main_for("exo playback", build_parser, run, argv)
 
 
 if __name__ == "__main__":

@@ -31,6 +31,10 @@ from exo_pin.gait.reference import (
     build_reference,
 )
 from exo_pin.model.leg import ExoLegModel, load_model
+from tools.arguments import MAX_CYCLE_DURATION, MAX_HARMONICS, bounded_int, finite_float, optional
+from tools.errors import main_for
+
+CYCLE = finite_float(0.0, MAX_CYCLE_DURATION, low_open=True, unit="s")
 
 
 def clipped_torque(config: ReferenceConfig, model: ExoLegModel) -> np.ndarray:
@@ -92,18 +96,17 @@ def reference_info(config: ReferenceConfig, model: ExoLegModel) -> dict:
     }
 
 
-def _harmonics(text: str) -> int | None:
-    return None if text.lower() == "none" else int(text)
-
-
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
     parser = parser or argparse.ArgumentParser(prog="exo reference", description=__doc__)
     parser.add_argument("--urdf", type=Path, default=None, help="subject URDF (default: committed)")
     parser.add_argument("--source", default="gait", help="'gait', 'eq8' or a CSV path")
-    parser.add_argument("--cycle", type=float, default=CYCLE_DURATION, help="cycle duration [s]")
+    parser.add_argument("--cycle", type=CYCLE, default=CYCLE_DURATION, help="cycle duration [s]")
     parser.add_argument("--feasibility", choices=FEASIBILITY_MODES, default="affine")
     parser.add_argument(
-        "--harmonics", type=_harmonics, default=6, help="low-pass harmonics, or 'none' (default 6)"
+        "--harmonics",
+        type=optional(bounded_int(1, MAX_HARMONICS)),
+        default=6,
+        help="low-pass harmonics, or 'none' (default 6)",
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     return parser
@@ -142,7 +145,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run(build_parser().parse_args(argv))
+    return main_for("exo reference", build_parser, run, argv)
 
 
 if __name__ == "__main__":

@@ -36,6 +36,8 @@ from typing import Any
 import numpy as np
 
 from exo_pin.exceptions import CheckpointError, ExoPinError, ParameterError
+from tools.arguments import MAX_SUBJECTS, MAX_TRAIN_STEPS, bounded_int
+from tools.errors import main_for
 from tools.study_report import JOINTS, LEARNED, write_markdown, write_plots
 
 
@@ -198,6 +200,9 @@ def summarize(
 
 
 # --- command line ---------------------------------------------------------------------------------
+STEPS = bounded_int(1, MAX_TRAIN_STEPS)
+
+
 def _seeds(text: str) -> list[int]:
     try:
         seeds = sorted({int(s) for s in text.split(",") if s.strip()})
@@ -218,7 +223,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         "--docs", type=Path, default=Path("docs"), help="where study.md and study/*.png go"
     )
     parser.add_argument(
-        "--ppo-steps", type=int, default=105_600, help="PPO control steps per run (all sub-envs)"
+        "--ppo-steps", type=STEPS, default=105_600, help="PPO control steps per run (all sub-envs)"
     )
     parser.add_argument(
         "--ppo-reward",
@@ -226,7 +231,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         default="sparse",
         help="PPO reward (the paper: sparse)",
     )
-    parser.add_argument("--td3-steps", type=int, default=17_600, help="TD3 control steps per run")
+    parser.add_argument("--td3-steps", type=STEPS, default=17_600, help="TD3 control steps per run")
     parser.add_argument(
         "--ppo-set",
         action="append",
@@ -241,8 +246,10 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         metavar="FIELD=VALUE",
         help="override a TD3Config field (both TD3 variants)",
     )
-    parser.add_argument("--subjects", type=int, default=5, help="evaluation subjects")
-    parser.add_argument("--eval-seed", type=int, default=0, help="evaluation seed")
+    parser.add_argument(
+        "--subjects", type=bounded_int(1, MAX_SUBJECTS), default=5, help="evaluation subjects"
+    )
+    parser.add_argument("--eval-seed", type=bounded_int(0), default=0, help="evaluation seed")
     parser.add_argument(
         "--reference-scale",
         action="append",
@@ -356,7 +363,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run(build_parser().parse_args(argv))
+    return main_for("exo study", build_parser, run, argv)
 
 
 if __name__ == "__main__":

@@ -16,6 +16,8 @@ import argparse
 import importlib
 import sys
 
+from tools.errors import main_for
+
 #: algorithm -> (module, one-line help)
 TRAINERS: dict[str, tuple[str, str]] = {
     "td3": ("tools.train_td3", "TD3 PD adapter with torchrl (dense or sparse reward)"),
@@ -40,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run(build_parser().parse_args(argv))
+    return main_for("exo train", build_parser, run, argv)
 
 
 if __name__ == "__main__":

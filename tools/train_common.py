@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from exo_pin.exceptions import ExoPinError
+from tools.arguments import MAX_TRAIN_STEPS, bounded_int
 
 
 def parse_set(items: list[str], config_cls: type) -> dict[str, Any]:
@@ -44,8 +45,10 @@ def add_arguments(
 ) -> argparse.ArgumentParser:
     """The options every trainer takes: ``--reward --seed --steps --out --resume --set``."""
     parser.add_argument("--reward", choices=("sparse", "dense"), default="sparse")
-    parser.add_argument("--seed", type=int, default=0, help="run seed (0-999)")
-    parser.add_argument("--steps", type=int, default=None, help=steps_help)
+    parser.add_argument("--seed", type=bounded_int(0, 999), default=0, help="run seed (0-999)")
+    parser.add_argument(
+        "--steps", type=bounded_int(1, MAX_TRAIN_STEPS), default=None, help=steps_help
+    )
     parser.add_argument("--out", type=Path, required=True, help="output folder")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out")
     parser.add_argument(

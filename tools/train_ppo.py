@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from tools.errors import main_for
 from tools.train_common import add_arguments, run_training
 
 
@@ -35,7 +36,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run(build_parser().parse_args(argv))
+    return main_for("exo train ppo", build_parser, run, argv)
 
 
 if __name__ == "__main__":

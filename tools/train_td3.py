@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from tools.errors import main_for
 from tools.train_common import add_arguments, run_training
 
 
@@ -31,7 +32,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run(build_parser().parse_args(argv))
+    return main_for("exo train td3", build_parser, run, argv)
 
 
 if __name__ == "__main__":

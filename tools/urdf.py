@@ -14,9 +14,11 @@ import sys
 from pathlib import Path
 
 from exo_pin.exceptions import ExoPinError
+from exo_pin.io import check_output, is_stdout, write_text_output
 from exo_pin.model.leg import DEFAULT_PARAMETERS, DEFAULT_URDF, load_model
 from exo_pin.model.parameters import load_parameters
 from exo_pin.model.urdf_gen import generate_urdf
+from tools.errors import main_for
 
 
 def _relative(path: Path) -> str:
@@ -39,7 +41,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         "--output",
         type=Path,
         default=DEFAULT_URDF,
-        help="URDF to write; default urdf/exo_leg.urdf",
+        help="URDF to write, '-' for standard output; default urdf/exo_leg.urdf",
     )
     parser.add_argument(
         "--check",
@@ -50,6 +52,8 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
 
 
 def run(args: argparse.Namespace) -> int:
+    if not args.check:
+        check_output(args.output, inputs=[args.params], what="URDF", allow_stdout=True)
     try:
         params = load_parameters(args.params)
     except ExoPinError as exc:
@@ -58,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
     command = "exo urdf"
     if args.params.resolve() != DEFAULT_PARAMETERS.resolve():
         command += f" --params {_relative(args.params)}"
-    if args.output.resolve() != DEFAULT_URDF.resolve():
+    if not is_stdout(args.output) and args.output.resolve() != DEFAULT_URDF.resolve():
         command += f" --output {_relative(args.output)}"
     text = generate_urdf(params.leg, params.device, source=_relative(args.params), command=command)
     if args.check:
@@ -72,21 +76,19 @@ def run(args: argparse.Namespace) -> int:
             return 1
         print(f"ok: {args.output} is up to date with {args.params}")
         return 0
-    tmp = args.output.with_suffix(args.output.suffix + ".tmp")
-    tmp.write_text(text)
     try:
-        load_model(tmp)
+        load_model(text)
     except ExoPinError as exc:
-        tmp.unlink()
         print(f"error: generated URDF does not load: {exc}", file=sys.stderr)
         return 2
-    tmp.replace(args.output)
-    print(f"wrote {args.output} ({params.leg.name})")
+    write_text_output(args.output, text)
+    if not is_stdout(args.output):
+        print(f"wrote {args.output} ({params.leg.name})")
     return 0
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run(build_parser().parse_args(argv))
+    return main_for("exo urdf", build_parser, run, argv)
 
 
 if __name__ == "__main__":

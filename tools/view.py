@@ -35,6 +35,8 @@ from exo_pin.record.meshcat_view import (
     export_html,
 )
 from exo_pin.record.rollout import Rollout
+from tools.arguments import finite_float
+from tools.errors import main_for
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
@@ -50,7 +52,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     parser.add_argument(
         "--q",
         nargs=2,
-        type=float,
+        type=finite_float(-360.0, 360.0, unit="deg"),
         default=None,
         metavar=("HIP", "KNEE"),
         help="still pose in degrees (instead of a rollout)",
@@ -66,20 +68,20 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     )
     parser.add_argument(
         "--fps",
-        type=float,
+        type=finite_float(0.0, 1000.0, low_open=True, unit="frames/s"),
         default=DEFAULT_FPS,
         help=f"animation frames per second (default {DEFAULT_FPS:g})",
     )
     parser.add_argument("--open", action="store_true", help="open the live page in a browser")
     parser.add_argument(
         "--hold",
-        type=float,
+        type=finite_float(0.0, 7 * 24 * 3600.0, unit="s"),
         default=None,
         help="live mode: stop after this many seconds (default: until Ctrl-C)",
     )
     parser.add_argument(
         "--timeout",
-        type=float,
+        type=finite_float(0.0, 3600.0, low_open=True, unit="s"),
         default=DEFAULT_TIMEOUT,
         help=f"seconds to wait for the meshcat server (default {DEFAULT_TIMEOUT:g})",
     )
@@ -129,7 +131,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run(build_parser().parse_args(argv))
+    return main_for("exo view", build_parser, run, argv)
 
 
 if __name__ == "__main__":
