@@ -20,6 +20,7 @@ import numpy as np  # noqa: E402
 
 from exo_pin.conventions import JOINTS
 from exo_pin.exceptions import ParameterError  # noqa: E402
+from exo_pin.io import atomic_path  # noqa: E402
 from exo_pin.record.rollout import Rollout  # noqa: E402
 
 JOINT_LABELS = JOINTS
@@ -108,6 +109,9 @@ def write_figures(
 
 def _save(fig: Any, path: str | Path) -> Path:
     path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    try:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=110)
+    finally:
+        plt.close(fig)
     return path

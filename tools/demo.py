@@ -35,25 +35,28 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
 
 def run(args: argparse.Namespace) -> int:
     from controllers.evaluation import evaluate
-    from tools.evaluate import format_table, write_outputs
+    from exo_pin.io import check_output_folder
+    from tools.evaluate import check_outputs, format_table, write_outputs
 
     t0 = time.perf_counter()
     out: Path = args.out
     try:
-        out.mkdir(parents=True, exist_ok=True)
         specs = [s.strip() for s in args.controllers.split(",") if s.strip()]
-        result = evaluate(specs, reference="gait", n_subjects=args.subjects, seed=args.seed)
-        print(
-            f"exo-pin demo: {', '.join(specs)} on the bundled real gait cycle (1.1 s stride), "
-            f"{args.subjects} randomised subjects unseen in training, default scenario"
-        )
-        print(format_table(result["controllers"]))
+        check_output_folder(out, what="--out")
         outputs = argparse.Namespace(
             json=out / "metrics.json",
             plots=out,
             rrd=None if args.no_rrd else out / "demo.rrd",
             rollouts=out / "rollouts",
         )
+        inputs = [Path(arg) for _, _, arg in (spec.partition(":") for spec in specs) if arg]
+        check_outputs(outputs, [*inputs, *(p.with_suffix(".json") for p in inputs)])
+        result = evaluate(specs, reference="gait", n_subjects=args.subjects, seed=args.seed)
+        print(
+            f"exo-pin demo: {', '.join(specs)} on the bundled real gait cycle (1.1 s stride), "
+            f"{args.subjects} randomised subjects unseen in training, default scenario"
+        )
+        print(format_table(result["controllers"]))
         written = write_outputs(result, outputs)
     except ExoPinError as exc:
         print(f"error: {exc}", file=sys.stderr)

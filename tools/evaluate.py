@@ -22,7 +22,8 @@ from pathlib import Path
 from typing import Any
 
 from exo_pin.conventions import CYCLE_DURATION, EPISODE_DURATION
-from exo_pin.exceptions import ExoPinError
+from exo_pin.exceptions import ExoPinError, OutputError
+from exo_pin.io import is_stdout
 from exo_pin.sim.wearer import DisturbanceConfig, HumanConfig
 from tools.arguments import (
     MAX_CYCLE_DURATION,
@@ -95,7 +96,9 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         help="disturbance torque noise std [N m]",
     )
     out = parser.add_argument_group("outputs")
-    out.add_argument("--json", type=Path, default=None, help="write the metrics as JSON")
+    out.add_argument(
+        "--json", type=Path, default=None, help="write the metrics as JSON ('-': standard output)"
+    )
     out.add_argument("--plots", type=Path, default=None, help="write Fig. 4/5 PNGs here")
     out.add_argument("--rrd", type=Path, default=None, help="write a Rerun recording")
     out.add_argument(
@@ -193,7 +196,7 @@ def record(result: dict[str, Any], path: Path, episodes: str = "all") -> Path:
 
 
 def save_rollouts(result: dict[str, Any], folder: Path) -> list[Path]:
-    """Save every rollout as ``<controller>_<episode>.npz`` in ``folder``."""
+    """Save every rollout as ``<controller>_<episode>.npz`` in ``folder`` (each atomically)."""
     folder.mkdir(parents=True, exist_ok=True)
     paths = []
     for name, eps in result["rollouts"].items():
@@ -208,19 +211,62 @@ def json_ready(result: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in result.items() if k not in ("rollouts", "models")}
 
 
+def input_paths(args: argparse.Namespace, specs: list[str]) -> list[Path]:
+    """The files an evaluation reads (reference CSV, subject, checkpoints and their JSON)."""
+    paths = [Path(args.reference), *([args.subject] if args.subject is not None else [])]
+    for spec in specs:
+        _, sep, arg = spec.partition(":")
+        if sep and arg:
+            paths += [Path(arg), Path(arg).with_suffix(".json")]
+    return paths
+
+
+def check_outputs(args: argparse.Namespace, inputs: list[Path]) -> None:
+    """Refuse bad ``--json``, ``--plots``, ``--rrd``, ``--rollouts`` before the run starts.
+
+    Raises:
+        OutputError: a target that cannot be written (:func:`exo_pin.io.check_output`), one
+            that is an input of the run, or two outputs on one path.
+    """
+    from exo_pin.io import check_output, check_output_folder
+
+    files = {"--json": args.json, "--rrd": args.rrd}
+    folders = {"--plots": args.plots, "--rollouts": args.rollouts}
+    seen: dict[Path, str] = {}
+    for option, path in (*files.items(), *folders.items()):
+        if path is None or is_stdout(path):
+            continue
+        resolved = Path(path).resolve()
+        if resolved in seen and not (option in folders and seen[resolved] in folders):
+            raise OutputError(f"{option} {str(path)!r} is also {seen[resolved]}: give two paths")
+        seen[resolved] = option
+    if args.json is not None:
+        check_output(args.json, inputs=inputs, what="--json", allow_stdout=True)
+    if args.rrd is not None:
+        check_output(args.rrd, inputs=inputs, what="--rrd")
+    for option, folder in folders.items():
+        if folder is not None:
+            check_output_folder(folder, inputs=inputs, what=option)
+
+
 def write_outputs(result: dict[str, Any], args: argparse.Namespace) -> list[Path]:
-    """Write ``--json``, ``--plots``, ``--rrd`` and ``--rollouts``; return the paths written."""
+    """Write ``--json``, ``--plots``, ``--rrd`` and ``--rollouts``; return the paths written.
+
+    Each file is written atomically (:mod:`exo_pin.io`): a failure or a kill leaves the previous
+    file, never a partial one. ``--json -`` writes the JSON to standard output.
+    """
+    from exo_pin.io import write_text_output
+
     written: list[Path] = []
     if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(json_ready(result), indent=2) + "\n")
-        written.append(args.json)
+        write_text_output(args.json, json.dumps(json_ready(result), indent=2) + "\n")
+        if not is_stdout(args.json):
+            written.append(args.json)
     if args.plots is not None:
         from controllers.plots import write_figures
 
         written += write_figures(result["rollouts"], result["controllers"], args.plots)
     if args.rrd is not None:
-        args.rrd.parent.mkdir(parents=True, exist_ok=True)
         written.append(record(result, args.rrd, getattr(args, "rrd_episodes", "all")))
     if args.rollouts is not None:
         written += save_rollouts(result, args.rollouts)
@@ -231,7 +277,10 @@ def run(args: argparse.Namespace) -> int:
     from controllers.evaluation import evaluate
 
     specs = [s for s in (x.strip() for x in args.controllers.split(",")) if s]
+    # with --json -, stdout carries the JSON: the table goes to stderr
+    stream = sys.stderr if is_stdout(args.json) else sys.stdout
     try:
+        check_outputs(args, input_paths(args, specs))
         human, disturbance = scenario_from_args(args)
         result = evaluate(
             specs,
@@ -251,11 +300,12 @@ def run(args: argparse.Namespace) -> int:
             f"reference {cfg['reference']} (cycle {cfg['cycle_duration_s']} s, feasibility "
             f"{cfg['feasibility']}), "
             f"{len(result['seeds'])} episode(s) of {cfg['episode_duration_s']} s, "
-            f"scenario {cfg['scenario']}, evaluation seed {cfg['seed']}"
+            f"scenario {cfg['scenario']}, evaluation seed {cfg['seed']}",
+            file=stream,
         )
-        print(format_table(result["controllers"]))
+        print(format_table(result["controllers"]), file=stream)
         for path in write_outputs(result, args):
-            print(f"wrote {path}")
+            print(f"wrote {path}", file=stream)
     except ExoPinError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -28,6 +28,7 @@ from collections.abc import Mapping
 from pathlib import Path
 
 from exo_pin.exceptions import CheckpointError, ExoPinError
+from exo_pin.io import check_output
 from exo_pin.model.leg import ExoLegModel, load_model
 from exo_pin.record.rerun_log import APPLICATION_ID, build_blueprint, log_rollouts, record_rollouts
 from exo_pin.record.rollout import Rollout
@@ -125,7 +126,13 @@ def run(args: argparse.Namespace) -> int:
     if args.spawn and args.no_spawn:
         print("error: --spawn and --no-spawn contradict each other", file=sys.stderr)
         return 2
+    spawn = args.spawn or (not args.no_spawn and has_display())
+    target = args.rrd
+    if target is None and not spawn:
+        target = args.rollouts[0].with_suffix(".rrd")
     try:
+        if target is not None:  # before any work; never over an input (the .npz, the URDF)
+            check_output(target, inputs=[*args.rollouts, args.urdf], what="--rrd")
         rollouts = load_rollouts(args.rollouts)
         if args.urdf is not None:
             model = dict.fromkeys(rollouts, load_model(args.urdf))
@@ -134,11 +141,7 @@ def run(args: argparse.Namespace) -> int:
     except ExoPinError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    spawn = args.spawn or (not args.no_spawn and has_display())
     desired_leg = not args.no_desired_leg
-    target = args.rrd
-    if target is None and not spawn:
-        target = args.rollouts[0].with_suffix(".rrd")
     if target is not None:
         try:
             record_rollouts(rollouts, target, model=model, desired_leg=desired_leg)

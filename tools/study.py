@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from exo_pin.exceptions import CheckpointError, ExoPinError, ParameterError
+from exo_pin.io import atomic_write_text, check_output, check_output_folder
 from tools.arguments import MAX_SUBJECTS, MAX_TRAIN_STEPS, bounded_int
 from tools.errors import main_for
 from tools.study_report import JOINTS, LEARNED, write_markdown, write_plots
@@ -292,11 +293,20 @@ def _argv(args: argparse.Namespace) -> str:
     return shlex.join(argv)
 
 
+def check_study_outputs(args: argparse.Namespace) -> None:
+    """Refuse bad ``--out`` / ``--docs`` before any training (:mod:`exo_pin.io`)."""
+    check_output_folder(args.out, what="--out")
+    check_output_folder(args.docs / "study", what="--docs")
+    check_output(args.docs / "study.md", what="--docs study.md")
+    check_output(args.docs / "study" / "results.json", what="--docs study/results.json")
+
+
 def run(args: argparse.Namespace) -> int:
     from controllers.evaluation import evaluate, make_controller
 
     t_start = time.perf_counter()
     try:
+        check_study_outputs(args)
         if len(args.seeds) < args.min_seeds:
             raise ParameterError(
                 f"--seeds {args.seeds}: the study needs at least {args.min_seeds} seeds for a "
@@ -356,7 +366,7 @@ def run(args: argparse.Namespace) -> int:
         "config": result["config"],
         "controllers": result["controllers"],
     }
-    (figures / "results.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
+    atomic_write_text(figures / "results.json", json.dumps(summary, indent=2, default=str) + "\n")
     print(markdown.read_text().split("## Against")[0].split("## Results")[1].strip())
     print(f"\nwrote {markdown}, {figures / 'results.json'} and {len(plots)} figures")
     return 0

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from exo_pin.conventions import JOINTS
+from exo_pin.io import atomic_path, atomic_write_text
 
 if TYPE_CHECKING:
     from tools.study import Run
@@ -151,7 +152,8 @@ def write_plots(
     axes[2].legend(fontsize=8)
     axes[2].grid(alpha=0.3, axis="y")
     fig.tight_layout()
-    fig.savefig(folder / "fig5_tracking_error.png", dpi=110)
+    with atomic_path(folder / "fig5_tracking_error.png") as tmp:
+        fig.savefig(tmp, dpi=110)
     plt.close(fig)
     paths.append(folder / "fig5_tracking_error.png")
 
@@ -182,7 +184,8 @@ def write_plots(
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(folder / "learning_curves.png", dpi=110)
+    with atomic_path(folder / "learning_curves.png") as tmp:
+        fig.savefig(tmp, dpi=110)
     plt.close(fig)
     paths.append(folder / "learning_curves.png")
     return paths
@@ -348,5 +351,5 @@ def write_markdown(
             f"{info['subjects']} --seed {info['eval_seed']}"
         )
     lines += ["```", ""]
-    path.write_text("\n".join(lines))
+    atomic_write_text(path, "\n".join(lines))
     return path

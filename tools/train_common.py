@@ -8,23 +8,88 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import shlex
 import sys
+import types
 from collections.abc import Callable
 from dataclasses import fields
 from pathlib import Path
-from typing import Any
+from typing import Any, Union, get_args, get_origin, get_type_hints
 
 from exo_pin.exceptions import ExoPinError
+from exo_pin.io import check_output_folder
 from tools.arguments import MAX_TRAIN_STEPS, bounded_int
+
+#: Field types in words, for messages.
+_TYPE_WORDS = {float: "a finite number (float)", int: "an integer", bool: "true or false"}
+
+
+def _type_name(hint: Any) -> str:
+    """A field type in words (``an integer``, ``tuple[float, float]``, ``str``)."""
+    if hint in _TYPE_WORDS:
+        return _TYPE_WORDS[hint]
+    if get_origin(hint) is not None:
+        return str(hint).replace("typing.", "")
+    return str(getattr(hint, "__name__", hint))
+
+
+def _coerce(item: str, key: str, value: Any, hint: Any) -> Any:
+    """``value`` (parsed JSON) as the field's type ``hint``, or an error naming key and type."""
+    origin, targs = get_origin(hint), get_args(hint)
+    wanted = _type_name(hint)
+    bad = ExoPinError(
+        f"--set {item!r}: {key} expects {wanted}; got {type(value).__name__} {value!r}"
+    )
+    if origin in (types.UnionType, Union):
+        if value is None and type(None) in targs:
+            return None
+        for option in targs:
+            if option is type(None):
+                continue
+            try:
+                return _coerce(item, key, value, option)
+            except ExoPinError:
+                continue
+        raise bad
+    if origin is tuple:
+        if not isinstance(value, list | tuple):
+            raise bad
+        if len(targs) == 2 and targs[1] is Ellipsis:
+            return tuple(_coerce(item, key, v, targs[0]) for v in value)
+        if len(value) != len(targs):
+            raise ExoPinError(
+                f"--set {item!r}: {key} expects {len(targs)} values ({wanted}); got {len(value)}"
+            )
+        return tuple(_coerce(item, key, v, t) for v, t in zip(value, targs, strict=True))
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise bad
+        return value
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise bad
+        return value
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise bad
+        if not math.isfinite(value):
+            raise bad
+        return float(value)
+    if hint is str:
+        return value if isinstance(value, str) else json.dumps(value)
+    return value
 
 
 def parse_set(items: list[str], config_cls: type) -> dict[str, Any]:
-    """``["FIELD=JSON", ...]`` -> overrides of ``config_cls``'s fields (unknown fields raise).
+    """``["FIELD=JSON", ...]`` -> overrides of ``config_cls``'s fields, each of the field's type.
 
-    A value that is not JSON is taken as a string; JSON lists become tuples.
+    A value that is not JSON is taken as a string; JSON lists become tuples. Unknown fields, a
+    value of another type (``gamma=abc``), and non-finite numbers (``lr_actor=nan``) raise
+    :class:`ExoPinError` naming the field and the type expected.
     """
     names = {f.name for f in fields(config_cls)}
+    hints = get_type_hints(config_cls)
     out: dict[str, Any] = {}
     for item in items:
         key, sep, text = item.partition("=")
@@ -36,7 +101,10 @@ def parse_set(items: list[str], config_cls: type) -> dict[str, Any]:
             value = json.loads(text)
         except json.JSONDecodeError:
             value = text
-        out[key] = tuple(value) if isinstance(value, list) else value
+        if key in hints:
+            out[key] = _coerce(item, key, value, hints[key])
+        else:
+            out[key] = tuple(value) if isinstance(value, list) else value
     return out
 
 
@@ -84,6 +152,7 @@ def run_training(
         if args.steps is not None:
             changes["total_frames"] = args.steps
         config = config_cls(**changes)
+        check_output_folder(args.out, what="--out")
         argv = ["exo", "train", algorithm, "--reward", args.reward, "--seed", str(args.seed)]
         if args.steps is not None:
             argv += ["--steps", str(args.steps)]

@@ -24,8 +24,10 @@ from pathlib import Path
 
 import numpy as np
 
-from exo_pin.exceptions import ExoPinError
-from exo_pin.model.leg import load_model
+from exo_pin.conventions import JOINTS
+from exo_pin.exceptions import ExoPinError, ParameterError
+from exo_pin.io import check_output
+from exo_pin.model.leg import ExoLegModel, load_model
 from exo_pin.record.meshcat_view import (
     DEFAULT_FPS,
     DEFAULT_TIMEOUT,
@@ -88,10 +90,27 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     return parser
 
 
+def check_pose(q: np.ndarray, model: ExoLegModel) -> None:
+    """Refuse a ``--q`` pose outside the leg's range of motion (no clipping).
+
+    Raises:
+        ParameterError: a joint angle outside ``[lower, upper]`` of the model.
+    """
+    lim = model.limits
+    for name, value, lo, hi in zip(JOINTS, q, lim.lower, lim.upper, strict=True):
+        if not lo <= value <= hi:
+            raise ParameterError(
+                f"--q: {name} {np.degrees(value):g} deg is outside the range of motion "
+                f"[{np.degrees(lo):.1f}, {np.degrees(hi):.1f}] deg of {model.source}"
+            )
+
+
 def run(args: argparse.Namespace) -> int:
     try:
         if args.rollout is not None and args.q is not None:
             raise ExoPinError("give ROLLOUT.npz or --q, not both")
+        if args.html is not None:  # before any work; never over an input
+            check_output(args.html, inputs=[args.rollout, args.urdf], what="--html")
         rollout = Rollout.load(args.rollout) if args.rollout is not None else None
         q = np.radians(args.q) if args.q is not None else None
         subject = rollout.subject() if rollout is not None and args.urdf is None else None
@@ -99,6 +118,8 @@ def run(args: argparse.Namespace) -> int:
             model = load_model(args.urdf)
         else:
             model = load_model(subject) if subject is not None else load_model()
+        if q is not None:
+            check_pose(q, model)
         if args.html is not None:
             export_html(args.html, rollout, q=q, model=model, fps=args.fps, timeout=args.timeout)
             what = f"animation of {args.rollout}" if rollout is not None else "still leg"

@@ -27,6 +27,7 @@ from typing import Any
 import torch
 
 from exo_pin.exceptions import CheckpointError
+from exo_pin.io import atomic_path, atomic_write_text
 
 #: Identifies the sidecar format.
 FORMAT = "exo-pin-checkpoint"
@@ -114,20 +115,21 @@ def save_checkpoint(
         )
     except TypeError as exc:
         raise CheckpointError(f"config/metrics for {str(path)!r} are not JSON: {exc}") from exc
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(tensors, tmp)
-    sidecar = {
-        "format": FORMAT,
-        "version": VERSION,
-        "sha256": _sha256(tmp),
-        "tensors": {k: {"shape": list(v.shape), "dtype": str(v.dtype)} for k, v in tensors.items()},
-        **json.loads(meta_text),
-    }
-    side = sidecar_path(path)
-    side_tmp = side.with_name(side.name + ".tmp")
-    side_tmp.write_text(json.dumps(sidecar, indent=2, default=_json_default) + "\n")
-    tmp.replace(path)
-    side_tmp.replace(side)
+    # unique temporary files, fsync, rename (exo_pin.io): the sidecar is renamed first, then the
+    # weights; a kill between the two leaves a pair whose sha256 disagrees, refused on load
+    with atomic_path(path) as tmp:
+        torch.save(tensors, tmp)
+        sidecar = {
+            "format": FORMAT,
+            "version": VERSION,
+            "sha256": _sha256(tmp),
+            "tensors": {
+                k: {"shape": list(v.shape), "dtype": str(v.dtype)} for k, v in tensors.items()
+            },
+            **json.loads(meta_text),
+        }
+        text = json.dumps(sidecar, indent=2, default=_json_default) + "\n"
+        atomic_write_text(sidecar_path(path), text)
     return path
 
 

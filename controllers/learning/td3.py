@@ -52,6 +52,7 @@ from controllers.learning.resume import (
 )
 from controllers.pd import PD
 from exo_pin.exceptions import CheckpointError
+from exo_pin.io import atomic_path
 from exo_pin.sim.env import ExoLeaderFollowerEnv
 from exo_pin.sim.wrappers import PDAdapterWrapper
 
@@ -337,7 +338,8 @@ def train_td3(
         }
         if counters["batches"] % config.eval_every == 0 or counters["batches"] == total_batches:
             val = validate(policy, config, config.eval_episodes)
-            torch.save(policy.state_dict(), out / "last_policy.pt")
+            with atomic_path(out / "last_policy.pt") as tmp:
+                torch.save(policy.state_dict(), tmp)
             entry.update({f"val_{k}": v for k, v in val.items()})
             best = counters["best_rmse_sum_deg"]
             if val["rom_violations"] == 0 and (best is None or val["rmse_sum_deg"] < best):

@@ -32,6 +32,7 @@ import umsgpack
 import zmq
 
 from exo_pin.exceptions import ExoPinError, ParameterError, ShapeError
+from exo_pin.io import atomic_write_text
 from exo_pin.model.leg import ExoLegModel, load_model
 from exo_pin.record.rollout import Rollout
 
@@ -309,7 +310,7 @@ def export_html(
     """Write a standalone HTML page showing the leg, animated if a rollout is given.
 
     Starts a private meshcat server for the export and stops it afterwards. The page is written
-    to ``<path>.tmp`` and renamed, so a failure leaves no partial file.
+    atomically (:func:`exo_pin.io.atomic_write_text`), so a failure leaves no partial file.
 
     Args:
         path: The ``.html`` file to write.
@@ -331,7 +332,5 @@ def export_html(
         elif q is not None:
             viewer.show(q)
         html = viewer.static_html()
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(html, encoding="utf-8")
-    tmp.replace(path)
+    atomic_write_text(path, html)
     return path

@@ -40,6 +40,7 @@ import rerun.blueprint as rrb
 
 from exo_pin.conventions import JOINTS
 from exo_pin.exceptions import CheckpointError, ParameterError
+from exo_pin.io import atomic_path
 from exo_pin.model.leg import ExoLegModel, load_model
 from exo_pin.record.rerun_leg import RerunLeg
 from exo_pin.record.rollout import Rollout
@@ -369,9 +370,9 @@ def record_rollouts(
 ) -> Path:
     """Write rollouts to one ``.rrd`` file, with the default blueprint (:func:`build_blueprint`).
 
-    The file is written to ``<path>.tmp`` and renamed when complete, so a failure leaves no
-    partial recording. See :func:`log_rollouts` for the arguments and the module docstring for
-    the entity layout.
+    The file is written to a unique temporary file beside ``path`` and renamed when complete
+    (:func:`exo_pin.io.atomic_path`), so a failure or a kill leaves no partial recording. See
+    :func:`log_rollouts` for the arguments and the module docstring for the entity layout.
 
     Returns:
         The path written.
@@ -381,19 +382,20 @@ def record_rollouts(
         raise CheckpointError(
             f"cannot write {str(path)!r}: directory {str(path.parent)!r} does not exist"
         )
-    tmp = path.with_name(path.name + ".tmp")
+    names = _names(rollouts)
     rec = rr.RecordingStream(application_id, recording_id=recording_id, send_properties=False)
-    try:
-        names = _names(rollouts)
-        rec.save(tmp, default_blueprint=build_blueprint(list(names)))
-        log_rollouts(
-            rec, names, model=model, urdf_text=urdf_text, desired_leg=desired_leg, leg_rate=leg_rate
-        )
-        rec.flush()
-        rec.disconnect()
-        tmp.replace(path)
-    finally:
-        if tmp.exists():
+    with atomic_path(path) as tmp:
+        try:
+            rec.save(tmp, default_blueprint=build_blueprint(list(names)))
+            log_rollouts(
+                rec,
+                names,
+                model=model,
+                urdf_text=urdf_text,
+                desired_leg=desired_leg,
+                leg_rate=leg_rate,
+            )
+            rec.flush()
+        finally:
             rec.disconnect()
-            tmp.unlink()
     return path

@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from exo_pin.exceptions import CheckpointError
+from exo_pin.io import atomic_path
 from exo_pin.model.parameters import LegParameters
 
 SCHEMA_VERSION = 1
@@ -129,17 +130,13 @@ class Rollout:
             ) from exc
 
     def save(self, path: str | Path) -> Path:
-        """Write the rollout as ``.npz`` (atomically: a failed write leaves no partial file)."""
+        """Write the rollout as ``.npz`` atomically (:func:`exo_pin.io.atomic_path`: a failed or
+        killed write leaves the previous file, never a partial one)."""
         path = Path(path)
         meta = {"schema_version": SCHEMA_VERSION, **self.meta}
         arrays = {k: getattr(self, k) for k in (*SCALAR_ARRAYS, *JOINT_ARRAYS, *FLAG_ARRAYS)}
-        tmp = path.with_name(path.name + ".tmp")
-        try:
-            with tmp.open("wb") as handle:
-                np.savez_compressed(handle, meta=np.array(json.dumps(meta)), **arrays)
-            tmp.replace(path)
-        finally:
-            tmp.unlink(missing_ok=True)
+        with atomic_path(path) as tmp, tmp.open("wb") as handle:
+            np.savez_compressed(handle, meta=np.array(json.dumps(meta)), **arrays)
         return path
 
     @classmethod
