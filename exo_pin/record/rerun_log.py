@@ -39,7 +39,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from exo_pin.conventions import JOINTS
-from exo_pin.exceptions import CheckpointError, ParameterError
+from exo_pin.exceptions import CheckpointError, OutputError, ParameterError
 from exo_pin.io import atomic_path
 from exo_pin.model.leg import ExoLegModel, load_model
 from exo_pin.record.rerun_leg import RerunLeg
@@ -395,7 +395,13 @@ def record_rollouts(
                 desired_leg=desired_leg,
                 leg_rate=leg_rate,
             )
-            rec.flush()
+            try:
+                rec.flush()
+            except RuntimeError as exc:  # the file sink failed (full disk, ulimit -f)
+                raise OutputError(
+                    f"cannot write {str(path)!r}: the Rerun file writer failed ({exc}); "
+                    "no file was replaced"
+                ) from exc
         finally:
             rec.disconnect()
     return path
