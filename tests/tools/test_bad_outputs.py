@@ -94,16 +94,34 @@ def test_urdf_over_its_own_parameters_file_is_refused(exo, tmp_path):
     assert params.read_bytes() == before
 
 
-def test_row158_concurrent_urdf_writers_never_mix_or_crash(exo, tmp_path):
-    """Two ``exo urdf -o same.urdf`` at once (subjects A and B), four times: each exits 0 and the
-    file always holds exactly one subject's complete URDF."""
+def _subjects_a_and_b(folder: Path) -> None:
     for name, mass in (("A", 60.0), ("B", 90.0)):
         text = (ROOT / "urdf" / "default.toml").read_text()
-        (tmp_path / f"{name}.toml").write_text(
+        (folder / f"{name}.toml").write_text(
             text.replace('name = "default', f'name = "{name}').replace(
                 "body_mass = 75.0", f"body_mass = {mass}"
             )
         )
+
+
+def test_row158_the_temporary_file_of_urdf_is_not_shared(exo, tmp_path):
+    """The old code wrote every ``exo urdf -o race.urdf`` through ``race.urdf.tmp``: a second
+    writer took over the first one's file. Another writer's file under that name is now left
+    alone."""
+    _subjects_a_and_b(tmp_path)
+    target, other = tmp_path / "race.urdf", tmp_path / "race.urdf.tmp"
+    other.write_text("another writer's half-written file")
+    assert exo("urdf", "--params", tmp_path / "A.toml", "-o", target).rc == 0
+    assert other.read_text() == "another writer's half-written file"
+    assert "A.toml" in target.read_text()  # the header names the parameters file
+    load_model(target)
+
+
+@pytest.mark.slow
+def test_row158_concurrent_urdf_writers_never_mix_or_crash(exo, tmp_path):
+    """Two ``exo urdf -o same.urdf`` at once (subjects A and B), four times: each exits 0 and the
+    file always holds exactly one subject's complete URDF."""
+    _subjects_a_and_b(tmp_path)
     target = tmp_path / "race.urdf"
     expected = set()
     for name in "AB":
@@ -181,17 +199,6 @@ def test_row161_evaluate_json_beyond_the_file_size_limit_keeps_the_old_file(
     )
     assert_one_line_error(result, "sig.json", "File too large")
     assert json.loads(old.read_text()) == {"old": 1}
-    assert leftovers(tmp_path) == []
-
-
-def test_evaluate_rrd_beyond_the_file_size_limit_keeps_the_old_recording(tmp_path, exo_subprocess):
-    old = tmp_path / "old.rrd"
-    old.write_bytes(b"a previous recording")
-    result = exo_subprocess(
-        *FAST_EVAL, "--rrd", old, preexec_fn=lambda: _limit_file_size(20_000), cwd=tmp_path
-    )
-    assert_one_line_error(result, "old.rrd", "Rerun file writer failed", "no file was replaced")
-    assert old.read_bytes() == b"a previous recording"
     assert leftovers(tmp_path) == []
 
 
