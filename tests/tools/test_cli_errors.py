@@ -92,10 +92,13 @@ def test_train_set_keeps_accepting_well_typed_values():
     TD3Config(**got)
 
 
-@pytest.mark.parametrize("command", ["info --urdf", "urdf --params", "evaluate --reference"])
+@pytest.mark.parametrize(
+    "command", ["info --urdf", "urdf --params", "evaluate --reference", "identify --log"]
+)
 def test_a_non_utf8_text_input_is_one_line(exo, tmp_path, command):
-    """Rows 22, 65, 93 and 151: a UnicodeDecodeError traceback before."""
-    name = {"info": "bad.urdf", "urdf": "bad.toml", "evaluate": "bad.csv"}[command.split()[0]]
+    """Rows 22, 23, 65, 93 and 151: a UnicodeDecodeError traceback before."""
+    names = {"info": "bad.urdf", "urdf": "bad.toml", "evaluate": "bad.csv", "identify": "d.csv"}
+    name = names[command.split()[0]]
     bad = tmp_path / name
     bad.write_bytes(b"time_s,hip_rad,knee_rad\n0.0,caf\xe9,\xff\xfe\n")
     extra = ("-o", tmp_path / "x.urdf") if command.startswith("urdf") else ()
