@@ -6,6 +6,7 @@ from exo_pin.exceptions import (
     IdentificationError,
     LeaderReferenceError,
     ModelError,
+    OutputError,
     ParameterError,
     ShapeError,
 )
@@ -64,6 +65,7 @@ __all__ = [
     "LeaderReferenceError",
     "LegParameters",
     "ModelError",
+    "OutputError",
     "PDAdapterVectorWrapper",
     "PDAdapterWrapper",
     "ParameterError",
