@@ -39,8 +39,8 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from exo_pin.conventions import JOINTS
-from exo_pin.exceptions import CheckpointError, OutputError, ParameterError
-from exo_pin.io import atomic_path
+from exo_pin.exceptions import CheckpointError, ParameterError
+from exo_pin.io import atomic_write_bytes
 from exo_pin.model.leg import ExoLegModel, load_model
 from exo_pin.record.rerun_leg import RerunLeg
 from exo_pin.record.rollout import Rollout
@@ -370,8 +370,9 @@ def record_rollouts(
 ) -> Path:
     """Write rollouts to one ``.rrd`` file, with the default blueprint (:func:`build_blueprint`).
 
-    The file is written to a unique temporary file beside ``path`` and renamed when complete
-    (:func:`exo_pin.io.atomic_path`), so a failure or a kill leaves no partial recording. See
+    The recording is built in memory, then written to a unique temporary file beside ``path`` and
+    renamed (:func:`exo_pin.io.atomic_write_bytes`), so a failure, a full disk or a kill leaves
+    no partial recording (and the previous file, if any). See
     :func:`log_rollouts` for the arguments and the module docstring for the entity layout.
 
     Returns:
@@ -384,24 +385,17 @@ def record_rollouts(
         )
     names = _names(rollouts)
     rec = rr.RecordingStream(application_id, recording_id=recording_id, send_properties=False)
-    with atomic_path(path) as tmp:
-        try:
-            rec.save(tmp, default_blueprint=build_blueprint(list(names)))
-            log_rollouts(
-                rec,
-                names,
-                model=model,
-                urdf_text=urdf_text,
-                desired_leg=desired_leg,
-                leg_rate=leg_rate,
-            )
-            try:
-                rec.flush()
-            except RuntimeError as exc:  # the file sink failed (full disk, ulimit -f)
-                raise OutputError(
-                    f"cannot write {str(path)!r}: the Rerun file writer failed ({exc}); "
-                    "no file was replaced"
-                ) from exc
-        finally:
-            rec.disconnect()
+    try:
+        # the recording is built in memory and written in one atomic step (exo_pin.io): a full
+        # disk or a kill never leaves a partial .rrd, and no Rerun file-writer thread can fail
+        memory = rec.memory_recording()
+        rec.send_blueprint(build_blueprint(list(names)), make_active=False, make_default=True)
+        log_rollouts(
+            rec, names, model=model, urdf_text=urdf_text, desired_leg=desired_leg, leg_rate=leg_rate
+        )
+        rec.flush()
+        data = memory.drain_as_bytes()
+    finally:
+        rec.disconnect()
+    atomic_write_bytes(path, data)
     return path

@@ -202,6 +202,17 @@ def test_row161_evaluate_json_beyond_the_file_size_limit_keeps_the_old_file(
     assert leftovers(tmp_path) == []
 
 
+def test_evaluate_rrd_beyond_the_file_size_limit_keeps_the_old_recording(tmp_path, exo_subprocess):
+    old = tmp_path / "old.rrd"
+    old.write_bytes(b"a previous recording")
+    result = exo_subprocess(
+        *FAST_EVAL, "--rrd", old, preexec_fn=lambda: _limit_file_size(20_000), cwd=tmp_path
+    )
+    assert_one_line_error(result, "old.rrd", "File too large", "previous file is unchanged")
+    assert old.read_bytes() == b"a previous recording"
+    assert leftovers(tmp_path) == []
+
+
 @pytest.mark.slow
 def test_row162_identify_beyond_the_file_size_limit_keeps_the_old_urdf(tmp_path, exo_subprocess):
     keep = tmp_path / "keep2.urdf"
