@@ -17,6 +17,7 @@ from exo_pin.exceptions import (
     IdentificationError,
     LeaderReferenceError,
     ModelError,
+    OutputError,
     ParameterError,
     ShapeError,
 )
@@ -84,6 +85,7 @@ __all__ = [
     "ObservationLayout",
     "PAPER_KD",
     "PAPER_KP",
+    "OutputError",
     "PDAdapterVectorWrapper",
     "PDAdapterWrapper",
     "PPO_BOUNDS",

@@ -17,13 +17,17 @@ import time
 from pathlib import Path
 
 from exo_pin.exceptions import ExoPinError
+from tools.arguments import MAX_SUBJECTS, bounded_int
+from tools.errors import main_for
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
     parser = parser or argparse.ArgumentParser(prog="exo demo", description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("demo_out"), help="output folder")
-    parser.add_argument("--subjects", type=int, default=3, help="randomised subjects")
-    parser.add_argument("--seed", type=int, default=0, help="evaluation seed")
+    parser.add_argument(
+        "--subjects", type=bounded_int(1, MAX_SUBJECTS), default=3, help="randomised subjects"
+    )
+    parser.add_argument("--seed", type=bounded_int(0), default=0, help="evaluation seed")
     parser.add_argument(
         "--controllers", default="pd,ct,td3", help="controllers (default pd,ct,td3)"
     )
@@ -33,25 +37,28 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
 
 def run(args: argparse.Namespace) -> int:
     from controllers.evaluation import evaluate
-    from tools.evaluate import EXIT_FAILED, format_table, write_outputs
+    from exo_pin.io import check_output_folder
+    from tools.evaluate import EXIT_FAILED, check_outputs, format_table, write_outputs
 
     t0 = time.perf_counter()
     out: Path = args.out
     try:
-        out.mkdir(parents=True, exist_ok=True)
         specs = [s.strip() for s in args.controllers.split(",") if s.strip()]
-        result = evaluate(specs, reference="gait", n_subjects=args.subjects, seed=args.seed)
-        print(
-            f"exo-pin demo: {', '.join(specs)} on the bundled real gait cycle (1.1 s stride), "
-            f"{args.subjects} randomised subjects unseen in training, default scenario"
-        )
-        print(format_table(result["controllers"]))
+        check_output_folder(out, what="--out")
         outputs = argparse.Namespace(
             json=out / "metrics.json",
             plots=out,
             rrd=None if args.no_rrd else out / "demo.rrd",
             rollouts=out / "rollouts",
         )
+        inputs = [Path(arg) for _, _, arg in (spec.partition(":") for spec in specs) if arg]
+        check_outputs(outputs, [*inputs, *(p.with_suffix(".json") for p in inputs)])
+        result = evaluate(specs, reference="gait", n_subjects=args.subjects, seed=args.seed)
+        print(
+            f"exo-pin demo: {', '.join(specs)} on the bundled real gait cycle (1.1 s stride), "
+            f"{args.subjects} randomised subjects unseen in training, default scenario"
+        )
+        print(format_table(result["controllers"]))
         written = write_outputs(result, outputs)
     except ExoPinError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -73,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run(build_parser().parse_args(argv))
+    return main_for("exo demo", build_parser, run, argv)
 
 
 if __name__ == "__main__":

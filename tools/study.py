@@ -36,6 +36,9 @@ import numpy as np
 
 from controllers.study import LEARNED, Run, summarize
 from exo_pin.exceptions import CheckpointError, ExoPinError, ParameterError
+from exo_pin.io import atomic_write_text, check_output, check_output_folder
+from tools.arguments import MAX_SUBJECTS, MAX_TRAIN_STEPS, bounded_int
+from tools.errors import main_for
 from tools.study_report import write_markdown, write_plots
 
 
@@ -130,6 +133,9 @@ def inference_time_us(controller: Any, result: dict[str, Any], calls: int = 300)
 
 
 # --- command line ---------------------------------------------------------------------------------
+STEPS = bounded_int(1, MAX_TRAIN_STEPS)
+
+
 def _seeds(text: str) -> list[int]:
     try:
         seeds = sorted({int(s) for s in text.split(",") if s.strip()})
@@ -150,7 +156,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         "--docs", type=Path, default=Path("docs"), help="where study.md and study/*.png go"
     )
     parser.add_argument(
-        "--ppo-steps", type=int, default=105_600, help="PPO control steps per run (all sub-envs)"
+        "--ppo-steps", type=STEPS, default=105_600, help="PPO control steps per run (all sub-envs)"
     )
     parser.add_argument(
         "--ppo-reward",
@@ -158,7 +164,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         default="sparse",
         help="PPO reward (the paper: sparse)",
     )
-    parser.add_argument("--td3-steps", type=int, default=17_600, help="TD3 control steps per run")
+    parser.add_argument("--td3-steps", type=STEPS, default=17_600, help="TD3 control steps per run")
     parser.add_argument(
         "--ppo-set",
         action="append",
@@ -173,8 +179,10 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         metavar="FIELD=VALUE",
         help="override a TD3Config field (both TD3 variants)",
     )
-    parser.add_argument("--subjects", type=int, default=5, help="evaluation subjects")
-    parser.add_argument("--eval-seed", type=int, default=0, help="evaluation seed")
+    parser.add_argument(
+        "--subjects", type=bounded_int(1, MAX_SUBJECTS), default=5, help="evaluation subjects"
+    )
+    parser.add_argument("--eval-seed", type=bounded_int(0), default=0, help="evaluation seed")
     parser.add_argument(
         "--reference-scale",
         action="append",
@@ -217,11 +225,20 @@ def _argv(args: argparse.Namespace) -> str:
     return shlex.join(argv)
 
 
+def check_study_outputs(args: argparse.Namespace) -> None:
+    """Refuse bad ``--out`` / ``--docs`` before any training (:mod:`exo_pin.io`)."""
+    check_output_folder(args.out, what="--out")
+    check_output_folder(args.docs / "study", what="--docs")
+    check_output(args.docs / "study.md", what="--docs study.md")
+    check_output(args.docs / "study" / "results.json", what="--docs study/results.json")
+
+
 def run(args: argparse.Namespace) -> int:
     from controllers.evaluation import evaluate, make_controller
 
     t_start = time.perf_counter()
     try:
+        check_study_outputs(args)
         if len(args.seeds) < args.min_seeds:
             raise ParameterError(
                 f"--seeds {args.seeds}: the study needs at least {args.min_seeds} seeds for a "
@@ -281,14 +298,14 @@ def run(args: argparse.Namespace) -> int:
         "config": result["config"],
         "controllers": result["controllers"],
     }
-    (figures / "results.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
+    atomic_write_text(figures / "results.json", json.dumps(summary, indent=2, default=str) + "\n")
     print(markdown.read_text().split("## Against")[0].split("## Results")[1].strip())
     print(f"\nwrote {markdown}, {figures / 'results.json'} and {len(plots)} figures")
     return 0
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run(build_parser().parse_args(argv))
+    return main_for("exo study", build_parser, run, argv)
 
 
 if __name__ == "__main__":

@@ -14,35 +14,13 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from controllers.learning.overrides import parse_set
 from exo_pin.exceptions import ExoPinError
+from exo_pin.io import check_output_folder
+from tools.arguments import MAX_TRAIN_STEPS, bounded_int
 
 if TYPE_CHECKING:
     from controllers.learning.config import TrainingConfig
-
-
-def parse_set(items: list[str], config_cls: type[TrainingConfig]) -> dict[str, Any]:
-    """``["FIELD=JSON", ...]`` -> overrides of ``config_cls``'s fields (unknown fields raise).
-
-    ``FIELD`` is a path ``group.name`` (``optim.gamma``) or, as before the configurations were
-    grouped, the bare name (``gamma``); the result is keyed by the bare names (unique), so a
-    later option overrides an earlier one. A value that is not JSON is taken as a string; JSON
-    lists become tuples.
-    """
-    paths = config_cls.field_paths()
-    out: dict[str, Any] = {}
-    for item in items:
-        key, sep, text = item.partition("=")
-        if not sep or key not in paths:
-            raise ExoPinError(
-                f"--set {item!r}: expected FIELD=VALUE with FIELD one of "
-                f"{config_cls.documented_names()} (or the bare name after the dot)"
-            )
-        try:
-            value = json.loads(text)
-        except json.JSONDecodeError:
-            value = text
-        out[paths[key][1]] = tuple(value) if isinstance(value, list) else value
-    return out
 
 
 def add_arguments(
@@ -50,8 +28,10 @@ def add_arguments(
 ) -> argparse.ArgumentParser:
     """The options every trainer takes: ``--reward --seed --steps --out --resume --set``."""
     parser.add_argument("--reward", choices=("sparse", "dense"), default="sparse")
-    parser.add_argument("--seed", type=int, default=0, help="run seed (0-999)")
-    parser.add_argument("--steps", type=int, default=None, help=steps_help)
+    parser.add_argument("--seed", type=bounded_int(0, 999), default=0, help="run seed (0-999)")
+    parser.add_argument(
+        "--steps", type=bounded_int(1, MAX_TRAIN_STEPS), default=None, help=steps_help
+    )
     parser.add_argument("--out", type=Path, required=True, help="output folder")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out")
     parser.add_argument(
@@ -90,6 +70,7 @@ def run_training(
         if args.steps is not None:
             changes["total_frames"] = args.steps
         config = config_cls(**changes)
+        check_output_folder(args.out, what="--out")
         argv = ["exo", "train", algorithm, "--reward", args.reward, "--seed", str(args.seed)]
         if args.steps is not None:
             argv += ["--steps", str(args.steps)]

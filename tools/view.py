@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from exo_pin.exceptions import ExoPinError
+from exo_pin.io import check_output
 from exo_pin.model.leg import load_model
 from exo_pin.record.meshcat_view import (
     DEFAULT_FPS,
@@ -36,6 +37,8 @@ from exo_pin.record.meshcat_view import (
     export_html,
 )
 from exo_pin.record.rollout import Rollout
+from tools.arguments import finite_float
+from tools.errors import main_for
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
@@ -51,7 +54,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     parser.add_argument(
         "--q",
         nargs=2,
-        type=float,
+        type=finite_float(-360.0, 360.0, unit="deg"),
         default=None,
         metavar=("HIP", "KNEE"),
         help="still pose in degrees (instead of a rollout)",
@@ -67,20 +70,20 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     )
     parser.add_argument(
         "--fps",
-        type=float,
+        type=finite_float(0.0, 1000.0, low_open=True, unit="frames/s"),
         default=DEFAULT_FPS,
         help=f"animation frames per second (default {DEFAULT_FPS:g})",
     )
     parser.add_argument("--open", action="store_true", help="open the live page in a browser")
     parser.add_argument(
         "--hold",
-        type=float,
+        type=finite_float(0.0, 7 * 24 * 3600.0, unit="s"),
         default=None,
         help="live mode: stop after this many seconds (default: until Ctrl-C)",
     )
     parser.add_argument(
         "--timeout",
-        type=float,
+        type=finite_float(0.0, 3600.0, low_open=True, unit="s"),
         default=DEFAULT_TIMEOUT,
         help=f"seconds to wait for the meshcat server (default {DEFAULT_TIMEOUT:g})",
     )
@@ -91,6 +94,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         if args.rollout is not None and args.q is not None:
             raise ExoPinError("give ROLLOUT.npz or --q, not both")
+        if args.html is not None:  # before any work; never over an input
+            check_output(args.html, inputs=[args.rollout, args.urdf], what="--html")
         rollout = Rollout.load(args.rollout) if args.rollout is not None else None
         q = np.radians(args.q) if args.q is not None else None
         subject = rollout.subject() if rollout is not None and args.urdf is None else None
@@ -132,7 +137,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run(build_parser().parse_args(argv))
+    return main_for("exo view", build_parser, run, argv)
 
 
 if __name__ == "__main__":

@@ -19,6 +19,7 @@ import torch
 from torchrl.data import TensorDictReplayBuffer
 
 from exo_pin.exceptions import CheckpointError
+from exo_pin.io import atomic_path
 
 #: Files of the resume state (inside ``OUT/resume/``).
 STATE_FILE = "state.pt"
@@ -94,9 +95,8 @@ BEST_POLICY_FILE = "best_policy.pt"
 
 def keep_best_policy(out: Path, module: torch.nn.Module) -> None:
     """Write ``module``'s weights as the run's best policy so far (atomically)."""
-    tmp = out / "best_policy.tmp"
-    torch.save(module.state_dict(), tmp)
-    tmp.replace(out / BEST_POLICY_FILE)
+    with atomic_path(out / BEST_POLICY_FILE) as tmp:
+        torch.save(module.state_dict(), tmp)
 
 
 def restore_best_policy(out: Path, module: torch.nn.Module) -> None:

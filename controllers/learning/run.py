@@ -58,6 +58,7 @@ from controllers.learning.resume import (
 )
 from controllers.pd import PD
 from exo_pin.exceptions import CheckpointError
+from exo_pin.io import atomic_path
 from exo_pin.sim.spaces import observation_layout
 
 __all__ = [
@@ -325,7 +326,8 @@ class TrainingRun:
     # --- the steps of train() --------------------------------------------------------------------
     def _validate(self, policy: TrainedPolicy, bar: tqdm) -> dict[str, float]:
         val = policy.validate()
-        torch.save(policy.module.state_dict(), self.out / LAST_POLICY_FILE)
+        with atomic_path(self.out / LAST_POLICY_FILE) as tmp:
+            torch.save(policy.module.state_dict(), tmp)
         best = self.counters["best_rmse_sum_deg"]
         if val["rom_violations"] == 0 and (best is None or val["rmse_sum_deg"] < best):
             self.counters["best_rmse_sum_deg"] = val["rmse_sum_deg"]

@@ -40,6 +40,7 @@ import rerun as rr
 
 from exo_pin.conventions import JOINTS
 from exo_pin.exceptions import CheckpointError, ParameterError
+from exo_pin.io import atomic_write_bytes
 from exo_pin.model.leg import ExoLegModel, load_model
 from exo_pin.record.rerun_layout import (
     APPLICATION_ID,
@@ -386,11 +387,12 @@ def record_rollouts(
 ) -> Path:
     """Write rollouts to one ``.rrd`` file, with the default blueprint (:func:`build_blueprint`).
 
-    The file is written to ``<path>.tmp`` and renamed when complete, so a failure leaves no
-    partial recording. See :func:`log_rollouts` for the arguments and the module docstring for
-    the entity layout. ``extra`` (if given) logs more into the same stream before it is closed;
-    ``gait_views`` (episode names under ``/gait``) adds the gait tabs to the blueprint
-    (:func:`build_blueprint`).
+    The recording is built in memory, then written to a unique temporary file beside ``path`` and
+    renamed (:func:`exo_pin.io.atomic_write_bytes`), so a failure, a full disk or a kill leaves
+    no partial recording (and the previous file, if any). See :func:`log_rollouts` for the
+    arguments and the module docstring for the entity layout. ``extra`` (if given) logs more
+    into the same stream before it is closed; ``gait_views`` (episode names under ``/gait``) adds
+    the gait tabs to the blueprint (:func:`build_blueprint`).
 
     Returns:
         The path written.
@@ -400,21 +402,22 @@ def record_rollouts(
         raise CheckpointError(
             f"cannot write {str(path)!r}: directory {str(path.parent)!r} does not exist"
         )
-    tmp = path.with_name(path.name + ".tmp")
+    names = _names(rollouts)
     rec = rr.RecordingStream(application_id, recording_id=recording_id, send_properties=False)
     try:
-        names = _names(rollouts)
-        rec.save(tmp, default_blueprint=build_blueprint(list(names), gait=gait_views))
+        # the recording is built in memory and written in one atomic step (exo_pin.io): a full
+        # disk or a kill never leaves a partial .rrd, and no Rerun file-writer thread can fail
+        memory = rec.memory_recording()
+        blueprint = build_blueprint(list(names), gait=gait_views)
+        rec.send_blueprint(blueprint, make_active=False, make_default=True)
         log_rollouts(
             rec, names, model=model, urdf_text=urdf_text, desired_leg=desired_leg, leg_rate=leg_rate
         )
         if extra is not None:
             extra(rec)
         rec.flush()
-        rec.disconnect()
-        tmp.replace(path)
+        data = memory.drain_as_bytes()
     finally:
-        if tmp.exists():
-            rec.disconnect()
-            tmp.unlink()
+        rec.disconnect()
+    atomic_write_bytes(path, data)
     return path

@@ -8,11 +8,11 @@ from dataclasses import replace
 import pytest
 
 from controllers.learning.config import EvaluationConfig, TaskConfig
+from controllers.learning.overrides import parse_set
 from controllers.learning.ppo_config import PPOConfig
 from controllers.learning.td3_config import TD3Config, TD3OptimConfig
 from exo_pin.conventions import PPO_BOUNDS, TD3_BOUNDS
 from exo_pin.exceptions import ExoPinError, ParameterError
-from tools.train_common import parse_set
 
 
 def test_groups_hold_the_fields_under_path_and_bare_names() -> None:
