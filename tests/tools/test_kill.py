@@ -197,28 +197,26 @@ def _check_run_folder(out: Path) -> None:
 
 @pytest.mark.slow
 def test_killing_exo_train_never_leaves_a_half_written_output(tmp_path: Path) -> None:
+    """A complete tiny run gives its duration; then runs in fresh folders are killed at seeded
+    random points of that duration (each kill can land in a checkpoint, resume or log write)."""
     rng = random.Random(7)
-    out = tmp_path / "run"
     sets = [x for k, v in TINY_TRAIN.items() for x in ("--set", f"{k}={json.dumps(v)}")]
-    base = ["train", "td3", "--steps", "120", "--out", str(out), "--no-progress", *sets]
+
+    def command(out: Path) -> list[str]:
+        return ["train", "td3", "--steps", "120", "--out", str(out), "--no-progress", *sets]
+
+    t0 = time.monotonic()
+    proc = _start(command(tmp_path / "complete"))
+    _, err = proc.communicate(timeout=600)
+    duration = time.monotonic() - t0
+    assert proc.returncode == 0, err
+    _check_run_folder(tmp_path / "complete")
+    assert (tmp_path / "complete" / "td3_sparse.pt").is_file()
     for trial in range(4):
-        resume = (out / "resume").is_dir() or (out / "resume.old").is_dir()
+        out = tmp_path / f"killed{trial}"
         sig = (signal.SIGKILL, signal.SIGTERM)[trial % 2]
-        err = _kill_after(
-            _start([*base, *(["--resume"] if resume else [])]), rng.uniform(4, 14), sig
-        )
+        err = _kill_after(_start(command(out)), rng.uniform(0.3, 1.0) * duration, sig)
         assert "Traceback" not in err, err
         _check_run_folder(out)
         if sig == signal.SIGTERM:
             assert not _io_temporaries(out), [p.name for p in _io_temporaries(out)]
-        for tmp in _io_temporaries(out):
-            tmp.unlink()
-        if (out / "td3_sparse.pt").exists():
-            break
-    if not (out / "td3_sparse.pt").exists():
-        resume = (out / "resume").is_dir() or (out / "resume.old").is_dir()
-        proc = _start([*base, *(["--resume"] if resume else [])])
-        _, err = proc.communicate(timeout=600)
-        assert proc.returncode == 0, err
-    _check_run_folder(out)
-    assert (out / "td3_sparse.pt").is_file()
