@@ -4,7 +4,7 @@
 name, with the usage, and exits with code 2::
 
     exo evaluate: error: argument --duration: 'inf' is not finite: expected a number of
-    seconds in (0, 3600]
+    seconds in (0, 600]
 
 The bounds here are the command line's (what a run of one command may ask for); the library
 checks its own limits too. Values are never clipped: a value out of bounds is refused.
@@ -15,13 +15,29 @@ from __future__ import annotations
 import argparse
 import math
 from collections.abc import Callable
+from typing import NoReturn
 
-#: Longest episode ``exo evaluate`` runs [s] (one hour of 500 Hz control).
-MAX_EPISODE_DURATION = 3600.0
-#: Longest gait cycle [s] (a very slow stride is about 3 s; 10 s is no walking).
-MAX_CYCLE_DURATION = 10.0
-#: Most low-pass harmonics of a leader reference (the bundled cycle has 101 samples).
-MAX_HARMONICS = 500
+from exo_pin.conventions import CYCLE_DURATION_RANGE, MAX_EPISODE_DURATION
+from exo_pin.gait.trajectory import MAX_HARMONICS
+
+__all__ = [
+    "MAX_CYCLE_DURATION",
+    "MAX_EPISODE_DURATION",
+    "MAX_HARMONICS",
+    "MAX_IDENTIFY_DURATION",
+    "MAX_SUBJECTS",
+    "MAX_TRAIN_STEPS",
+    "MIN_CYCLE_DURATION",
+    "bounded_int",
+    "finite_float",
+    "optional",
+    "Parser",
+]
+
+# The library's own limits, refused already at the parser (one source of truth):
+# the longest episode [s], the stride range [s] and the most low-pass harmonics.
+MAX_CYCLE_DURATION = CYCLE_DURATION_RANGE[1]
+MIN_CYCLE_DURATION = CYCLE_DURATION_RANGE[0]
 #: Most evaluation episodes (``--subjects``) in one command.
 MAX_SUBJECTS = 10_000
 #: Most training steps (transitions) asked of one ``exo train`` run.
@@ -116,3 +132,14 @@ def optional(convert: Callable[[str], float | int], word: str = "none") -> Calla
 
     wrapped.__name__ = getattr(convert, "__name__", "value")
     return wrapped
+
+
+class Parser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose errors are one line: ``exo CMD: error: MESSAGE (see --help)``.
+
+    argparse's default prints the whole usage block before the error; the ``exo`` commands print
+    only the error (and exit with code 2, as argparse does), so every refusal is one line.
+    """
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")

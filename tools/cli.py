@@ -7,10 +7,10 @@ Every failure ends in one line on stderr and an exit code (:mod:`tools.errors`: 
 
 from __future__ import annotations
 
-import argparse
 import importlib
 import sys
 
+from tools.arguments import Parser
 from tools.errors import call, pop_debug
 
 #: subcommand -> (module, one-line help)
@@ -30,7 +30,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
 
 def main(argv: list[str] | None = None) -> int:
     argv, debug = pop_debug(list(sys.argv[1:] if argv is None else argv))
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="exo",
         description="exo-pin command-line tools",
         epilog="--debug (anywhere) or EXO_DEBUG=1: print the traceback of an internal error",

@@ -17,12 +17,12 @@ import time
 from pathlib import Path
 
 from exo_pin.exceptions import ExoPinError
-from tools.arguments import MAX_SUBJECTS, bounded_int
+from tools.arguments import MAX_SUBJECTS, Parser, bounded_int
 from tools.errors import main_for
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-    parser = parser or argparse.ArgumentParser(prog="exo demo", description=__doc__.splitlines()[0])
+    parser = parser or Parser(prog="exo demo", description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("demo_out"), help="output folder")
     parser.add_argument(
         "--subjects", type=bounded_int(1, MAX_SUBJECTS), default=3, help="randomised subjects"

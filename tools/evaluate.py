@@ -37,6 +37,8 @@ from tools.arguments import (
     MAX_CYCLE_DURATION,
     MAX_EPISODE_DURATION,
     MAX_SUBJECTS,
+    MIN_CYCLE_DURATION,
+    Parser,
     bounded_int,
     finite_float,
 )
@@ -44,7 +46,7 @@ from tools.errors import main_for
 
 #: ``--duration`` and ``--cycle`` [s]: finite, positive, bounded.
 DURATION = finite_float(0.0, MAX_EPISODE_DURATION, low_open=True, unit="s")
-CYCLE = finite_float(0.0, MAX_CYCLE_DURATION, low_open=True, unit="s")
+CYCLE = finite_float(MIN_CYCLE_DURATION, MAX_CYCLE_DURATION, unit="s")
 
 #: Exit code when the evaluation ran but a controller failed (an episode ended early, e.g. it
 #: left the range of motion); 2 is bad input, 0 every controller completed every episode.
@@ -52,9 +54,7 @@ EXIT_FAILED = 3
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-    parser = parser or argparse.ArgumentParser(
-        prog="exo evaluate", description=__doc__.splitlines()[0]
-    )
+    parser = parser or Parser(prog="exo evaluate", description=__doc__.splitlines()[0])
     parser.add_argument(
         "--controllers", default="pd,ct,td3", help="comma-separated specs (default pd,ct,td3)"
     )

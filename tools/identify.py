@@ -47,7 +47,7 @@ from exo_pin.sysid.excitation import design_excitation
 from exo_pin.sysid.filtering import FilterSettings
 from exo_pin.sysid.identification import identify, validate
 from exo_pin.sysid.simulate import simulate_excitation
-from tools.arguments import MAX_IDENTIFY_DURATION, bounded_int, finite_float
+from tools.arguments import MAX_IDENTIFY_DURATION, Parser, bounded_int, finite_float
 from tools.errors import main_for
 
 SIM_DURATION = finite_float(0.0, MAX_IDENTIFY_DURATION, low_open=True, unit="s")
@@ -63,9 +63,7 @@ def _leg_and_device(path: Path) -> tuple[LegParameters, DeviceParameters]:
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-    parser = parser or argparse.ArgumentParser(
-        prog="exo identify", description=__doc__.splitlines()[0]
-    )
+    parser = parser or Parser(prog="exo identify", description=__doc__.splitlines()[0])
     add = parser.add_argument
     add(
         "--subject",

@@ -10,11 +10,12 @@ import numpy as np
 
 from exo_pin.exceptions import ExoPinError
 from exo_pin.model.leg import load_model
+from tools.arguments import Parser
 from tools.errors import main_for
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-    parser = parser or argparse.ArgumentParser(prog="exo info", description=__doc__)
+    parser = parser or Parser(prog="exo info", description=__doc__)
     parser.add_argument("--urdf", type=Path, default=None, help="URDF to load (default: committed)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the random states checked")
     return parser

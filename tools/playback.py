@@ -32,13 +32,12 @@ from exo_pin.io import check_output
 from exo_pin.model.leg import ExoLegModel, load_model
 from exo_pin.record.rerun_log import APPLICATION_ID, build_blueprint, log_rollouts, record_rollouts
 from exo_pin.record.rollout import Rollout
+from tools.arguments import Parser
 from tools.errors import main_for
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-    parser = parser or argparse.ArgumentParser(
-        prog="exo playback", description=__doc__.splitlines()[0]
-    )
+    parser = parser or Parser(prog="exo playback", description=__doc__.splitlines()[0])
     parser.add_argument(
         "rollouts",
         nargs="+",

@@ -27,10 +27,18 @@ from exo_pin.gait.clipping import clipped_torque
 from exo_pin.gait.reference import build_reference
 from exo_pin.gait.trajectory import FEASIBILITY_MODES, ReferenceConfig
 from exo_pin.model.leg import ExoLegModel, load_model
-from tools.arguments import MAX_CYCLE_DURATION, MAX_HARMONICS, bounded_int, finite_float, optional
+from tools.arguments import (
+    MAX_CYCLE_DURATION,
+    MAX_HARMONICS,
+    MIN_CYCLE_DURATION,
+    Parser,
+    bounded_int,
+    finite_float,
+    optional,
+)
 from tools.errors import main_for
 
-CYCLE = finite_float(0.0, MAX_CYCLE_DURATION, low_open=True, unit="s")
+CYCLE = finite_float(MIN_CYCLE_DURATION, MAX_CYCLE_DURATION, unit="s")
 
 
 def reference_info(config: ReferenceConfig, model: ExoLegModel) -> dict:
@@ -63,7 +71,7 @@ def reference_info(config: ReferenceConfig, model: ExoLegModel) -> dict:
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-    parser = parser or argparse.ArgumentParser(prog="exo reference", description=__doc__)
+    parser = parser or Parser(prog="exo reference", description=__doc__)
     parser.add_argument("--urdf", type=Path, default=None, help="subject URDF (default: committed)")
     parser.add_argument("--source", default="gait", help="'gait', 'eq8' or a CSV path")
     parser.add_argument("--cycle", type=CYCLE, default=CYCLE_DURATION, help="cycle duration [s]")

@@ -37,7 +37,7 @@ import numpy as np
 from controllers.study import LEARNED, Run, summarize
 from exo_pin.exceptions import CheckpointError, ExoPinError, ParameterError
 from exo_pin.io import atomic_write_text, check_output, check_output_folder
-from tools.arguments import MAX_SUBJECTS, MAX_TRAIN_STEPS, bounded_int
+from tools.arguments import MAX_SUBJECTS, MAX_TRAIN_STEPS, Parser, bounded_int
 from tools.errors import main_for
 from tools.study_report import write_markdown, write_plots
 
@@ -147,9 +147,7 @@ def _seeds(text: str) -> list[int]:
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-    parser = parser or argparse.ArgumentParser(
-        prog="exo study", description=__doc__.splitlines()[0]
-    )
+    parser = parser or Parser(prog="exo study", description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=_seeds, default=[0, 1, 2], help="run seeds (0,1,2)")
     parser.add_argument("--out", type=Path, default=Path("out/study"), help="run folders")
     parser.add_argument(

@@ -16,6 +16,7 @@ import argparse
 import importlib
 import sys
 
+from tools.arguments import Parser
 from tools.errors import main_for
 
 #: algorithm -> (module, one-line help)
@@ -26,9 +27,7 @@ TRAINERS: dict[str, tuple[str, str]] = {
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-    parser = parser or argparse.ArgumentParser(
-        prog="exo train", description=__doc__.splitlines()[0]
-    )
+    parser = parser or Parser(prog="exo train", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="algorithm", required=True, metavar="ALGORITHM")
     for name, (module, help_text) in TRAINERS.items():
         algo = sub.add_parser(name, help=help_text, description=help_text)

@@ -17,14 +17,13 @@ from __future__ import annotations
 import argparse
 import sys
 
+from tools.arguments import Parser
 from tools.errors import main_for
 from tools.train_common import add_arguments, run_training
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-    parser = parser or argparse.ArgumentParser(
-        prog="exo train ppo", description=__doc__.splitlines()[0]
-    )
+    parser = parser or Parser(prog="exo train ppo", description=__doc__.splitlines()[0])
     steps_help = "control steps over all sub-envs (total_frames)"
     return add_arguments(parser, "PPOConfig", steps_help, "collector.num_envs=32")
 

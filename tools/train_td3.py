@@ -10,14 +10,13 @@ from __future__ import annotations
 import argparse
 import sys
 
+from tools.arguments import Parser
 from tools.errors import main_for
 from tools.train_common import add_arguments, run_training
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-    parser = parser or argparse.ArgumentParser(
-        prog="exo train td3", description=__doc__.splitlines()[0]
-    )
+    parser = parser or Parser(prog="exo train td3", description=__doc__.splitlines()[0])
     steps_help = (
         "policy decisions (transitions) to collect, each held for action_repeat (10) "
         "control steps; default 33000 (150 episodes)"

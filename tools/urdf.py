@@ -18,6 +18,7 @@ from exo_pin.io import check_output, is_stdout, write_text_output
 from exo_pin.model.leg import DEFAULT_PARAMETERS, DEFAULT_URDF, load_model
 from exo_pin.model.parameters import load_parameters
 from exo_pin.model.urdf_gen import generate_urdf
+from tools.arguments import Parser
 from tools.errors import main_for
 
 
@@ -29,7 +30,7 @@ def _relative(path: Path) -> str:
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-    parser = parser or argparse.ArgumentParser(prog="exo urdf", description=__doc__.splitlines()[0])
+    parser = parser or Parser(prog="exo urdf", description=__doc__.splitlines()[0])
     parser.add_argument(
         "--params",
         type=Path,

@@ -37,12 +37,12 @@ from exo_pin.record.meshcat_view import (
     export_html,
 )
 from exo_pin.record.rollout import Rollout
-from tools.arguments import finite_float
+from tools.arguments import Parser, finite_float
 from tools.errors import main_for
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-    parser = parser or argparse.ArgumentParser(prog="exo view", description=__doc__.splitlines()[0])
+    parser = parser or Parser(prog="exo view", description=__doc__.splitlines()[0])
     parser.add_argument(
         "rollout",
         nargs="?",

@@ -33,11 +33,15 @@ def _urdf(folder: Path, filename: str, name: str = "u_mesh.urdf") -> Path:
 
 
 def _refused(capsys, argv: list[str], *parts: str) -> str:
-    assert main(argv) == 2
+    try:
+        code = main(argv)
+    except SystemExit as exc:  # refused at the argument parser
+        code = exc.code
+    assert code == 2
     err = capsys.readouterr().err
     assert "Traceback" not in err, err
     lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: "), err
+    assert len(lines) == 1 and "error: " in lines[0], err
     for part in parts:
         assert part in lines[0], (part, lines[0])
     return lines[0]
@@ -111,12 +115,16 @@ def test_an_allowed_file_that_is_no_mesh_gives_a_clear_error(tmp_path, capsys) -
 
 
 def test_view_refuses_a_pose_outside_the_range_of_motion(tmp_path, capsys) -> None:
-    """Row 144: --q 1000 1000 (degrees) wrote a page of a leg folded 2.8 turns, exit 0."""
+    """Row 144: --q 1000 1000 (degrees) wrote a page of a leg folded 2.8 turns, exit 0.
+
+    Beyond +-360 deg the parser refuses (``tests/tools/test_cli_errors.py``); within it, the
+    leg's own range of motion.
+    """
     html = tmp_path / "v.html"
     _refused(
         capsys,
-        ["view", "--q", "1000", "1000", "--html", str(html)],
-        "pose (hip, knee) = (1000, 1000) deg is outside the leg's range of motion: "
+        ["view", "--q", "200", "200", "--html", str(html)],
+        "pose (hip, knee) = (200, 200) deg is outside the leg's range of motion: "
         "hip [-10, 110] deg, knee [0, 135] deg",
     )
     assert not html.exists()

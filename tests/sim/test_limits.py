@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -21,11 +22,19 @@ ROOT = Path(__file__).resolve().parents[2]
 EVALUATE = ["evaluate", "--controllers", "pd", "--subjects", "1"]
 
 
+def _exit_code(args: list[str]) -> int | str | None:
+    """The exit code of ``exo ARGS`` (a parser refusal exits through ``SystemExit``)."""
+    try:
+        return main(args)
+    except SystemExit as exc:
+        return exc.code
+
+
 def _error_line(capsys: pytest.CaptureFixture[str]) -> str:
     err = capsys.readouterr().err
     assert "Traceback" not in err, err
     lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: "), err
+    assert len(lines) == 1 and "error: " in lines[0], err
     return lines[0]
 
 
@@ -35,10 +44,11 @@ def _error_line(capsys: pytest.CaptureFixture[str]) -> str:
 )
 def test_evaluate_refuses_an_episode_longer_than_the_limit(capsys, duration, shown) -> None:
     """Rows 134-136: inf was an OverflowError, 1e9 a 3.64 TiB allocation, 1e5 a MemoryError."""
-    assert main([*EVALUATE, "--duration", duration]) == 2
-    line = _error_line(capsys)
-    assert f"episode_duration={shown} s must be in (0, 600] s" in line
-    assert "MAX_EPISODE_DURATION" in line
+    assert _exit_code([*EVALUATE, "--duration", duration]) == 2
+    line = _error_line(capsys)  # refused at the parser, with the library's limit
+    assert "argument --duration" in line and "(0, 600] s" in line, line
+    with pytest.raises(ParameterError, match=r"must be in \(0, 600\] s \(MAX_EPISODE_DURATION"):
+        EnvConfig(episode_duration=float(shown))
 
 
 def test_the_longest_episode_accepted_is_ten_minutes() -> None:
@@ -56,9 +66,12 @@ def test_the_longest_episode_accepted_is_ten_minutes() -> None:
 @pytest.mark.parametrize("cycle", ["1e6", "0.01", "0.49", "7.5"])
 def test_evaluate_refuses_a_cycle_no_one_walks(capsys, cycle) -> None:
     """Row 139: an 11.6-day stride (1e6 s) was accepted with exit 0."""
-    assert main([*EVALUATE, "--duration", "0.2", "--cycle", cycle]) == 2
-    line = _error_line(capsys)
-    assert f"cycle_duration={float(cycle)!r} s is not a walking stride: expected 0.5 to 7 s" in line
+    assert _exit_code([*EVALUATE, "--duration", "0.2", "--cycle", cycle]) == 2
+    line = _error_line(capsys)  # refused at the parser, with the library's range
+    assert "argument --cycle" in line and "[0.5, 7] s" in line, line
+    expected = f"cycle_duration={float(cycle)!r} s is not a walking stride: expected 0.5 to 7 s"
+    with pytest.raises(ParameterError, match=re.escape(expected)):
+        ReferenceConfig(cycle_duration=float(cycle))
 
 
 def test_the_cycle_range_keeps_walking_and_the_papers_eq8() -> None:
@@ -69,9 +82,11 @@ def test_the_cycle_range_keeps_walking_and_the_papers_eq8() -> None:
 
 def test_reference_refuses_a_billion_harmonics(capsys) -> None:
     """Row 142: --harmonics 1000000000 tried to allocate 119 GiB."""
-    assert main(["reference", "--harmonics", "1000000000"]) == 2
-    line = _error_line(capsys)
-    assert "harmonics=1000000000 must be None or an integer in [1, 50]" in line
+    assert _exit_code(["reference", "--harmonics", "1000000000"]) == 2
+    line = _error_line(capsys)  # refused at the parser, with the library's limit
+    assert "argument --harmonics" in line and "[1, 50]" in line, line
+    with pytest.raises(ParameterError, match=re.escape("must be None or an integer in [1, 50]")):
+        ReferenceConfig(harmonics=1_000_000_000)
     assert MAX_HARMONICS == 50
     assert ReferenceConfig(harmonics=MAX_HARMONICS).harmonics == 50
     with pytest.raises(ParameterError, match=r"harmonics=51 must be None or an integer in"):
@@ -91,6 +106,6 @@ def test_the_real_command_exits_2_with_one_line() -> None:
     )
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr.strip().splitlines() == [
-        "error: episode_duration=1000000000.0 s must be in (0, 600] s (MAX_EPISODE_DURATION, "
-        "10 minutes); split a longer run into episodes"
+        "exo evaluate: error: argument --duration: '1e9' is out of range: expected a finite "
+        "number in (0, 600] s (see exo evaluate --help)"
     ]

@@ -18,8 +18,8 @@ EVAL = ("evaluate", "--controllers", "pd", "--subjects", "1")
     ("args", "fragments"),
     [
         # row 134: OverflowError before; rows 135-136: terabytes / MemoryError before
-        ((*EVAL, "--duration", "inf"), ("--duration", "'inf' is not finite", "(0, 3600] s")),
-        ((*EVAL, "--duration", "1e9"), ("--duration", "out of range", "(0, 3600] s")),
+        ((*EVAL, "--duration", "inf"), ("--duration", "'inf' is not finite", "(0, 600] s")),
+        ((*EVAL, "--duration", "1e9"), ("--duration", "out of range", "(0, 600] s")),
         (
             (*EVAL, "--duration", "1e5"),
             (
@@ -29,13 +29,13 @@ EVAL = ("evaluate", "--controllers", "pd", "--subjects", "1")
         ),
         ((*EVAL, "--duration", "nan"), ("--duration", "not finite")),
         # row 139: an 11.6-day stride was accepted
-        ((*EVAL, "--cycle", "1e6"), ("--cycle", "out of range", "(0, 10] s")),
+        ((*EVAL, "--cycle", "1e6"), ("--cycle", "out of range", "[0.5, 7] s")),
         # row 132: the message spoke of 'episode=10000'
         (("evaluate", "--subjects", "1000000000"), ("--subjects", "[1, 10000]")),
         ((*EVAL, "--push-rate", "inf"), ("--push-rate", "not finite")),
         ((*EVAL, "--noise", "0.1", "nan"), ("--noise", "not finite")),
         # row 142: 119 GiB allocated before
-        (("reference", "--harmonics", "1000000000"), ("--harmonics", "[1, 500]")),
+        (("reference", "--harmonics", "1000000000"), ("--harmonics", "[1, 50]")),
         (("reference", "--harmonics", "1e9"), ("--harmonics", "not an integer")),
         (("reference", "--cycle", "inf"), ("--cycle", "not finite")),
         (("view", "--fps", "1e9", "--html", "v.html"), ("--fps", "(0, 1000] frames/s")),
@@ -56,7 +56,7 @@ def test_numeric_options_are_refused_at_the_parser_with_the_bound(exo, args, fra
 
 def test_view_pose_outside_the_range_of_motion_is_refused(exo, tmp_path):
     result = exo("view", "--q", "100", "300", "--html", tmp_path / "v.html")
-    assert_one_line_error(result, "--q: knee 300 deg", "range of motion [0.0, 135.0] deg")
+    assert_one_line_error(result, "(hip, knee) = (100, 300) deg", "knee [0, 135] deg")
     assert not (tmp_path / "v.html").exists()
 
 
@@ -100,7 +100,10 @@ def test_a_non_utf8_text_input_is_one_line(exo, tmp_path, command):
     names = {"info": "bad.urdf", "urdf": "bad.toml", "evaluate": "bad.csv", "identify": "d.csv"}
     name = names[command.split()[0]]
     bad = tmp_path / name
-    bad.write_bytes(b"time_s,hip_rad,knee_rad\n0.0,caf\xe9,\xff\xfe\n")
+    header = b"time_s,hip_rad,knee_rad"
+    if name == "d.csv":  # a device log's header, so the reader gets to the bad bytes
+        header += b",hip_torque_nm,knee_torque_nm"
+    bad.write_bytes(header + b"\n0.0,caf\xe9,\xff\xfe\n")
     extra = ("-o", tmp_path / "x.urdf") if command.startswith("urdf") else ()
     extra += ("--controllers", "pd", "--subjects", "1") if command.startswith("evaluate") else ()
     result = exo(*command.split(), bad, *extra)
