@@ -72,7 +72,11 @@ def evaluation_seed(seed: int, episode: int) -> int:
 # --- controller specifications --------------------------------------------------------------------
 _FACTORIES: dict[str, Callable[[str | None], Controller]] = {}
 #: Prefixes whose factory is registered by importing a module (imported on first use).
-PLUGINS: dict[str, str] = {"ppo": "controllers.learning.ppo_policy"}
+PLUGINS: dict[str, str] = {
+    "ppo": "controllers.learning.ppo_policy",
+    "floor": "controllers.optimal.floor",
+    "mpc": "controllers.optimal.mpc",
+}
 
 
 def register_controller(prefix: str, factory: Callable[[str | None], Controller]) -> None:
