@@ -9,7 +9,9 @@ Examples::
 
 Controllers: ``pd``, ``ct`` (computed torque, true model), ``ct:E`` (nominal masses and
 inertias ``1 + E`` times the true ones), ``td3`` (the shipped adapter), ``td3:PATH``,
-``const:A[/B]`` (PD with a constant scale), and any registered later (``ppo``).
+``const:A[/B]`` (PD with a constant scale), ``mpc`` (preview MPC), ``floor`` and any registered
+later (``ppo``). ``--floor`` adds the floor (the best tracking found under the torque limits)
+as the entry ``floor`` with the same metrics.
 """
 
 from __future__ import annotations
@@ -51,6 +53,14 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     parser.add_argument("--seed", type=int, default=0, help="evaluation seed (>= 0)")
     parser.add_argument(
         "--duration", type=float, default=EPISODE_DURATION, help="episode length [s]"
+    )
+    parser.add_argument(
+        "--floor",
+        action="store_true",
+        help="add 'floor': the best tracking found under the torque limits (controllers.optimal)",
+    )
+    parser.add_argument(
+        "--floor-cache", type=Path, default=None, help="folder caching solved floors (NPZ)"
     )
     scenario = parser.add_argument_group("scenario (default: the default scenario)")
     scenario.add_argument("--clean", action="store_true", help="no wearer torque, no disturbance")
@@ -210,7 +220,11 @@ def write_outputs(result: dict[str, Any], args: argparse.Namespace) -> list[Path
 def run(args: argparse.Namespace) -> int:
     from controllers.evaluation import evaluate
 
-    specs = [s for s in (x.strip() for x in args.controllers.split(",")) if s]
+    specs: list[Any] = [s for s in (x.strip() for x in args.controllers.split(",")) if s]
+    if getattr(args, "floor", False):
+        from controllers.optimal.floor import FloorController
+
+        specs.append(FloorController(cache_dir=getattr(args, "floor_cache", None)))
     try:
         human, disturbance = scenario_from_args(args)
         result = evaluate(

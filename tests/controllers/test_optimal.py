@@ -218,3 +218,19 @@ def test_mpc_refuses_a_non_causal_horizon() -> None:
     with pytest.raises(ParameterError, match="wearer"):
         PreviewMPC(wearer="psychic")
     assert make_controller("mpc:none").name == "mpc:none"
+
+
+def test_evaluate_floor_flag_adds_a_floor_entry(tmp_path) -> None:
+    import json
+
+    from tools.evaluate import main
+
+    out = tmp_path / "eval.json"
+    argv = ["--controllers", "pd", "--floor", "--subjects", "1", "--duration", "0.2"]
+    assert main([*argv, "--json", str(out), "--floor-cache", str(tmp_path / "cache")]) == 0
+    data = json.loads(out.read_text())
+    assert set(data["controllers"]) == {"pd", "floor"}
+    floor, pd = data["controllers"]["floor"], data["controllers"]["pd"]
+    assert set(floor) == set(pd)
+    assert sum(floor["rmse_deg"].values()) < sum(pd["rmse_deg"].values())
+    assert len(list((tmp_path / "cache").glob("*.npz"))) == 1
