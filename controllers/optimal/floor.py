@@ -12,14 +12,19 @@ guesses:
 * ``ct``: a rollout of computed torque (true model) on the problem's dynamics.
 
 DDP is local: the lowest cost is kept, and it is **the best found**, an upper bound on the
-optimum, not the optimum. The random parts of the episode (torque noise, pushes) are not in the
-problem unless ``disturbance="known"`` (an oracle that knows them in advance).
+optimum, not the optimum. By default the episode's random torques (noise, pushes: fixed by the
+env seed) are in the problem as known torques, an oracle that knows them in advance: the floor is
+then the best tracking found for exactly this episode, and no causal controller can beat the
+optimum. With ``disturbance="unknown"`` they are not: the plan is made on the noise-free parts
+and meets the noise and pushes in the replay; a plan that rides the torque limit has no margin
+left (BoxFDDP's gains are zero on saturated controls) and drifts, so that variant measures
+fragility rather than a floor (``docs/optimal_control.md``).
 
 :class:`FloorController` replays the solution in the env through the common controller interface,
 ``u = u*_k - K_k (x - x*_k)`` with Crocoddyl's feedback gains ``K_k`` (``solver.K``), so the
 random disturbances the plan did not know are rejected as the optimal local policy would; its
 metrics are the env's, like every other controller's. It is registered as ``floor`` (and
-``floor:open`` for the open-loop replay, ``floor:known`` for the oracle).
+``floor:open`` for the open-loop replay, ``floor:unknown`` for the plan without the disturbances).
 """
 
 from __future__ import annotations
@@ -61,15 +66,17 @@ class FloorConfig:
         screen_iterations: BoxFDDP iterations every guess gets before the best is chosen.
         stop_threshold: Crocoddyl's stopping criterion (``th_stop``).
         guesses: Initial guesses tried, from :data:`GUESSES`.
-        disturbance: ``"unknown"`` (the random torque noise and pushes are not in the problem)
-            or ``"known"`` (an oracle: they are, as a known torque per knot).
+        disturbance: ``"known"`` (default: the episode's torque noise and pushes are in the
+            problem as a known torque per knot, an oracle: the floor is then the best tracking
+            found for exactly this episode) or ``"unknown"`` (they are not: the plan meets them
+            in the replay, where only its feedback gains can answer them).
     """
 
     knot_steps: int = 1
     weights: TrackingWeights = field(default_factory=TrackingWeights)
     max_iterations: int = 80
     guesses: tuple[str, ...] = GUESSES
-    disturbance: str = "unknown"
+    disturbance: str = "known"
     screen_iterations: int = 15
     stop_threshold: float = 1e-4
 
@@ -296,8 +303,13 @@ class FloorController(Controller):
         self.name = name
         self.last_scale = None
         self.solution: FloorSolution | None = None
-        #: Solve wall time of each episode [s] (0 when read from the cache).
+        #: Solve wall and CPU time of each episode [s] (0 when read from the cache).
         self.solve_times: list[float] = []
+        self.solve_cpu_times: list[float] = []
+        #: Per episode: planned RMSE (hip, knee) [deg], the guess kept, each guess's cost.
+        self.planned_rmse: list[tuple[float, float]] = []
+        self.best_guesses: list[str] = []
+        self.guess_costs: list[dict[str, float]] = []
 
     def reset(self, env: ExoLeaderFollowerEnv) -> None:
         super().reset(env)
@@ -307,12 +319,19 @@ class FloorController(Controller):
             path = self.cache_dir / f"{episode_key(episode, self.config)}.npz"
             if path.is_file():
                 self.solution = FloorSolution.load(path)
-                self.solve_times.append(0.0)
+                self._record(self.solution, cached=True)
                 return
         self.solution = solve_floor(episode, self.config)
-        self.solve_times.append(self.solution.wall_s)
+        self._record(self.solution, cached=False)
         if path is not None:
             self.solution.save(path)
+
+    def _record(self, sol: FloorSolution, cached: bool) -> None:
+        self.solve_times.append(0.0 if cached else sol.wall_s)
+        self.solve_cpu_times.append(0.0 if cached else sol.cpu_s)
+        self.planned_rmse.append(sol.planned_rmse_deg)
+        self.best_guesses.append(sol.guess)
+        self.guess_costs.append(dict(sol.costs))
 
     def __call__(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
         obs = self._check_obs(obs)
@@ -334,9 +353,9 @@ def _floor(arg: str | None) -> Controller:
         return FloorController()
     if arg == "open":
         return FloorController(feedback=False, name="floor:open")
-    if arg == "known":
-        return FloorController(FloorConfig(disturbance="known"), name="floor:known")
-    raise ParameterError(f"'floor:{arg}': expected floor, floor:open or floor:known")
+    if arg == "unknown":
+        return FloorController(FloorConfig(disturbance="unknown"), name="floor:unknown")
+    raise ParameterError(f"'floor:{arg}': expected floor, floor:open or floor:unknown")
 
 
 register_controller("floor", _floor)

@@ -78,7 +78,8 @@ class PreviewMPC(Controller):
         wearer: ``"observer"``, ``"passive"`` or ``"none"`` (module docstring).
         observer_time: Time constant of the disturbance observer's low-pass [s].
         model_error: Relative error of the nominal masses and inertias (as ``ct:E``), in (-1, 10].
-        weights: Cost weights.
+        weights: Cost weights; default :class:`TrackingWeights` with ``effort=1e-2`` (1000x the
+            floor's: smaller feedback gains, smoother torque).
         name: Label for reports.
     """
 
@@ -90,7 +91,7 @@ class PreviewMPC(Controller):
         max_iterations: int = 2,
         deadline: float = 0.020,
         wearer: str = "observer",
-        observer_time: float = 0.02,
+        observer_time: float = 0.05,
         model_error: float = 0.0,
         weights: TrackingWeights | None = None,
         name: str = "mpc",
@@ -115,7 +116,7 @@ class PreviewMPC(Controller):
             raise ParameterError(f"observer_time={observer_time!r} s must be > 0")
         self.horizon, self.deadline, self.wearer, self.model_error = horizon, deadline, wearer, err
         self.observer_time = float(observer_time)
-        self.weights = weights if weights is not None else TrackingWeights()
+        self.weights = weights if weights is not None else TrackingWeights(effort=1e-2)
         self.name = name
         self.last_scale = None
         #: Wall time of every replan [s], over all episodes.
