@@ -136,7 +136,8 @@ def targets(out: dict[str, Any]) -> dict[str, Any]:
     mpc, floor, ct = res["mpc"], res["floor"], res["ct"]
     ratio = mpc["rmse_sum_deg"] / floor["rmse_sum_deg"]
     p99 = out["mpc_compute"].get("p99_ms", float("inf"))
-    solve = max(out["floor_solve"]["solve_wall_s"] or [float("inf")])
+    solved = [t for t in out["floor_solve"]["solve_wall_s"] if t > 0.0]  # 0: from the cache
+    solve = max(solved) if solved else None
     return {
         "mpc_replan_p99_at_most_10_ms": {"p99_ms": p99, "met": p99 <= 10.0},
         "mpc_rmse_sum_at_most_1.3x_floor": {"ratio": round(ratio, 3), "met": ratio <= 1.3},
@@ -147,8 +148,9 @@ def targets(out: dict[str, Any]) -> dict[str, Any]:
         },
         "floor_default_episode_under_60_s": {
             "max_solve_wall_s": solve,
-            "met": solve < 60.0,
-            "note": "wall time on this machine under its current load (see load_average)",
+            "met": None if solve is None else solve < 60.0,
+            "note": "wall time under this machine's load (load_average); None: every floor came "
+            "from --cache, rerun without it to time the solves",
         },
     }
 

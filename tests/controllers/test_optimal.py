@@ -183,6 +183,9 @@ def test_floor_config_is_validated() -> None:
         FloorConfig(knot_steps=0)
     with pytest.raises(ParameterError, match="floor:x"):
         make_controller("floor:x")
+    assert FloorConfig().disturbance == "known"  # the floor is the oracle by default
+    unknown = make_controller("floor:unknown")
+    assert isinstance(unknown, FloorController) and unknown.config.disturbance == "unknown"
 
 
 def test_mpc_tracks_and_stays_in_limits() -> None:
