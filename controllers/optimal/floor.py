@@ -59,8 +59,9 @@ class FloorConfig:
     """How the floor is solved.
 
     Attributes:
-        knot_steps: Control steps per knot (1: knots at the 500 Hz control rate, the torque held
-            over a control step exactly as the env holds it).
+        knot_steps: Control steps per knot (2: 1100 knots at 250 Hz for the default 4.4 s
+            episode, each torque held over two control steps; 1: knots at the 500 Hz control
+            rate, the env's hold exactly, about 2.3x the compute for the same tracking).
         weights: Cost weights.
         max_iterations: BoxFDDP iterations of the best guess, in all.
         screen_iterations: BoxFDDP iterations every guess gets before the best is chosen.
@@ -72,7 +73,7 @@ class FloorConfig:
             in the replay, where only its feedback gains can answer them).
     """
 
-    knot_steps: int = 1
+    knot_steps: int = 2
     weights: TrackingWeights = field(default_factory=TrackingWeights)
     max_iterations: int = 80
     guesses: tuple[str, ...] = GUESSES

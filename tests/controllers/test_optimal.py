@@ -133,7 +133,7 @@ def test_twice_the_limit_saturates_where_inverse_dynamics_exceeds_it() -> None:
     cfg = replace(base, device=device)
     env = ExoLeaderFollowerEnv(cfg)
     env.reset(seed=SEED)
-    sol = solve_floor(env.episode, FloorConfig(max_iterations=40))
+    sol = solve_floor(env.episode, FloorConfig(knot_steps=1, max_iterations=40))
     over = np.abs(need) > limit * 1.25  # well over (at the crossings the optimum anticipates)
     # at the limit, on the side the inverse dynamics asks for
     at_limit = (np.abs(sol.us) >= limit * 0.99) & (np.sign(sol.us) == np.sign(need))
