@@ -9,7 +9,9 @@ Examples::
 
 Controllers: ``pd``, ``ct`` (computed torque, true model), ``ct:E`` (nominal masses and
 inertias ``1 + E`` times the true ones), ``td3`` (the shipped adapter), ``td3:PATH``,
-``const:A[/B]`` (PD with a constant scale), and any registered later (``ppo``).
+``const:A[/B]`` (PD with a constant scale), ``mpc`` (preview MPC), ``floor`` and any registered
+later (``ppo``). ``--floor`` adds the floor (the best tracking found under the torque limits)
+as the entry ``floor`` with the same metrics.
 
 An episode that ends early (the leg left the range of motion) is a failure: the controller's row
 shows ``FAILED`` instead of numbers, each failed episode is listed with the step and time it
@@ -108,6 +110,14 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     parser.add_argument("--seed", type=bounded_int(0), default=0, help="evaluation seed (>= 0)")
     parser.add_argument(
         "--duration", type=DURATION, default=EPISODE_DURATION, help="episode length [s]"
+    )
+    parser.add_argument(
+        "--floor",
+        action="store_true",
+        help="add 'floor': the best tracking found under the torque limits (controllers.optimal)",
+    )
+    parser.add_argument(
+        "--floor-cache", type=Path, default=None, help="folder caching solved floors (NPZ)"
     )
     scenario = parser.add_argument_group("scenario (default: the default scenario)")
     scenario.add_argument("--clean", action="store_true", help="no wearer torque, no disturbance")
@@ -299,10 +309,15 @@ def json_ready(result: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in result.items() if k not in ("rollouts", "models", "references")}
 
 
-def input_paths(args: argparse.Namespace, specs: list[str]) -> list[Path]:
-    """The files an evaluation reads (reference CSV, subject, checkpoints and their JSON)."""
+def input_paths(args: argparse.Namespace, specs: list[Any]) -> list[Path]:
+    """The files an evaluation reads (reference CSV, subject, checkpoints and their JSON).
+
+    ``specs`` are controller specifications (``"td3:PATH"``) or controller objects (no file).
+    """
     paths = [Path(args.reference), *([args.subject] if args.subject is not None else [])]
     for spec in specs:
+        if not isinstance(spec, str):
+            continue
         _, sep, arg = spec.partition(":")
         if sep and arg:
             paths += [Path(arg), Path(arg).with_suffix(".json")]
@@ -364,9 +379,13 @@ def write_outputs(result: dict[str, Any], args: argparse.Namespace) -> list[Path
 def run(args: argparse.Namespace) -> int:
     from controllers.evaluation import evaluate
 
-    specs = [s for s in (x.strip() for x in args.controllers.split(",")) if s]
+    specs: list[Any] = [s for s in (x.strip() for x in args.controllers.split(",")) if s]
     # with --json -, stdout carries the JSON: the table goes to stderr
     stream = sys.stderr if is_stdout(args.json) else sys.stdout
+    if getattr(args, "floor", False):
+        from controllers.optimal.floor import FloorController
+
+        specs.append(FloorController(cache_dir=getattr(args, "floor_cache", None)))
     try:
         check_outputs(args, input_paths(args, specs))
         human, disturbance = scenario_from_args(args)
