@@ -7,16 +7,10 @@ light; import it explicitly.
 from controllers.adapter import PDAdapter, scale_policy_from_checkpoint
 from controllers.base import Controller
 from controllers.computed_torque import ComputedTorque
-from controllers.evaluation import (
-    evaluate,
-    evaluate_controller,
-    make_controller,
-    metrics_from_rollouts,
-    register_controller,
-    run_episode,
-)
+from controllers.evaluation import evaluate, evaluate_controller, metrics_from_rollouts, run_episode
 from controllers.learning.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from controllers.pd import PD
+from controllers.registry import make_controller, register_controller
 
 __all__ = [
     "Checkpoint",

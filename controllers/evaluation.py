@@ -19,7 +19,7 @@ controller and are recomputable from its rollouts alone.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from controllers.base import Controller
+from controllers.registry import make_controller
 from exo_pin.conventions import CYCLE_DURATION, EPISODE_DURATION, JOINTS
 from exo_pin.exceptions import ParameterError
 from exo_pin.gait.reference import ReferenceConfig
@@ -37,8 +38,6 @@ from exo_pin.sim.env import ExoLeaderFollowerEnv
 from exo_pin.sim.wearer import DisturbanceConfig, HumanConfig
 
 #: Joint keys of the metrics.
-#: The shipped TD3 adapter.
-SHIPPED_TD3 = Path(__file__).resolve().parent / "checkpoints" / "td3_sparse.pt"
 TRAIN_SEED_STRIDE = 1_000_000
 VALIDATION_SEED_BASE = 1_000_000_000
 EVALUATION_SEED_BASE = 2_000_000_000
@@ -67,119 +66,6 @@ def evaluation_seed(seed: int, episode: int) -> int:
             f"seed={seed!r} must be >= 0 and episode={episode!r} in [0, {EVALUATION_SEED_STRIDE})"
         )
     return EVALUATION_SEED_BASE + seed * EVALUATION_SEED_STRIDE + episode
-
-
-# --- controller specifications --------------------------------------------------------------------
-_FACTORIES: dict[str, Callable[[str | None], Controller]] = {}
-#: Prefixes whose factory is registered by importing a module (imported on first use).
-PLUGINS: dict[str, str] = {
-    "ppo": "controllers.learning.ppo_policy",
-    "floor": "controllers.optimal.floor",
-    "mpc": "controllers.optimal.mpc",
-}
-
-
-def register_controller(prefix: str, factory: Callable[[str | None], Controller]) -> None:
-    """Make ``make_controller("<prefix>")`` / ``("<prefix>:<arg>")`` call ``factory(arg)``.
-
-    Args:
-        prefix: Name before the optional ``:`` (letters, digits, ``_``), e.g. ``"ppo"``.
-        factory: Called with the text after ``:`` (``None`` when absent); returns a controller.
-    """
-    if not prefix or not prefix.replace("_", "").isalnum():
-        raise ParameterError(f"prefix={prefix!r} must be letters, digits or '_'")
-    _FACTORIES[prefix] = factory
-
-
-def registered_controllers() -> list[str]:
-    """The registered prefixes (and those of :data:`PLUGINS`)."""
-    return sorted(set(_FACTORIES) | set(PLUGINS))
-
-
-def _pd(arg: str | None) -> Controller:
-    from controllers.pd import PD
-
-    if arg is not None:
-        raise ParameterError(f"'pd' takes no argument; got 'pd:{arg}'")
-    return PD()
-
-
-def _ct(arg: str | None) -> Controller:
-    from controllers.computed_torque import ComputedTorque
-
-    if arg is None:
-        return ComputedTorque()
-    try:
-        error = float(arg)
-    except ValueError:
-        raise ParameterError(
-            f"'ct:{arg}': expected ct:<model error>, e.g. ct:0.2 for a 20 %-wrong nominal model"
-        ) from None
-    return ComputedTorque(model_error=error)
-
-
-def _td3(arg: str | None) -> Controller:
-    from controllers.adapter import PDAdapter, scale_policy_from_checkpoint
-
-    path = SHIPPED_TD3 if arg is None else Path(arg)
-    policy, meta = scale_policy_from_checkpoint(path)
-    cfg = meta["config"]
-    name = "td3" if arg is None else f"td3:{path.stem}"
-    return PDAdapter(
-        policy,
-        policy.bounds,
-        tuple(cfg["kp"]),
-        tuple(cfg["kd"]),
-        name=name,
-        hold_steps=meta["hold_steps"],
-    )
-
-
-def _constant(arg: str | None) -> Controller:
-    from controllers.adapter import PDAdapter
-
-    try:
-        values = [float(x) for x in (arg or "").split("/")]
-        scale = np.array(values * 2 if len(values) == 1 else values, dtype=np.float64)
-    except ValueError:
-        scale = np.zeros(0)
-    if scale.shape != (2,):
-        raise ParameterError(
-            f"'const:{arg}': expected const:<a> or const:<a_hip>/<a_knee>, e.g. const:2/1.5"
-        )
-    label = "/".join(f"{v:g}" for v in scale)
-    lo, hi = min(-0.1, float(scale.min())), max(2.0, float(scale.max()))
-    return PDAdapter(lambda obs: scale, (lo, hi), name=f"const:{label}")
-
-
-for _prefix, _factory in (("pd", _pd), ("ct", _ct), ("td3", _td3), ("const", _constant)):
-    register_controller(_prefix, _factory)
-
-
-def make_controller(spec: str) -> Controller:
-    """Build a controller from its specification.
-
-    ``pd`` (eq. 7), ``ct`` (computed torque, true model), ``ct:E`` (nominal masses and inertias
-    ``1 + E`` times the true ones), ``td3`` (the shipped adapter), ``td3:PATH`` (a checkpoint),
-    ``const:A`` or ``const:A_HIP/A_KNEE`` (PD with a constant scale), and any prefix added with
-    :func:`register_controller` (e.g. ``ppo``).
-
-    Raises:
-        ParameterError: unknown prefix or bad argument.
-        CheckpointError: a checkpoint that is missing or does not match.
-    """
-    text = spec.strip()
-    prefix, sep, arg = text.partition(":")
-    if prefix not in _FACTORIES and prefix in PLUGINS:
-        import importlib
-
-        importlib.import_module(PLUGINS[prefix])  # registers the prefix
-    if prefix not in _FACTORIES:
-        raise ParameterError(
-            f"unknown controller {spec!r}; expected one of {registered_controllers()} "
-            "(with ':ARG' where it takes one)"
-        )
-    return _FACTORIES[prefix](arg if sep else None)
 
 
 # --- running --------------------------------------------------------------------------------------

@@ -32,13 +32,8 @@ import numpy as np
 import pinocchio as pin
 
 from controllers.computed_torque import ComputedTorque
-from controllers.evaluation import (
-    SHIPPED_TD3,
-    evaluate_controller,
-    evaluation_config,
-    evaluation_seed,
-    make_controller,
-)
+from controllers.evaluation import evaluate_controller, evaluation_config, evaluation_seed
+from controllers.registry import SHIPPED_TD3, make_controller
 from controllers.targets import targets
 from exo_pin.conventions import TD3_BOUNDS
 from exo_pin.sim.config import EnvConfig

@@ -33,14 +33,10 @@ from typing import Any
 import numpy as np
 
 from controllers.base import Controller
-from controllers.evaluation import (
-    evaluate_controller,
-    evaluation_config,
-    evaluation_seed,
-    make_controller,
-)
+from controllers.evaluation import evaluate_controller, evaluation_config, evaluation_seed
 from controllers.optimal.floor import FloorController
 from controllers.optimal.mpc import PreviewMPC
+from controllers.registry import make_controller
 from exo_pin.conventions import EPISODE_DURATION, JOINTS
 from exo_pin.sim.config import EnvConfig
 from exo_pin.sim.wearer import HumanConfig

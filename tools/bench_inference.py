@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from controllers.adapter import PDAdapter, scale_policy_from_checkpoint
-from controllers.evaluation import SHIPPED_TD3
+from controllers.registry import SHIPPED_TD3
 from exo_pin.sim.config import EnvConfig
 from exo_pin.sim.env import ExoLeaderFollowerEnv
 

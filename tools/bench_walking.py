@@ -25,7 +25,8 @@ from typing import Any
 
 import numpy as np
 
-from controllers.evaluation import evaluate_controller, make_controller
+from controllers.evaluation import evaluate_controller
+from controllers.registry import make_controller
 from exo_pin.gait.phase import make_estimator
 from exo_pin.gait.reference import ReferenceConfig
 from exo_pin.gait.walks import PROFILES, make_walk

@@ -232,7 +232,8 @@ def check_study_outputs(args: argparse.Namespace) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from controllers.evaluation import evaluate, make_controller
+    from controllers.evaluation import evaluate
+    from controllers.registry import make_controller
 
     t_start = time.perf_counter()
     try:

@@ -22,7 +22,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from controllers.evaluation import evaluate_controller, make_controller  # noqa: E402
+from controllers.evaluation import evaluate_controller
+from controllers.registry import make_controller
 from exo_pin.gait.leader import leader_motion  # noqa: E402
 from exo_pin.gait.metrics import knee_peak_phase, knee_peaks  # noqa: E402
 from exo_pin.gait.reference import ReferenceConfig  # noqa: E402

@@ -30,11 +30,11 @@ import torch
 from torch import nn
 
 from controllers.adapter import PDAdapter
-from controllers.evaluation import register_controller
 from controllers.learning.beta import ScaledBeta, concentration_from_raw, raw_for_concentration
 from controllers.learning.checkpoint import load_checkpoint
 from controllers.learning.networks import ObservationFeatures
 from controllers.learning.tcn import PAPER_CHANNELS, PAPER_DILATIONS, PAPER_KERNEL_SIZE, TCN
+from controllers.registry import register_controller
 from exo_pin.conventions import PAPER_KD, PAPER_KP
 from exo_pin.exceptions import CheckpointError, ParameterError
 from exo_pin.model.parameters import DeviceParameters

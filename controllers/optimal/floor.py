@@ -40,8 +40,8 @@ import numpy as np
 import pinocchio as pin
 
 from controllers.base import Controller
-from controllers.evaluation import register_controller
 from controllers.optimal.problem import PassiveTorque, TrackingProblem, TrackingWeights
+from controllers.registry import register_controller
 from exo_pin.conventions import PAPER_KD, PAPER_KP
 from exo_pin.exceptions import ParameterError
 from exo_pin.model.parameters import FRICTION_SMOOTHING

@@ -47,8 +47,8 @@ import pinocchio as pin
 
 from controllers.base import Controller
 from controllers.computed_torque import scaled_parameters
-from controllers.evaluation import register_controller
 from controllers.optimal.problem import PassiveTorque, TrackingProblem, TrackingWeights
+from controllers.registry import register_controller
 from exo_pin.exceptions import ParameterError
 from exo_pin.model.leg import load_model
 from exo_pin.sim.wearer import HumanConfig

@@ -13,7 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from controllers.evaluation import make_controller, metrics_from_rollouts, run_episode
+from controllers.evaluation import metrics_from_rollouts, run_episode
+from controllers.registry import make_controller
 from controllers.study import claims, summarize
 from controllers.targets import targets
 from exo_pin.sim.config import EnvConfig

@@ -11,11 +11,12 @@ import pinocchio as pin
 import pytest
 
 from controllers.computed_torque import ComputedTorque
-from controllers.evaluation import evaluate_controller, evaluation_config, make_controller
+from controllers.evaluation import evaluate_controller, evaluation_config
 from controllers.optimal.floor import FloorConfig, FloorController, episode_key, solve_floor
 from controllers.optimal.mpc import PreviewMPC
 from controllers.optimal.problem import PassiveTorque, TrackingProblem
 from controllers.pd import PD
+from controllers.registry import make_controller
 from exo_pin.exceptions import ParameterError
 from exo_pin.model.leg import load_model
 from exo_pin.sim.env import ExoLeaderFollowerEnv

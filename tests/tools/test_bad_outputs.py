@@ -300,7 +300,7 @@ def test_row165_evaluate_json_over_its_reference_csv_is_refused(exo, tmp_path):
 
 
 def test_row165_evaluate_outputs_over_a_checkpoint_are_refused(exo, tmp_path):
-    from controllers.evaluation import SHIPPED_TD3
+    from controllers.registry import SHIPPED_TD3
 
     checkpoint, sidecar = tmp_path / "td3.pt", tmp_path / "td3.json"
     checkpoint.write_bytes(SHIPPED_TD3.read_bytes())

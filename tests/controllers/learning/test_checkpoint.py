@@ -114,7 +114,7 @@ def test_save_refuses_non_tensors_and_missing_folders(tmp_path: Path) -> None:
 
 # --- the observation layout -----------------------------------------------------------------------
 def test_layout_is_recorded_and_another_layout_is_refused_naming_both(tmp_path: Path) -> None:
-    from controllers.evaluation import make_controller
+    from controllers.registry import make_controller
     from exo_pin.conventions import ObservationLayout
 
     policy = _policy()
@@ -162,7 +162,7 @@ def test_sidecar_without_a_layout_is_the_version_one_layout_of_its_preview(tmp_p
 
 @pytest.mark.parametrize("name", ["td3_sparse", "ppo"])
 def test_shipped_checkpoints_load_as_the_default_layout(name: str) -> None:
-    from controllers.evaluation import SHIPPED_TD3
+    from controllers.registry import SHIPPED_TD3
     from exo_pin.conventions import ObservationLayout
     from exo_pin.sim.config import EnvConfig
     from exo_pin.sim.spaces import observation_layout

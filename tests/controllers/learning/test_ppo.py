@@ -14,7 +14,7 @@ import pytest
 import torch
 from scipy import stats
 
-from controllers.evaluation import evaluate_controller, make_controller, validation_seed
+from controllers.evaluation import evaluate_controller, validation_seed
 from controllers.learning.beta import EDGE, ScaledBeta
 from controllers.learning.checkpoint import load_checkpoint, save_checkpoint
 from controllers.learning.ppo import FrameStackVectorWrapper, PPOConfig, train_ppo
@@ -25,6 +25,7 @@ from controllers.learning.ppo_policy import (
     architecture,
     ppo_policy_from_checkpoint,
 )
+from controllers.registry import make_controller
 from exo_pin import (
     EnvConfig,
     ExoLeaderFollowerEnv,

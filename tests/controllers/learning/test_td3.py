@@ -10,8 +10,9 @@ import pytest
 import torch
 
 from controllers.adapter import scale_policy_from_checkpoint
-from controllers.evaluation import make_controller, training_seed, validation_seed
+from controllers.evaluation import training_seed, validation_seed
 from controllers.learning.td3 import TD3Config, make_actor, make_env, train_td3
+from controllers.registry import make_controller
 from exo_pin.conventions import ObservationLayout
 from exo_pin.exceptions import CheckpointError, ParameterError
 
@@ -107,7 +108,7 @@ def test_training_env_is_the_adapter_task_with_seeded_episodes() -> None:
 
 
 def test_shipped_checkpoint_loads_with_its_recorded_configuration() -> None:
-    from controllers.evaluation import SHIPPED_TD3
+    from controllers.registry import SHIPPED_TD3
 
     policy, meta = scale_policy_from_checkpoint(SHIPPED_TD3)
     config = TD3Config.from_dict(
