@@ -24,14 +24,12 @@ from exo_pin.exceptions import (
 from exo_pin.gait.reference import ReferenceConfig, ReferenceTrajectory, build_reference
 from exo_pin.model.analytic import AnalyticLeg
 from exo_pin.model.leg import DEFAULT_URDF, JOINT_NAMES, ExoLegModel, JointLimits, load_model
+from exo_pin.model.parameter_files import ParameterFile, load_parameters, parameters_from_mapping
 from exo_pin.model.parameters import (
     GRAVITY,
     DeviceParameters,
     LegParameters,
-    ParameterFile,
     default_subject,
-    load_parameters,
-    parameters_from_mapping,
     subject_from_anthropometry,
     subject_from_example_robot_data,
 )

@@ -28,12 +28,8 @@ from pathlib import Path
 from exo_pin.exceptions import ExoPinError, IdentificationError, ParameterError
 from exo_pin.io import atomic_path, check_output, is_stdout, write_text_output
 from exo_pin.model.leg import ExoLegModel, load_model
-from exo_pin.model.parameters import (
-    DeviceParameters,
-    LegParameters,
-    default_subject,
-    load_parameters,
-)
+from exo_pin.model.parameter_files import load_parameters
+from exo_pin.model.parameters import DeviceParameters, LegParameters, default_subject
 from exo_pin.sysid.base_parameters import (
     AXIAL_NAMES,
     JointFriction,

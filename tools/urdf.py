@@ -16,7 +16,7 @@ from pathlib import Path
 from exo_pin.exceptions import ExoPinError
 from exo_pin.io import check_output, is_stdout, write_text_output
 from exo_pin.model.leg import DEFAULT_PARAMETERS, DEFAULT_URDF, load_model
-from exo_pin.model.parameters import load_parameters
+from exo_pin.model.parameter_files import load_parameters
 from exo_pin.model.urdf_gen import generate_urdf
 from tools.arguments import Parser
 from tools.errors import main_for

@@ -16,7 +16,8 @@ from exo_pin.exceptions import ParameterError
 from exo_pin.gait.reference import ReferenceTrajectory, build_reference
 from exo_pin.gait.walks import parse_walk
 from exo_pin.model.leg import ExoLegModel, load_model
-from exo_pin.model.parameters import DeviceParameters, LegParameters, load_parameters
+from exo_pin.model.parameter_files import load_parameters
+from exo_pin.model.parameters import DeviceParameters, LegParameters
 from exo_pin.sim.config import EnvConfig
 from exo_pin.sim.wearer import HumanTorque, disturbance_torques
 

@@ -172,7 +172,7 @@ def test_reference_device_is_the_subjects_own(tmp_path):
     """The committed URDF reads back the default device within 1e-12 rad: the configuration's
     exact device is used (figures unchanged bit for bit); a narrower subject device is used."""
     from exo_pin.model.leg import load_model
-    from exo_pin.model.parameters import load_parameters
+    from exo_pin.model.parameter_files import load_parameters
     from exo_pin.sim.episode import reference_device
 
     config = EnvConfig()

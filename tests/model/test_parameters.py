@@ -13,13 +13,12 @@ import pytest
 import exo_pin
 from exo_pin.exceptions import ParameterError
 from exo_pin.model.leg import DEFAULT_PARAMETERS
+from exo_pin.model.parameter_files import load_parameters, parameters_from_mapping
 from exo_pin.model.parameters import (
     WINTER_FOOT_AND_LEG,
     WINTER_THIGH,
     DeviceParameters,
     LegParameters,
-    load_parameters,
-    parameters_from_mapping,
     subject_from_anthropometry,
 )
 

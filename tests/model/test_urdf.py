@@ -12,7 +12,8 @@ import pytest
 import exo_pin
 from exo_pin.exceptions import ModelError, ParameterError
 from exo_pin.model.leg import DEFAULT_PARAMETERS, DEFAULT_URDF
-from exo_pin.model.parameters import DeviceParameters, load_parameters
+from exo_pin.model.parameter_files import load_parameters
+from exo_pin.model.parameters import DeviceParameters
 from exo_pin.model.urdf_edit import edit_urdf
 from exo_pin.model.urdf_gen import generate_urdf
 from tools import cli

@@ -113,12 +113,12 @@ def test_a_non_utf8_text_input_is_one_line(exo, tmp_path, command):
 
 
 def test_an_os_error_names_the_path(exo, tmp_path, monkeypatch):
-    from exo_pin.model import parameters
+    from exo_pin.model import parameter_files
 
     def unreadable(path, *args, **kwargs):
         raise PermissionError(13, "Permission denied", str(path))
 
-    monkeypatch.setattr(parameters, "load_parameters", unreadable)
+    monkeypatch.setattr(parameter_files, "load_parameters", unreadable)
     monkeypatch.setattr("tools.urdf.load_parameters", unreadable)
     result = exo("urdf", "--params", tmp_path / "locked.toml", "-o", tmp_path / "x.urdf")
     assert_one_line_error(result, "Permission denied", "locked.toml")
