@@ -78,9 +78,8 @@ def train_or_load(algorithm: str, seed: int, args: argparse.Namespace) -> Run:
     command = _command(algorithm, config, folder, sets)
     if path.is_file():
         ckpt = load_checkpoint(path)
-        saved = {k: v for k, v in ckpt.config.items() if k in config.as_dict()}
-        if saved != config.as_dict():
-            diff = sorted(k for k, v in config.as_dict().items() if saved.get(k) != v)
+        diff = config.differing_fields(ckpt.config)
+        if diff:
             raise CheckpointError(
                 f"{str(path)!r} was trained with another configuration (fields {diff}); use "
                 "another --out or delete the run folder"

@@ -24,9 +24,15 @@ from typing import TYPE_CHECKING, Any, Self
 from exo_pin.conventions import CYCLE_DURATION, EPISODE_DURATION, PAPER_KD, PAPER_KP
 from exo_pin.exceptions import ParameterError
 from exo_pin.gait.reference import ReferenceConfig
+from exo_pin.gait.trajectory import DELAY_MODES
 from exo_pin.sim.config import EnvConfig, SubjectDistribution
 
-__all__ = ["EvaluationConfig", "TaskConfig", "TrainingConfig", "check_ints"]
+__all__ = ["OMITTED_AT_DEFAULT", "EvaluationConfig", "TaskConfig", "TrainingConfig", "check_ints"]
+
+#: Fields added after the shipped adapters were trained -> the value every older record means.
+#: ``as_dict()`` leaves such a field out while it holds that value (the record of a run that does
+#: not use it stays byte-identical); reading a record, a missing one is that value.
+OMITTED_AT_DEFAULT: dict[str, Any] = {"delay": "fixed"}
 
 
 def check_ints(group: Any, names: tuple[str, ...]) -> None:
@@ -46,8 +52,14 @@ class TaskConfig:
         reward: ``"sparse"`` (one reward per 10 actions, on the leader's IMU samples: the
             paper's best) or ``"dense"`` (every control step).
         episode_duration: Length of a training episode [s].
-        reference: Leader reference source (``"gait"``, ``"eq8"`` or a CSV path).
-        cycle_duration: Gait cycle duration [s].
+        reference: Leader reference source (``"gait"``, ``"eq8"``, ``"walk[:profile[:seed]]"``,
+            a CSV path or a recording).
+        delay: The reference's delay mode (:class:`~exo_pin.gait.reference.ReferenceConfig`):
+            ``"fixed"`` (the paper's half nominal cycle, the shipped adapters') or ``"phase"``
+            (half the leader's estimated current stride, for walks). Left out of the JSON record
+            while ``"fixed"`` (:data:`OMITTED_AT_DEFAULT`), so records written before this field
+            and the shipped adapters' records read, and compare, unchanged.
+        cycle_duration: Gait cycle duration [s] (the phase mode's initial guess).
         body_mass: Range of the randomised subjects' body mass [kg].
         height: Range of the randomised subjects' height [m].
         scatter: Relative spread of each segment parameter around the anthropometric table.
@@ -60,6 +72,7 @@ class TaskConfig:
     reward: str = "sparse"
     episode_duration: float = EPISODE_DURATION
     reference: str = "gait"
+    delay: str = "fixed"
     cycle_duration: float = CYCLE_DURATION
     body_mass: tuple[float, float] = (55.0, 95.0)
     height: tuple[float, float] = (1.55, 1.90)
@@ -71,6 +84,8 @@ class TaskConfig:
     def __post_init__(self) -> None:
         if self.reward not in ("dense", "sparse"):
             raise ParameterError(f"reward={self.reward!r} must be 'dense' or 'sparse'")
+        if self.delay not in DELAY_MODES:
+            raise ParameterError(f"delay={self.delay!r} must be one of {DELAY_MODES}")
         if not self.reward_scale > 0.0:
             raise ParameterError(f"reward_scale={self.reward_scale!r} must be > 0")
         lo, hi = self.bounds
@@ -80,7 +95,9 @@ class TaskConfig:
     def env_config(self) -> EnvConfig:
         """The training environment: default scenario, randomised subjects, this reward."""
         return EnvConfig(
-            reference=ReferenceConfig(source=self.reference, cycle_duration=self.cycle_duration),
+            reference=ReferenceConfig(
+                source=self.reference, cycle_duration=self.cycle_duration, delay=self.delay
+            ),
             subjects=SubjectDistribution(self.body_mass, self.height, self.scatter),
             reward_mode=self.reward,
             reward_scale=self.reward_scale,
@@ -242,6 +259,10 @@ class TrainingConfig:
         out: dict[str, Any] = {}
         for name, value in asdict(self).items():
             out.update(_jsonable(value) if isinstance(value, dict) else {name: _jsonable(value)})
+        leaves = type(self).field_paths()
+        for name, default in OMITTED_AT_DEFAULT.items():
+            if name in leaves and out.get(name) == default:
+                del out[name]
         return out
 
     @classmethod
@@ -258,8 +279,14 @@ class TrainingConfig:
         return out
 
     def differing_fields(self, recorded: Mapping[str, Any]) -> list[str]:
-        """Leaf names whose value in ``recorded`` (nested or flat) differs from this one."""
-        mine, theirs = self.as_dict(), type(self).flatten(recorded)
+        """Leaf names whose value in ``recorded`` (nested or flat) differs from this one.
+
+        A field of :data:`OMITTED_AT_DEFAULT` missing on either side is its default value.
+        """
+        leaves = type(self).field_paths()
+        omitted = {k: v for k, v in OMITTED_AT_DEFAULT.items() if k in leaves}
+        mine = {**omitted, **self.as_dict()}
+        theirs = {**omitted, **type(self).flatten(recorded)}
         return sorted(k for k in mine if _jsonable(theirs.get(k)) != mine[k])
 
     @classmethod

@@ -7,7 +7,7 @@ from dataclasses import replace
 
 import pytest
 
-from controllers.learning.config import EvaluationConfig, TaskConfig
+from controllers.learning.config import OMITTED_AT_DEFAULT, EvaluationConfig, TaskConfig
 from controllers.learning.overrides import parse_set
 from controllers.learning.ppo_config import PPOConfig
 from controllers.learning.td3_config import TD3Config, TD3OptimConfig
@@ -38,7 +38,8 @@ def test_every_name_is_documented_and_unique() -> None:
         names = cls.documented_names()
         leaves = [n.split(".")[-1] for n in names]
         assert len(set(leaves)) == len(leaves)
-        assert set(leaves) == set(cls().as_dict())
+        # the record leaves out a field added later while it holds its old meaning (delay)
+        assert set(leaves) == set(cls().as_dict()) | set(OMITTED_AT_DEFAULT)
         assert "optim.gamma" in names and "task.reward" in names and "seed" in names
 
 
@@ -82,3 +83,27 @@ def test_set_options_take_paths_and_bare_names() -> None:
     assert config.network.actor_hidden == (32, 32) and config.task.reference == "eq8"
     with pytest.raises(ExoPinError, match=r"--set 'optim.lr=1'.*'optim.lr_actor'"):
         parse_set(["optim.lr=1"], TD3Config)
+
+
+def test_delay_defaults_to_fixed_and_old_records_read_as_fixed() -> None:
+    """The shipped adapters' records (no ``delay`` key) read and compare as ``delay="fixed"``."""
+    from controllers.registry import SHIPPED_TD3
+
+    assert TD3Config().env_config().reference.delay == "fixed"
+    assert PPOConfig().env_config().reference.delay == "fixed"
+    assert "delay" not in TD3Config().as_dict()  # the record of a fixed-delay run is unchanged
+    shipped = json.loads(SHIPPED_TD3.with_suffix(".json").read_text())["config"]
+    assert "delay" not in shipped
+    keep = {k: v for k, v in shipped.items() if k not in ("algorithm", "policy", "command")}
+    config = TD3Config.from_dict(keep)
+    assert config.delay == "fixed" and config.differing_fields(shipped) == []  # type: ignore[attr-defined]
+    walking = TD3Config(reference="walk:steady", delay="phase")
+    record = walking.as_dict()
+    assert record["delay"] == "phase" and TD3Config.from_dict(record) == walking
+    assert walking.env_config().reference.delay == "phase"
+    # a phase run never compares equal to a record without the key, nor the other way round
+    assert walking.differing_fields({**record, "delay": "fixed"}) == ["delay"]
+    assert "delay" in walking.differing_fields({k: v for k, v in record.items() if k != "delay"})
+    assert TD3Config(reference="walk:steady").differing_fields(record) == ["delay"]
+    with pytest.raises(ParameterError, match=r"delay='late' must be one of \('fixed', 'phase'\)"):
+        TD3Config(delay="late")

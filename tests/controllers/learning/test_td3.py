@@ -15,6 +15,7 @@ from controllers.learning.td3 import TD3Config, make_actor, make_env, train_td3
 from controllers.registry import make_controller
 from exo_pin.conventions import ObservationLayout
 from exo_pin.exceptions import CheckpointError, ParameterError
+from exo_pin.sim.env import ExoLeaderFollowerEnv
 
 TINY = TD3Config(
     total_frames=60,
@@ -53,6 +54,32 @@ def test_tiny_run_trains_and_writes_a_loadable_checkpoint(tmp_path: Path) -> Non
     assert all(h["batch"] == i + 1 for i, h in enumerate(side["metrics"]["history"]))
     controller = make_controller(f"td3:{tmp_path / 'td3_sparse.pt'}")
     assert controller.hold_steps == 10 and controller.bounds == (-0.1, 2.0)
+
+
+def test_tiny_run_trains_on_a_walk_with_the_estimated_phase_delay(tmp_path: Path) -> None:
+    config = TD3Config(
+        **{  # type: ignore[arg-type]
+            **TINY.as_dict(),
+            "total_frames": 100,
+            "episode_duration": 1.0,
+            "reference": "walk:steady",
+            "delay": "phase",
+        }
+    )
+    env = ExoLeaderFollowerEnv(config.env_config())  # the training env's base
+    env.reset(seed=0)
+    reference = env.episode.reference
+    assert reference.walk is not None and reference.phase_log is not None  # phase mode, a walk
+    metrics = train_td3(config, tmp_path, progress=False, command="test")
+    assert metrics["finished"] and metrics["frames"] == 100
+    side = json.loads((tmp_path / "td3_sparse.json").read_text())
+    assert side["config"]["delay"] == "phase" and side["config"]["reference"] == "walk:steady"
+    assert (
+        TD3Config.from_dict(
+            {k: v for k, v in side["config"].items() if k not in ("algorithm", "policy", "command")}
+        )
+        == config
+    )
 
 
 def test_stopped_and_resumed_run_matches_the_uninterrupted_run(tmp_path: Path) -> None:
