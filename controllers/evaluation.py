@@ -234,7 +234,8 @@ def walk_metrics(rollout: Rollout, reference: Any) -> dict[str, Any]:
         rollout.time, rollout.q, rollout.q_des, reference.walk, template,
         phase_log=reference.phase_log,
     )  # fmt: skip
-    return {**metrics, "ground_truth": reference.walk.truth}
+    held = int(np.count_nonzero(reference.imu_held))  # IMU samples repeated over gaps
+    return {**metrics, "ground_truth": reference.walk.truth, "leader_samples_held": held}
 
 
 def pool_walk_metrics(episodes: list[dict[str, Any]]) -> dict[str, Any]:
@@ -258,6 +259,7 @@ def pool_walk_metrics(episodes: list[dict[str, Any]]) -> dict[str, Any]:
         },
         "stop_detection_strides": [x for e in episodes for x in e["stop_detection_strides"]],
         "ground_truth": episodes[0].get("ground_truth", ""),
+        "leader_samples_held": int(sum(e.get("leader_samples_held", 0) for e in episodes)),
         "episodes": episodes,
     }
 

@@ -426,6 +426,12 @@ def run(args: argparse.Namespace) -> int:
                     f" deg (delay {cfg['delay']}; ground truth: {w['ground_truth']})",
                     file=stream,
                 )
+                if w.get("leader_samples_held"):
+                    print(
+                        f"{name}: {w['leader_samples_held']} leader IMU samples held over "
+                        "the recording's gaps (repeated, flagged, not measured)",
+                        file=stream,
+                    )
         for path in write_outputs(result, args):
             print(f"wrote {path}", file=stream)
     except ExoPinError as exc:

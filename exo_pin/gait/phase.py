@@ -172,8 +172,12 @@ class PhaseEstimator:
         """Advance the model by one sample; return the online phase (NaN if unknown)."""
         raise NotImplementedError
 
-    def update(self, t: float, hip: float, knee: float) -> PhaseEstimate:
+    def update(self, t: float, hip: float, knee: float, held: bool = False) -> PhaseEstimate:
         """Take one sample (time [s], hip and knee angles [rad]) and return the estimate.
+
+        ``held=True`` says the sample is a repeat of the last one (the IMU driver held it over
+        a dropped sample): the estimator coasts, its state and model untouched (a held run is
+        neither a stop nor a peak), and the phase is the prediction at ``t``.
 
         Raises:
             ParameterError: a non-finite value, or a time not after the previous sample's.
@@ -184,6 +188,12 @@ class PhaseEstimator:
         if t <= self._t_last:
             raise ParameterError(f"t={t!r} s is not after the previous sample's {self._t_last!r}")
         self._t_last = t
+        if held:
+            hips = [y for _, y in self._window] or [hip]
+            return PhaseEstimate(
+                t, self._coast(t), self.period, self.period_rate, self.state,
+                max(hips) - min(hips), self.strides,
+            )  # fmt: skip
         self._window.append((t, hip))
         horizon = self.standing_window * self.initial_period
         while self._window and self._window[0][0] < t - horizon:
@@ -208,6 +218,10 @@ class PhaseEstimator:
 
     def _overdue(self, t: float) -> bool:
         return False
+
+    def _coast(self, t: float) -> float:
+        """Phase at ``t`` over a held sample (the model runs on without a measurement)."""
+        return self.predict(t)
 
     def predict(self, t: float) -> float:
         """Phase [strides] predicted at time ``t`` (>= the last sample's) from the samples seen."""
@@ -394,6 +408,14 @@ class OscillatorPhaseEstimator(PhaseEstimator):
         self.phi = np.zeros(n)
         self._prev: float | None = None
         self._cycles = 0.0  # unwrapped phase of oscillator 1 [strides]
+
+    def _coast(self, t: float) -> float:
+        if self._prev is None:
+            return math.nan
+        step = np.arange(1, self.n_osc + 1) * self.omega * self.dt
+        self.phi = np.mod(self.phi + step, 2.0 * math.pi)  # free run at the learnt frequency
+        self._cycles += float(step[0]) / (2.0 * math.pi)
+        return self._cycles - self.fundamental_phase
 
     def _step(self, t: float, hip: float, knee: float) -> float:
         if self._prev is None:

@@ -25,6 +25,11 @@ delay and of the weight each span four samples).
 
 With a walk (:mod:`exo_pin.gait.walks`) and ``delay="fixed"``, the paper's setting on a walk:
 the delay is half the nominal cycle and the map uses the walk's whole range (known in advance).
+
+A recording's gaps (:mod:`exo_pin.gait.recording`): each IMU sample measured inside one is held
+(the last delivered sample repeated, noise included), flagged in
+:attr:`ReferenceTrajectory.imu_held` and given to the estimator as held (it coasts); the desired
+replays what the device received, held samples included, with either delay.
 """
 
 from __future__ import annotations
@@ -40,6 +45,7 @@ from exo_pin.gait.leader import leader_motion
 from exo_pin.gait.phase import make_estimator
 from exo_pin.gait.recording import (
     RECORDING_LEAD,
+    held_mask,
     is_recording,
     read_recording,
     recording_walk,
@@ -114,8 +120,11 @@ def estimate_schedule(
     imu_q: np.ndarray,
     preview: float,
     initial_range: tuple[np.ndarray, np.ndarray],
+    held: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
     """Run the estimator over the samples in arrival order; per tick: delay, hold weight, range.
+
+    ``held`` (M,) flags samples the IMU driver repeated over a gap (the estimator coasts there).
 
     Returns:
         Arrays per sample ``j``: ``tau`` (knot time) [s], ``delay`` [s], ``hold`` [-], ``lo`` and
@@ -131,12 +140,13 @@ def estimate_schedule(
     hold, locked, release, rate = 1.0, False, 0, 0.0
     lo, hi = initial_range[0].copy(), initial_range[1].copy()
     m = len(imu_time)
+    held = np.zeros(m, dtype=bool) if held is None else np.asarray(held, dtype=bool)
     out = {k: np.empty(m) for k in ("tau", "delay", "hold", "phase", "period")}
     out["lo"], out["hi"] = np.empty((m, 2)), np.empty((m, 2))
     out["walking"] = np.zeros(m, dtype=bool)
     range_step = config.max_range_rate * h
     for j in range(m):
-        e = est.update(imu_time[j], imu_q[j, 0], imu_q[j, 1])
+        e = est.update(imu_time[j], imu_q[j, 0], imu_q[j, 1], held=bool(held[j]))
         tau = imu_time[j] + latency + preview + 2 * h
         walking = e.state == "walking" and math.isfinite(e.phase)
         target = d  # not walking: the delay comes to rest where it is
@@ -216,6 +226,8 @@ def desired_from_phase(
     *,
     device: DeviceParameters,
     initial_range: tuple[np.ndarray, np.ndarray],
+    held: np.ndarray | None = None,
+    replay_q: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
     """The phase-mode desired (q, v, a) on the control grid from the IMU samples.
 
@@ -228,6 +240,8 @@ def desired_from_phase(
         preview: The longest preview the controller reads [s] (the schedule is that far ahead).
         device: Range of motion.
         initial_range: The initial guess of the leader's (min, max) [rad] (the template's).
+        held: (M,) True for samples the driver repeated over a gap (see :func:`estimate_schedule`).
+        replay_q: The samples the replay reads (default ``imu_q``; a held run bridged).
 
     Returns:
         Desired angle, velocity, acceleration (each (n_steps, 2)), the replay times ``s(t)``
@@ -235,11 +249,11 @@ def desired_from_phase(
     """
     dt, h = 1.0 / config.control_rate, 1.0 / config.imu_rate
     t_grid = np.arange(n_steps) * dt
-    sched = estimate_schedule(config, imu_time, imu_q, preview, initial_range)
+    sched = estimate_schedule(config, imu_time, imu_q, preview, initial_range, held)
     tau0 = float(sched["tau"][0])
     delay, d1, d2 = (x[:, 0] for x in _bspline(sched["delay"][:, None], tau0, h, t_grid))
     s = t_grid - delay
-    y, y1, y2 = quasi_interpolate(imu_q, first_index, h, s)
+    y, y1, y2 = quasi_interpolate(imu_q if replay_q is None else replay_q, first_index, h, s)
     speed = (1.0 - d1)[:, None]
     q, v, a = y, y1 * speed, y2 * speed**2 - y1 * d2[:, None]
     lo = _bspline(sched["lo"], tau0, h, t_grid)
@@ -253,6 +267,7 @@ def desired_from_phase(
     q, v, a = q + w * gap, v + w1 * gap - w * v, a + w2 * gap - 2.0 * w1 * v - w * a
     info = {k: sched[k] for k in ("tau", "delay", "hold", "phase", "period", "walking")}
     info["imu_time"] = np.asarray(imu_time)
+    info["held"] = np.zeros(len(imu_time), dtype=bool) if held is None else np.asarray(held)
     return q, v, a, s, info
 
 
@@ -307,11 +322,24 @@ def build_phase_reference(
     j1 = (n - 1) // ratio + LOOKAHEAD_SAMPLES + 1
     j = np.arange(j0, j1 + 1)
     imu_time = j * h
-    imu_q = leader_fn(imu_time)
+    imu_q = np.array(leader_fn(imu_time), dtype=float)
     if config.imu_noise_std > 0.0:
         if rng is None:
             raise LeaderReferenceError("imu_noise_std > 0 needs a seeded rng, got rng=None")
         imu_q = imu_q + rng.normal(0.0, config.imu_noise_std, imu_q.shape)
+    held = held_mask(walk.gaps, imu_time) if walk is not None else np.zeros(len(j), dtype=bool)
+    held[0] = False  # the first sample is measured (a recording starts on a row)
+    replay = imu_q.copy()
+    for k in np.flatnonzero(held):  # the driver repeats the last delivered sample
+        imu_q[k] = imu_q[k - 1]
+    runs = _held_runs(held)
+    for first, last in runs:  # what the replay reads: the run bridged (checked causal below)
+        w = (imu_time[first : last + 1] - imu_time[first - 1]) / (
+            imu_time[last + 1] - imu_time[first - 1]
+        )
+        replay[first : last + 1] = (1 - w)[:, None] * imu_q[first - 1] + w[:, None] * replay[
+            last + 1
+        ]
     template = leader_motion("gait", config.cycle_duration, 6)(
         np.linspace(0, config.cycle_duration, 512)
     )
@@ -321,16 +349,19 @@ def build_phase_reference(
         delay_steps = round(config.cycle_duration / 2.0 / dt)
         dense = walk.angles if walk is not None else leader_fn(t_grid)  # known in advance
         rng_ = (dense.min(axis=0), dense.max(axis=0))
-        q, v, a = desired_from_samples(config, imu_q, j0, n, delay_steps, device=device,
+        q, v, a = desired_from_samples(config, replay, j0, n, delay_steps, device=device,
                                        leader_range=rng_)  # fmt: skip
         s = t_grid - delay_steps * dt
         delay0 = delay_steps * dt
     else:
         initial = (template.min(axis=0), template.max(axis=0))
         q, v, a, s, info = desired_from_phase(
-            config, imu_time, imu_q, j0, n, preview, device=device, initial_range=initial
-        )
+            config, imu_time, imu_q, j0, n, preview, device=device, initial_range=initial,
+            held=held, replay_q=replay,
+        )  # fmt: skip
         delay0 = float(t_grid[0] - s[0])
+    arrival = j * ratio + latency_steps
+    _check_bridges(config, runs, j0, s, preview_steps, arrival, imu_time)
     _check(config, q, v, t_grid, device)
     targets = np.searchsorted(s, imu_time)
     return ReferenceTrajectory(
@@ -341,7 +372,48 @@ def build_phase_reference(
         preview_steps=preview_steps, lower=device.lower + config.rom_margin,
         upper=device.upper - config.rom_margin, leader_min=imu_q.min(axis=0),
         leader_max=imu_q.max(axis=0), source=name, walk=walk, phase_log=info or None,
+        imu_held=held,
     )  # fmt: skip
+
+
+def _held_runs(held: np.ndarray) -> list[tuple[int, int]]:
+    """``(first, last)`` indices of each run of held samples (a measured sample on each side)."""
+    edges = np.diff(np.concatenate([[0], held.astype(np.int8), [0]]))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
+    if len(ends) and ends[-1] >= len(held) - 1:
+        raise LeaderReferenceError("internal: the last IMU sample is held")
+    return [(int(a), int(b)) for a, b in zip(starts, ends, strict=True)]
+
+
+def _check_bridges(
+    config: ReferenceConfig,
+    runs: list[tuple[int, int]],
+    first_index: int,
+    s: np.ndarray,
+    preview_steps: int,
+    arrival: np.ndarray,
+    imu_time: np.ndarray,
+) -> None:
+    """Refuse a held run the replay would read before the sample after it has arrived.
+
+    The desired at ``t + preview`` (known at control step ``t``) reads the samples up to
+    ``floor(s / h) + 3``; a run is bridged (linearly, from the last measured sample to the
+    next) only if that next sample arrived before the first step reading the run.
+    """
+    h = 1.0 / config.imu_rate
+    reads = np.floor(s / h + 1e-9).astype(np.int64) + LOOKAHEAD_SAMPLES - first_index
+    known = np.maximum.accumulate(reads)  # highest sample index the desired up to each step reads
+    for first, last in runs:
+        k_desired = int(np.searchsorted(known, first))  # first desired entry reading the run
+        step = k_desired - preview_steps  # the control step at which it is known
+        if step < int(arrival[last + 1]):
+            span = imu_time[last + 1] - imu_time[first - 1]
+            raise LeaderReferenceError(
+                f"{config.source}: a gap of {span:.4g} s (IMU samples at t={imu_time[first]:.4g}"
+                f" to {imu_time[last]:.4g} s held) is read by the follower's replay at step "
+                f"{step}, before the next sample arrives (step {int(arrival[last + 1])}): longer "
+                f"than the delay can bridge (delay={config.delay!r}); cut the recording there"
+            )
 
 
 def _check(

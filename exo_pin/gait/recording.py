@@ -18,6 +18,16 @@ the time spent moving between the hip-flexion peaks found over the whole recordi
 standing). Episode time 0 is the recording's start plus
 :data:`RECORDING_LEAD` (the estimator's history). The recording is not repeated: an episode must
 end before the recording does.
+
+Gaps (dropped samples) are handled as a real IMU stream would: a *gap* is an interval between
+consecutive rows (frames) longer than :data:`GAP_FACTOR` times the recording's median interval
+(a C3D frame with a missing (NaN) hip or knee value is a dropped frame: it opens a gap). Gaps up
+to :data:`MAX_GAP` are kept in :attr:`Walk.gaps`; the reference pipeline then *holds* every 50 Hz
+IMU sample measured inside one (the last delivered sample repeated, as an IMU driver does),
+*flags* it (:attr:`~exo_pin.gait.trajectory.ReferenceTrajectory.imu_held`), *counts* it (``exo
+evaluate``'s ``leader_samples_held``) and tells the phase estimator, which coasts over it (no
+peak, no stop is read from a held run). A longer gap is refused (:func:`recording_gaps`), never
+bridged. The offline ground truth inside a gap is the spline through it (no data there).
 """
 
 from __future__ import annotations
@@ -43,6 +53,42 @@ OPENSIM_COLUMNS = ("hip_flexion_r", "knee_angle_r")
 RECORDING_LEAD = 3.0
 #: Fewest rows accepted.
 MIN_ROWS = 8
+#: An interval between rows longer than this times the median interval is a gap.
+GAP_FACTOR = 1.5
+#: Longest gap held [s]; a longer one is refused.
+MAX_GAP = 1.0
+
+
+def recording_gaps(
+    time: np.ndarray, name: str, max_gap: float = MAX_GAP
+) -> tuple[tuple[float, float], ...]:
+    """The gaps of a recording: ``(last time before, first time after)`` of each [s].
+
+    Raises:
+        LeaderReferenceError: a gap longer than ``max_gap`` (its times and length named).
+    """
+    step = np.diff(time)
+    nominal = float(np.median(step))
+    out = []
+    for k in np.flatnonzero(step > GAP_FACTOR * nominal):
+        a, b = float(time[k]), float(time[k + 1])
+        if b - a > max_gap:
+            raise LeaderReferenceError(
+                f"{name}: no samples from t={a:.6g} s to t={b:.6g} s: a gap of {b - a:.4g} s; "
+                f"gaps up to {max_gap:g} s are held as an IMU driver holds dropped samples, "
+                "longer ones are refused (cut the recording there)"
+            )
+        out.append((a, b))
+    return tuple(out)
+
+
+def held_mask(gaps: tuple[tuple[float, float], ...], t: np.ndarray) -> np.ndarray:
+    """True for each time of ``t`` strictly inside one of ``gaps`` (no sample measured there)."""
+    t = np.asarray(t, dtype=float)
+    held = np.zeros(t.shape, dtype=bool)
+    for a, b in gaps:
+        held |= (t > a + 1e-9) & (t < b - 1e-9)
+    return held
 
 
 def is_recording(source: str) -> bool:
@@ -73,7 +119,9 @@ def read_c3d_angles(
 
     Raises:
         LeaderReferenceError: unreadable file, missing channel (the labels found are listed), a
-            missing (NaN) value (channel and frame), fewer than 8 frames, a bad side or sign.
+            missing (NaN) value at the first or last frame (channel and frame), fewer than 8
+            frames, a bad side or sign. Frames missing (NaN) in between are left out: they are
+            dropped samples, a gap (:func:`recording_gaps`).
     """
     import ezc3d
 
@@ -95,19 +143,21 @@ def read_c3d_angles(
         found = [i for i, lab in enumerate(labels) if lab.split(":")[-1].strip() == channel]
         if not found:
             raise LeaderReferenceError(f"{path}: no point {channel!r}; labels found: {labels}")
-        values = points[0, found[0], :]
-        bad = np.flatnonzero(~np.isfinite(values))
-        if bad.size:
-            raise LeaderReferenceError(
-                f"{path}: channel {channel!r}, frame {first + int(bad[0])}: value missing (NaN)"
-            )
-        picked.append(values)
+        picked.append(points[0, found[0], :])
     if points.shape[2] < MIN_ROWS:
         raise LeaderReferenceError(f"{path}: {points.shape[2]} frames; at least {MIN_ROWS}")
     time = (first + np.arange(points.shape[2])) / rate
     angles = np.radians(np.stack(picked, axis=1))
     angles[:, 1] *= knee_sign
-    return time, angles
+    present = np.all(np.isfinite(angles), axis=1)
+    for end in (0, -1):  # a recording starts and ends on a measured frame
+        if not present[end]:
+            channel = f"{side}{('HipAngles', 'KneeAngles')[int(np.isfinite(angles[end, 0]))]}"
+            raise LeaderReferenceError(
+                f"{path}: channel {channel!r}, frame {first + (end % len(time))}: value missing "
+                "(NaN) at the recording's first or last frame"
+            )
+    return time[present], angles[present]  # missing frames are dropped samples: gaps
 
 
 def read_opensim_motion(
@@ -206,13 +256,24 @@ def _hip_peaks(time: np.ndarray, hip: np.ndarray, window: float) -> np.ndarray:
     return np.array(peaks)
 
 
-def recording_walk(time: np.ndarray, angles: np.ndarray, name: str, initial_period: float) -> Walk:
-    """A recording as a :class:`Walk` with offline (non-causal) ground truth.
+def recording_walk(
+    time: np.ndarray,
+    angles: np.ndarray,
+    name: str,
+    initial_period: float,
+    max_gap: float = MAX_GAP,
+) -> Walk:
+    """A recording as a :class:`Walk` with offline (non-causal) ground truth and its gaps.
 
     Raises:
-        LeaderReferenceError: fewer than two hip-flexion peaks (no stride to measure).
+        LeaderReferenceError: fewer than two hip-flexion peaks (no stride to measure), or a
+            gap longer than ``max_gap`` s (:func:`recording_gaps`).
     """
-    t = time - time[0] - RECORDING_LEAD
+    shift = time[0] + RECORDING_LEAD
+    gaps = tuple(
+        (float(a - shift), float(b - shift)) for a, b in recording_gaps(time, name, max_gap)
+    )
+    t = time - shift
     grid = np.arange(t[0], t[-1] + WALK_DT / 2, WALK_DT)
     spline = CubicSpline(t, angles, axis=0)
     q, v = spline(grid), spline(grid, 1)
@@ -253,4 +314,5 @@ def recording_walk(time: np.ndarray, angles: np.ndarray, name: str, initial_peri
         stops=tuple(stops),
         name=name,
         truth="offline (non-causal) estimate: phase linear in moving time between hip peaks",
+        gaps=gaps,
     )

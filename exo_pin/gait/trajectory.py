@@ -221,6 +221,8 @@ class ReferenceTrajectory:
         walk: The :class:`~exo_pin.gait.walks.Walk` (ground truth) when the source is a walk.
         phase_log: ``delay="phase"``: per IMU sample, the knot time ``tau``, ``delay``, ``hold``
             weight, estimated ``phase`` and ``period``, ``walking`` flag and ``imu_time``.
+        imu_held: Per IMU sample (M,), True where no sample was measured (a recording's gap) and
+            the driver repeated the last one (empty: no sample held, every source but recordings).
     """
 
     control_dt: float
@@ -245,6 +247,12 @@ class ReferenceTrajectory:
     source: str = ""
     walk: Any = None
     phase_log: dict[str, np.ndarray] | None = None
+    imu_held: np.ndarray = field(default_factory=lambda: _frozen([], bool))
+
+    @property
+    def samples_held(self) -> int:
+        """IMU samples held (repeated over a gap) [-]."""
+        return int(np.count_nonzero(self.imu_held))
 
     def __post_init__(self) -> None:
         arrays = ("time", "q", "v", "a", "imu_time", "imu_q", "lower", "upper")
@@ -252,6 +260,7 @@ class ReferenceTrajectory:
             object.__setattr__(self, name, _frozen(getattr(self, name)))
         for name in ("imu_steps", "imu_target_steps"):
             object.__setattr__(self, name, _frozen(getattr(self, name), np.int64))
+        object.__setattr__(self, "imu_held", _frozen(self.imu_held, bool))
 
     @property
     def n_steps(self) -> int:

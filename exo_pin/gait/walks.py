@@ -91,6 +91,8 @@ class Walk:
         lengthened_by: Time added to every stride for the velocity limit [s] (0: none).
         name: ``walk:<profile>:<seed>`` or the recording's path.
         truth: Where the ground truth comes from (generated, or an offline estimate).
+        gaps: A recording's gaps, ``(last time before, first time after)`` [s] in episode time:
+            no sample was measured strictly inside (:mod:`exo_pin.gait.recording`).
     """
 
     profile: str
@@ -106,6 +108,7 @@ class Walk:
     lengthened_by: float = 0.0
     name: str = field(default="")
     truth: str = "generated: the walk's own phase and stride time"
+    gaps: tuple[tuple[float, float], ...] = ()
 
     def _interp(self, values: np.ndarray, t: np.ndarray | float) -> np.ndarray:
         t = np.asarray(t, dtype=np.float64)

@@ -139,3 +139,36 @@ def test_bad_samples_and_parameters_are_refused():
         make_estimator("kalman")
     with pytest.raises(ParameterError, match=r"template of shape \(3, 2\)"):
         EventPhaseEstimator(template=np.zeros((3, 2)))
+
+
+def _held_run(est, t, y, held):
+    """Feed samples with the driver's hold: a held sample repeats the last delivered one."""
+    out, last = [], y[0]
+    for ti, yi, hi in zip(t, y, held, strict=True):
+        last = last if hi else yi
+        out.append(est.update(ti, last[0], last[1], held=bool(hi)))
+    return out
+
+
+@pytest.mark.parametrize("cls", [EventPhaseEstimator, OscillatorPhaseEstimator])
+def test_a_held_run_is_coasted_not_taken_as_a_stop_or_a_peak(cls):
+    """15 samples (0.3 s) held across a hip-flexion peak: the flagged estimator coasts."""
+    motion = leader_motion("gait", 1.1, 6)
+    t = np.arange(0, 20.0, H)
+    y = motion(t)
+    peak = t[np.argmax(np.where((t > 10.0) & (t < 11.1), y[:, 0], -np.inf))]
+    held = (t > peak - 0.15) & (t < peak + 0.15)
+    assert held.sum() == 15
+    clean = _run(cls(initial_period=1.1), t, y)
+    flagged = _held_run(cls(initial_period=1.1), t, y, held)
+    assert all(e.state == "walking" for e in flagged[int(np.argmax(held)) :])
+    after = t > peak + 0.5
+    err = np.array([f.phase - c.phase for f, c in zip(flagged, clean, strict=True)])[after]
+    tol = 0.002 if cls is EventPhaseEstimator else 0.02
+    assert np.max(np.abs(err)) < tol
+    assert flagged[-1].strides == clean[-1].strides
+    # a held sample leaves the estimator as it was: the same answer as the prediction
+    est = cls(initial_period=1.1)
+    _run(est, t[:500], y[:500])
+    if cls is EventPhaseEstimator:
+        assert est.update(t[500], 9.0, 9.0, held=True).phase == pytest.approx(est.predict(t[500]))

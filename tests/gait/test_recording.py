@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from exo_pin.exceptions import LeaderReferenceError
-from exo_pin.gait.recording import RECORDING_LEAD, read_opensim_motion
+from exo_pin.gait.recording import RECORDING_LEAD, read_opensim_motion, recording_gaps
 from exo_pin.gait.reference import ReferenceConfig, build_reference
 from exo_pin.gait.walks import make_walk
 
@@ -114,10 +114,84 @@ def test_c3d_plug_in_gait_angles(tmp_path, decelerating_mot):
         read_c3d_angles(path, side="R")
     ref = build_reference(ReferenceConfig(source=str(path), delay="phase"), 6.0, 0.102, None)
     assert "offline" in ref.walk.truth
+    # a missing (NaN) frame inside is a dropped sample: left out, a gap of the recording
     bad = np.degrees(q[:, 0])
-    bad[42] = np.nan
+    bad[42:45] = np.nan
     path = _write_c3d(tmp_path / "gap.c3d", t, bad, np.degrees(q[:, 1]))
-    with pytest.raises(
-        LeaderReferenceError, match=r"channel 'LHipAngles', frame 42: value missing"
-    ):
+    time, angles = read_c3d_angles(path)
+    assert len(time) == len(t) - 3 and 0.42 not in time
+    assert recording_gaps(time, "gap.c3d") == ((0.41, 0.45),)
+    # at the first (or last) frame it is refused: nothing to hold there
+    bad = np.degrees(q[:, 0])
+    bad[0] = np.nan
+    path = _write_c3d(tmp_path / "first.c3d", t, bad, np.degrees(q[:, 1]))
+    with pytest.raises(LeaderReferenceError, match=r"channel 'LHipAngles', frame 0: value missing"):
         read_c3d_angles(path)
+
+
+def _gap_mot(tmp_path: Path, gap: float, at: float = 6.03) -> tuple[Path, Path]:
+    """A steady walk as a 100 Hz .mot, and the same with no rows for ``gap`` s after episode
+    time ``at``."""
+    walk = make_walk("steady", 0, 16.0)
+    t = np.arange(walk.time[0], 15.9, 0.01)
+    q = walk.angles_at(t)
+    g0 = t[0] + RECORDING_LEAD + at
+    keep = ~((t > g0 + 1e-9) & (t < g0 + gap - 1e-9))
+    full = _write_mot(tmp_path / "full.mot", t, q[:, 0], q[:, 1])
+    cut = _write_mot(tmp_path / f"gap{gap}.mot", t[keep], q[keep, 0], q[keep, 1])
+    return full, cut
+
+
+@pytest.mark.parametrize("delay", ["phase", "fixed"])
+def test_a_short_gap_is_held_flagged_and_counted(tmp_path, delay):
+    full, cut = _gap_mot(tmp_path, 0.3)
+    ref0 = build_reference(ReferenceConfig(source=str(full), delay=delay), 10.0, 0.102, None)
+    ref = build_reference(ReferenceConfig(source=str(cut), delay=delay), 10.0, 0.102, None)
+    assert ref0.samples_held == 0 and ref0.walk.gaps == ()
+    assert len(ref.walk.gaps) == 1 and ref.walk.gaps[0] == pytest.approx((6.03, 6.33))
+    # the 50 Hz samples strictly inside (6.03, 6.33) s: 6.04 .. 6.32, 15 of them, held
+    held = np.flatnonzero(ref.imu_held)
+    np.testing.assert_allclose(ref.imu_time[held], 6.04 + 0.02 * np.arange(15), atol=1e-9)
+    np.testing.assert_array_equal(ref.imu_q[held], np.repeat(ref.imu_q[held[:1] - 1], 15, axis=0))
+    outside = ~ref.imu_held
+    np.testing.assert_allclose(ref.imu_q[outside], ref0.imu_q[outside], atol=1e-6)
+    if delay == "phase":
+        log, log0 = ref.phase_log, ref0.phase_log
+        np.testing.assert_array_equal(log["held"], ref.imu_held)
+        # the estimator coasts over the held run: never a stop, no false stride, and the
+        # estimate after the gap is the one without it
+        np.testing.assert_array_equal(log["walking"], log0["walking"])
+        assert np.max(np.abs(log["phase"] - log0["phase"])[log0["walking"]]) < 0.01
+    # elsewhere the desired is the full recording's; across the gap it is the bridged replay
+    far = np.abs(ref.time - 6.2 - ref.delay) > 1.2
+    np.testing.assert_allclose(ref.q[far], ref0.q[far], atol=1e-6)
+
+
+def test_the_held_samples_are_counted_by_evaluate(tmp_path):
+    from controllers.evaluation import evaluate_controller
+    from controllers.registry import make_controller
+    from exo_pin.sim.config import EnvConfig
+
+    _, cut = _gap_mot(tmp_path, 0.3, at=2.03)
+    reference = ReferenceConfig(source=str(cut), delay="phase")
+    res = evaluate_controller(
+        make_controller("pd"), EnvConfig.clean(reference=reference, episode_duration=4.0), [0]
+    )
+    assert res["walking"]["leader_samples_held"] == 15
+    assert res["walking"]["episodes"][0]["leader_samples_held"] == 15
+
+
+def test_a_long_gap_is_refused_never_bridged(tmp_path):
+    _, cut = _gap_mot(tmp_path, 1.2)
+    with pytest.raises(
+        LeaderReferenceError,
+        match=r"gap1.2.mot: no samples from t=.* a gap of 1.2 s; gaps up to 1 s are held",
+    ):
+        build_reference(ReferenceConfig(source=str(cut), delay="phase"), 10.0, 0.102, None)
+    # shorter than the stream's limit but longer than the replay can bridge causally
+    _, cut = _gap_mot(tmp_path, 0.6)
+    for delay in ("phase", "fixed"):
+        with pytest.raises(
+            LeaderReferenceError, match=r"a gap of 0.6.* longer than the delay can bridge"
+        ):
+            build_reference(ReferenceConfig(source=str(cut), delay=delay), 10.0, 0.102, None)
