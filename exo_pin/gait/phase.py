@@ -277,13 +277,26 @@ class EventPhaseEstimator(PhaseEstimator):
         self._events: deque[float] = deque(maxlen=8)  # peak times of the current bout
         self._index = -1  # stride index of the last peak
         self._measured = False  # a stride has been measured since the reset
+        self._held_run = False  # the last sample was held
 
     def _overdue(self, t: float) -> bool:
         return bool(self._events) and t - self._events[-1] > self.standing_strides * self.period
 
+    def _coast(self, t: float) -> float:
+        """Over a held run the stride goes on as predicted: a peak predicted inside it is taken
+        at its predicted time (the true one was not measured), the period left as it was."""
+        self._held_run = True
+        if self.state == "walking" and self._events and self._events[-1] + self.period <= t:
+            self._add_event(self._events[-1] + self.period)
+        return self.predict(t)
+
     def _step(self, t: float, hip: float, knee: float) -> float:
         if self.state == "standing" and self._events:
             self._events.clear()  # a new bout: durations across the stop are meaningless
+        if self._held_run:  # no peak fit across a gap; no second peak in a coasted excursion
+            self._held_run = False
+            self._recent.clear()
+            self._since_best = -1
         self._recent.append((t, hip))
         hips = [y for _, y in self._window]
         mid, span = 0.5 * (max(hips) + min(hips)), max(hips) - min(hips)
@@ -314,11 +327,23 @@ class EventPhaseEstimator(PhaseEstimator):
         vertex = -b / (2.0 * a) if a < 0 else 0.0
         return t_best + float(np.clip(vertex, -1.5, 1.5)) * self.dt
 
-    def _peak(self, t_peak: float) -> None:
+    def _add_event(self, t_peak: float) -> None:
+        """Record a peak (measured or coasted) and rewrite the closed strides' history."""
         self._armed = False
+        self._since_best = -1
         self._events.append(t_peak)
         self._index += 1
         self.strides += 1
+        ev = list(self._events)
+        self._history_t.clear()
+        self._history_phase.clear()
+        first = self._index - len(ev) + 1
+        for i, te in enumerate(ev):  # linear between consecutive peaks
+            self._history_t.append(te)
+            self._history_phase.append(self.peak_phase + first + i)
+
+    def _peak(self, t_peak: float) -> None:
+        self._add_event(t_peak)
         self.state = "walking"
         ev = list(self._events)
         if len(ev) >= 3 or (len(ev) == 2 and not self._measured):
@@ -328,13 +353,6 @@ class EventPhaseEstimator(PhaseEstimator):
             rate = d_n - (ev[-2] - ev[-3]) if len(ev) >= 4 else 0.0
             self.period_rate = rate
             self.period = float(np.clip(d_n + self.trend_gain * rate, 0.8 * d_n, 1.2 * d_n))
-        # Rewrite the closed strides' history exactly: linear between consecutive peaks.
-        self._history_t.clear()
-        self._history_phase.clear()
-        first = self._index - len(ev) + 1
-        for i, te in enumerate(ev):
-            self._history_t.append(te)
-            self._history_phase.append(self.peak_phase + first + i)
 
     def predict(self, t: float) -> float:
         """Phase [strides] predicted at ``t``: linear from the last peak at the predicted rate."""

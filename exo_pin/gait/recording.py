@@ -27,7 +27,9 @@ IMU sample measured inside one (the last delivered sample repeated, as an IMU dr
 *flags* it (:attr:`~exo_pin.gait.trajectory.ReferenceTrajectory.imu_held`), *counts* it (``exo
 evaluate``'s ``leader_samples_held``) and tells the phase estimator, which coasts over it (no
 peak, no stop is read from a held run). A longer gap is refused (:func:`recording_gaps`), never
-bridged. The offline ground truth inside a gap is the spline through it (no data there).
+bridged; so is one the follower's replay would read before the sample after it has arrived
+(:func:`exo_pin.gait.phase_reference.build_phase_reference`). The offline ground truth inside a
+gap is the spline through it (no data there).
 """
 
 from __future__ import annotations

@@ -152,12 +152,13 @@ def _held_run(est, t, y, held):
 
 @pytest.mark.parametrize("cls", [EventPhaseEstimator, OscillatorPhaseEstimator])
 def test_a_held_run_is_coasted_not_taken_as_a_stop_or_a_peak(cls):
-    """15 samples (0.3 s) held across a hip-flexion peak: the flagged estimator coasts."""
+    """15 samples (0.3 s) held from 0.25 s before a hip-flexion peak: the flagged estimator
+    coasts (the peak taken at its predicted time); unflagged, the plateau misleads it."""
     motion = leader_motion("gait", 1.1, 6)
     t = np.arange(0, 20.0, H)
     y = motion(t)
     peak = t[np.argmax(np.where((t > 10.0) & (t < 11.1), y[:, 0], -np.inf))]
-    held = (t > peak - 0.15) & (t < peak + 0.15)
+    held = (t > peak - 0.25 - 1e-9) & (t < peak + 0.05 - 1e-9)
     assert held.sum() == 15
     clean = _run(cls(initial_period=1.1), t, y)
     flagged = _held_run(cls(initial_period=1.1), t, y, held)
@@ -167,6 +168,13 @@ def test_a_held_run_is_coasted_not_taken_as_a_stop_or_a_peak(cls):
     tol = 0.002 if cls is EventPhaseEstimator else 0.02
     assert np.max(np.abs(err)) < tol
     assert flagged[-1].strides == clean[-1].strides
+    if cls is EventPhaseEstimator:  # unflagged, the plateau's start is taken as the peak
+        repeated = y.copy()
+        for k in np.flatnonzero(held):
+            repeated[k] = repeated[k - 1]
+        plateau = [e.phase for e in _run(cls(initial_period=1.1), t, repeated)]
+        wrong = np.abs(np.array(plateau) - np.array([c.phase for c in clean]))[after]
+        assert np.max(wrong) > 5 * tol
     # a held sample leaves the estimator as it was: the same answer as the prediction
     est = cls(initial_period=1.1)
     _run(est, t[:500], y[:500])

@@ -143,15 +143,16 @@ def _gap_mot(tmp_path: Path, gap: float, at: float = 6.03) -> tuple[Path, Path]:
 
 
 @pytest.mark.parametrize("delay", ["phase", "fixed"])
-def test_a_short_gap_is_held_flagged_and_counted(tmp_path, delay):
-    full, cut = _gap_mot(tmp_path, 0.3)
+@pytest.mark.parametrize("at", [6.03, 6.55])  # 6.55: the hip-flexion peak (6.71 s) is in the gap
+def test_a_short_gap_is_held_flagged_and_counted(tmp_path, delay, at):
+    full, cut = _gap_mot(tmp_path, 0.3, at=at)
     ref0 = build_reference(ReferenceConfig(source=str(full), delay=delay), 10.0, 0.102, None)
     ref = build_reference(ReferenceConfig(source=str(cut), delay=delay), 10.0, 0.102, None)
     assert ref0.samples_held == 0 and ref0.walk.gaps == ()
-    assert len(ref.walk.gaps) == 1 and ref.walk.gaps[0] == pytest.approx((6.03, 6.33))
-    # the 50 Hz samples strictly inside (6.03, 6.33) s: 6.04 .. 6.32, 15 of them, held
+    assert len(ref.walk.gaps) == 1 and ref.walk.gaps[0] == pytest.approx((at, at + 0.3))
+    # the 50 Hz samples strictly inside (at, at + 0.3) s, 15 of them, held
     held = np.flatnonzero(ref.imu_held)
-    np.testing.assert_allclose(ref.imu_time[held], 6.04 + 0.02 * np.arange(15), atol=1e-9)
+    np.testing.assert_allclose(ref.imu_time[held], at + 0.01 + 0.02 * np.arange(15), atol=1e-9)
     np.testing.assert_array_equal(ref.imu_q[held], np.repeat(ref.imu_q[held[:1] - 1], 15, axis=0))
     outside = ~ref.imu_held
     np.testing.assert_allclose(ref.imu_q[outside], ref0.imu_q[outside], atol=1e-6)
@@ -163,8 +164,11 @@ def test_a_short_gap_is_held_flagged_and_counted(tmp_path, delay):
         np.testing.assert_array_equal(log["walking"], log0["walking"])
         assert np.max(np.abs(log["phase"] - log0["phase"])[log0["walking"]]) < 0.01
     # elsewhere the desired is the full recording's; across the gap it is the bridged replay
-    far = np.abs(ref.time - 6.2 - ref.delay) > 1.2
-    np.testing.assert_allclose(ref.q[far], ref0.q[far], atol=1e-6)
+    far = np.abs(ref.time - at - 0.15 - ref.delay) > 1.2
+    # (a peak coasted over is taken at its predicted time, not the measured one: the phase
+    # mode's delay after it differs by a few ms)
+    tol = 1e-6 if delay == "fixed" or at == 6.03 else np.radians(0.5)
+    np.testing.assert_allclose(ref.q[far], ref0.q[far], atol=tol)
 
 
 def test_the_held_samples_are_counted_by_evaluate(tmp_path):
