@@ -29,7 +29,8 @@ evaluate``'s ``leader_samples_held``) and tells the phase estimator, which coast
 peak, no stop is read from a held run). A longer gap is refused (:func:`recording_gaps`), never
 bridged; so is one the follower's replay would read before the sample after it has arrived
 (:func:`exo_pin.gait.phase_reference.build_phase_reference`). The offline ground truth inside a
-gap is the spline through it (no data there).
+gap: the angles are the spline through it (no data there), and a hip peak found within 0.3
+strides of it (the spline may have flattened the true one) is put midway between its neighbours.
 """
 
 from __future__ import annotations
@@ -282,6 +283,10 @@ def recording_walk(
     peak_phase, _ = template_phases(_default_template())
     window = 1.5 * initial_period
     peaks = _hip_peaks(grid, q[:, 0], window)
+    for k in range(1, len(peaks) - 1):  # a peak near a gap is not measured: put it midway
+        reach = 0.15 * (peaks[k + 1] - peaks[k - 1])  # 0.3 strides
+        if any(a - reach <= peaks[k] <= b + reach for a, b in gaps):
+            peaks[k] = 0.5 * (peaks[k - 1] + peaks[k + 1])
     if len(peaks) < 2:
         raise LeaderReferenceError(
             f"{name}: {len(peaks)} hip-flexion peak(s) found; at least two strides are needed"

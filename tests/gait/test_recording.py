@@ -156,6 +156,9 @@ def test_a_short_gap_is_held_flagged_and_counted(tmp_path, delay, at):
     np.testing.assert_array_equal(ref.imu_q[held], np.repeat(ref.imu_q[held[:1] - 1], 15, axis=0))
     outside = ~ref.imu_held
     np.testing.assert_allclose(ref.imu_q[outside], ref0.imu_q[outside], atol=1e-6)
+    # the offline truth is not misled by the gap (a peak near it is put midway)
+    probe = np.linspace(0.0, 10.0, 1001)
+    assert np.max(np.abs(ref.walk.phase_at(probe) - ref0.walk.phase_at(probe))) < 0.005
     if delay == "phase":
         log, log0 = ref.phase_log, ref0.phase_log
         np.testing.assert_array_equal(log["held"], ref.imu_held)
