@@ -35,13 +35,14 @@ replays what the device received, held samples included, with either delay.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from scipy.special import expit
 
 from exo_pin.exceptions import LeaderReferenceError, ParameterError
-from exo_pin.gait.leader import leader_motion
+from exo_pin.gait.leader import leader_motion, read_leader_csv
 from exo_pin.gait.phase import make_estimator
 from exo_pin.gait.recording import (
     RECORDING_LEAD,
@@ -271,6 +272,19 @@ def desired_from_phase(
     return q, v, a, s, info
 
 
+def _long_csv(config: ReferenceConfig, episode: float) -> bool:
+    """Whether the source is a leader CSV that covers the episode (plus the estimator's lead).
+
+    Such a CSV is a recording of real walking (stride times that change, pauses) and is replayed
+    as one, like an OpenSim or C3D file; a shorter CSV (a single cycle, as the bundled one) is
+    repeated as a periodic cycle, as in the paper's fixed-delay pipeline.
+    """
+    if Path(config.source).suffix.lower() != ".csv" or not Path(config.source).is_file():
+        return False
+    time, _ = read_leader_csv(config.source)
+    return float(time[-1] - time[0]) >= episode + RECORDING_LEAD + 1.0
+
+
 def build_phase_reference(
     config: ReferenceConfig,
     duration: float,
@@ -304,8 +318,13 @@ def build_phase_reference(
                          device=device)  # fmt: skip
         leader_fn = walk.angles_at
         name, t_first = walk.name, float(walk.time[0])
-    elif is_recording(config.source):
-        time, angles = read_recording(config.source, config.columns, config.knee_sign, config.side)
+    elif is_recording(config.source) or _long_csv(config, n * dt):
+        if is_recording(config.source):
+            time, angles = read_recording(
+                config.source, config.columns, config.knee_sign, config.side
+            )
+        else:  # a leader CSV long enough to be replayed as a recording, not one periodic cycle
+            time, angles = read_leader_csv(config.source)
         walk = recording_walk(time, angles, config.source, config.cycle_duration)
         needed = n * dt + (LOOKAHEAD_SAMPLES + 2) * h
         if walk.time[-1] < needed:
