@@ -51,7 +51,7 @@ from exo_pin.gait.recording import (
     read_recording,
     recording_walk,
 )
-from exo_pin.gait.smoothing import quasi_interpolate, soft_saturate
+from exo_pin.gait.smoothing import bspline_segment, quasi_interpolate, soft_saturate
 from exo_pin.gait.trajectory import (
     LOOKAHEAD_SAMPLES,
     ReferenceConfig,
@@ -83,14 +83,7 @@ def _bspline(
     if seg.min() - 1 < 0 or seg.max() + 2 >= len(points):
         raise LeaderReferenceError("internal: evaluation times outside the delay's knots")
     p0, p1, p2, p3 = (points[seg - 1 + m] for m in range(4))
-    g = 1.0 - f
-    x = (g**3 * p0 + (3 * f**3 - 6 * f**2 + 4) * p1 + (-3 * f**3 + 3 * f**2 + 3 * f + 1) * p2
-         + f**3 * p3) / 6.0  # fmt: skip
-    dx = (-(g**2) * p0 + (3 * f**2 - 4 * f) * p1 + (-3 * f**2 + 2 * f + 1) * p2 + f**2 * p3) / (
-        2.0 * h
-    )
-    ddx = (g * p0 + (3 * f - 2) * p1 + (1 - 3 * f) * p2 + f * p3) / h**2
-    return x, dx, ddx
+    return bspline_segment(p0, p1, p2, p3, f, h)
 
 
 def _track(

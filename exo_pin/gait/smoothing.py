@@ -40,14 +40,30 @@ def quasi_interpolate(
     if base.min() < 0 or base.max() + 3 >= len(c):
         raise LeaderReferenceError("internal: evaluation times outside the sampled window")
     p0, p1, p2, p3 = (c[base + m] for m in range(4))
+    return bspline_segment(p0, p1, p2, p3, f, sample_dt)
+
+
+def bspline_segment(
+    p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, p3: np.ndarray, f: np.ndarray, h: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A uniform cubic B-spline segment and its first two derivatives.
+
+    Args:
+        p0, p1, p2, p3: The segment's four control points (each (N, 2)).
+        f: Position inside the segment, in [0, 1) (shape (N, 1)).
+        h: Knot spacing [s].
+
+    Returns:
+        Value, first and second derivative with respect to time, each (N, 2).
+    """
     g = 1.0 - f
-    q = (g**3 * p0 + (3 * f**3 - 6 * f**2 + 4) * p1 + (-3 * f**3 + 3 * f**2 + 3 * f + 1) * p2
+    x = (g**3 * p0 + (3 * f**3 - 6 * f**2 + 4) * p1 + (-3 * f**3 + 3 * f**2 + 3 * f + 1) * p2
          + f**3 * p3) / 6.0  # fmt: skip
-    v = (-(g**2) * p0 + (3 * f**2 - 4 * f) * p1 + (-3 * f**2 + 2 * f + 1) * p2 + f**2 * p3) / (
-        2.0 * sample_dt
+    dx = (-(g**2) * p0 + (3 * f**2 - 4 * f) * p1 + (-3 * f**2 + 2 * f + 1) * p2 + f**2 * p3) / (
+        2.0 * h
     )
-    a = (g * p0 + (3 * f - 2) * p1 + (1 - 3 * f) * p2 + f * p3) / sample_dt**2
-    return q, v, a
+    ddx = (g * p0 + (3 * f - 2) * p1 + (1 - 3 * f) * p2 + f * p3) / h**2
+    return x, dx, ddx
 
 
 def _softplus(z: np.ndarray) -> np.ndarray:
