@@ -27,6 +27,7 @@ import numpy as np
 
 from controllers.evaluation import evaluate_controller
 from controllers.registry import make_controller
+from exo_pin.conventions import JOINTS
 from exo_pin.gait.phase import make_estimator
 from exo_pin.gait.reference import ReferenceConfig
 from exo_pin.gait.walks import PROFILES, make_walk
@@ -124,8 +125,7 @@ def run_walks(
                 for p in PROFILES
             },
             "symmetry_error_deg": {
-                j: float(np.mean([r["symmetry_error_deg"][j] for r in rows]))
-                for j in ("hip", "knee")
+                j: float(np.mean([r["symmetry_error_deg"][j] for r in rows])) for j in JOINTS
             },
             "rmse_sum_deg_mean": float(np.mean(rmse)),
             "rom_violations": int(rom),

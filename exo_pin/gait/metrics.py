@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from exo_pin.conventions import JOINTS
 from exo_pin.gait.phase import template_phases
 
 #: Bins of the phase for the RMSE per gait phase.
@@ -110,7 +111,7 @@ def gait_metrics(
     mirror = walk.angles_at(half_time)
     follower_phase = (lead_phase - 0.5) % 1.0
     bins = np.minimum((follower_phase * PHASE_BINS).astype(int), PHASE_BINS - 1)
-    for j, joint in enumerate(("hip", "knee")):
+    for j, joint in enumerate(JOINTS):
         diff = np.degrees(q[mask, j] - mirror[mask, j])
         sym[joint] = float(np.sqrt(np.mean(diff**2))) if diff.size else math.nan
         track = np.degrees(q[:, j] - q_des[:, j])

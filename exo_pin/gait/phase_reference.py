@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 from scipy.special import expit
 
+from exo_pin.conventions import JOINTS
 from exo_pin.exceptions import LeaderReferenceError, ParameterError
 from exo_pin.gait.leader import leader_motion, read_leader_csv
 from exo_pin.gait.phase import make_estimator
@@ -56,6 +57,7 @@ from exo_pin.gait.trajectory import (
     LOOKAHEAD_SAMPLES,
     ReferenceConfig,
     ReferenceTrajectory,
+    check_inside_rom,
     desired_from_samples,
 )
 from exo_pin.gait.walks import make_walk, parse_walk
@@ -431,18 +433,12 @@ def _check_bridges(
 def _check(
     config: ReferenceConfig, q: np.ndarray, v: np.ndarray, t: np.ndarray, device: DeviceParameters
 ) -> None:
-    outside = np.any((q < device.lower) | (q > device.upper), axis=1)
-    if np.any(outside):
-        k = int(np.flatnonzero(outside)[0])
-        raise LeaderReferenceError(
-            f"the desired angle {q[k].tolist()} rad at t={t[k]:.4g} s leaves the range of motion "
-            f"[{device.lower.tolist()}, {device.upper.tolist()}] rad (delay={config.delay!r})"
-        )
+    check_inside_rom(q, t, device, f"delay={config.delay!r}")
     fast = np.abs(v) > device.velocity_limit
     if config.check_velocity and np.any(fast):
         k, joint = (int(x[0]) for x in np.nonzero(fast))
         raise LeaderReferenceError(
-            f"the desired {('hip', 'knee')[joint]} velocity {v[k, joint]:.3f} rad/s at "
+            f"the desired {JOINTS[joint]} velocity {v[k, joint]:.3f} rad/s at "
             f"t={t[k]:.4g} s exceeds the device limit {float(device.velocity_limit[joint])!r} "
             f"rad/s (source {config.source!r}, delay={config.delay!r})"
         )

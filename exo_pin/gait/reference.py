@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from exo_pin.conventions import (
+    JOINTS,
     MAX_EPISODE_DURATION,
 )
 from exo_pin.exceptions import LeaderReferenceError, ParameterError
@@ -43,6 +44,7 @@ from exo_pin.gait.trajectory import (
     ReferenceTrajectory,
     _feasible,
     _finite,
+    check_inside_rom,
     desired_from_samples,
 )
 
@@ -78,7 +80,7 @@ def _check_velocity(
         if np.any(fast):
             k, joint = (int(x[0]) for x in np.nonzero(fast))
             raise LeaderReferenceError(
-                f"the desired {('hip', 'knee')[joint]} velocity {v[k, joint]:.3f} rad/s (at "
+                f"the desired {JOINTS[joint]} velocity {v[k, joint]:.3f} rad/s (at "
                 f"t={t[k]:.4g} s of the leader's period) exceeds the device limit "
                 f"{float(device.velocity_limit[joint])!r} rad/s: cycle_duration="
                 f"{leader.cycle_duration!r} s is too fast (lengthen it, or set "
@@ -164,14 +166,8 @@ def build_reference(
     q, v, a = desired_from_samples(
         config, imu_q, j0, n, delay_steps, device=device, leader_range=leader_range
     )
-    outside = np.any((q < device.lower) | (q > device.upper), axis=1)
-    if np.any(outside):
-        k = int(np.flatnonzero(outside)[0])
-        raise LeaderReferenceError(
-            f"the desired angle {q[k].tolist()} rad at t={k * dt:.4g} s leaves the range of motion "
-            f"[{device.lower.tolist()}, {device.upper.tolist()}] rad "
-            f"(feasibility={config.feasibility!r}, imu_noise_std={config.imu_noise_std!r})"
-        )
+    context = f"feasibility={config.feasibility!r}, imu_noise_std={config.imu_noise_std!r}"
+    check_inside_rom(q, np.arange(len(q)) * dt, device, context)
     return ReferenceTrajectory(
         control_dt=dt,
         time=steps * dt,

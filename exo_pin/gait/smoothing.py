@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.special import expit
 
+from exo_pin.conventions import JOINTS
 from exo_pin.exceptions import LeaderReferenceError
 
 
@@ -110,7 +111,7 @@ def affine_rescale(
     if np.any(span <= 0):
         j = int(np.flatnonzero(span <= 0)[0])
         raise LeaderReferenceError(
-            f"the leader's {('hip', 'knee')[j]} does not move (range [{cycle_min[j]:.4g}, "
+            f"the leader's {JOINTS[j]} does not move (range [{cycle_min[j]:.4g}, "
             f"{cycle_max[j]:.4g}] rad); nothing to rescale"
         )
     lo, hi = np.maximum(cycle_min, lower), np.minimum(cycle_max, upper)
@@ -118,7 +119,7 @@ def affine_rescale(
     if np.any(outside) and not fit_outside:
         j = int(np.flatnonzero(outside)[0])
         raise LeaderReferenceError(
-            f"the leader's {('hip', 'knee')[j]} range [{cycle_min[j]:.4g}, {cycle_max[j]:.4g}] rad "
+            f"the leader's {JOINTS[j]} range [{cycle_min[j]:.4g}, {cycle_max[j]:.4g}] rad "
             f"does not overlap the feasible band [{lower[j]:.4g}, {upper[j]:.4g}] rad; an affine "
             "rescale is meaningless (use feasibility='fit' or 'soft')"
         )

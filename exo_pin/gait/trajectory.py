@@ -296,6 +296,27 @@ class ReferenceTrajectory:
         return np.abs(head.inverse_dynamics(model)).max(axis=0)
 
 
+def check_inside_rom(q: np.ndarray, t: np.ndarray, device: DeviceParameters, context: str) -> None:
+    """Refuse a desired trajectory that leaves the device's range of motion.
+
+    Args:
+        q: Desired angles (N, 2) [rad].
+        t: Their times (N,) [s].
+        device: The range of motion.
+        context: What built it, for the message (e.g. ``"feasibility='affine'"``).
+
+    Raises:
+        LeaderReferenceError: naming the first angle outside, its time and the range.
+    """
+    outside = np.any((q < device.lower) | (q > device.upper), axis=1)
+    if np.any(outside):
+        k = int(np.flatnonzero(outside)[0])
+        raise LeaderReferenceError(
+            f"the desired angle {q[k].tolist()} rad at t={t[k]:.4g} s leaves the range of motion "
+            f"[{device.lower.tolist()}, {device.upper.tolist()}] rad ({context})"
+        )
+
+
 def desired_from_samples(
     config: ReferenceConfig,
     imu_q: np.ndarray,

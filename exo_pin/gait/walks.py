@@ -39,7 +39,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from exo_pin.conventions import CYCLE_DURATION
+from exo_pin.conventions import CYCLE_DURATION, JOINTS
 from exo_pin.exceptions import LeaderReferenceError, ParameterError
 from exo_pin.gait.leader import LeaderMotion, leader_motion
 from exo_pin.model.parameters import DeviceParameters
@@ -235,7 +235,7 @@ def make_walk(
         if on_fast == "raise":
             j = int(np.argmax(peak / bound))
             raise LeaderReferenceError(
-                f"walk {profile!r} seed {seed}: its {('hip', 'knee')[j]} reaches {peak[j]:.3f} "
+                f"walk {profile!r} seed {seed}: its {JOINTS[j]} reaches {peak[j]:.3f} "
                 f"rad/s, above {velocity_margin!r} x the limit {float(device.velocity_limit[j])!r} "
                 "rad/s (use on_fast='slow')"
             )
