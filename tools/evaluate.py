@@ -141,7 +141,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         choices=tuple(SCENARIOS),
         default=DEFAULT_SCENARIO,
         help="the wearer (docs/wearer.md): "
-        + "; ".join(f"{s.name}: {s.description}" for s in SCENARIOS.values()),
+        + "; ".join(f"{s.name}: {s.description}" for s in SCENARIOS.values()).replace("%", "%%"),
     )
     scenario.add_argument("--clean", action="store_true", help="no wearer torque, no disturbance")
     scenario.add_argument(

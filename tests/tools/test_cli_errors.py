@@ -186,3 +186,18 @@ def test_clear_errors_stay_clear(exo, tmp_path):
     good = exo("urdf", "--check")
     assert good.rc == 0 and "up to date" in good.out, good.err
     assert (ROOT / "urdf" / "exo_leg.urdf").is_file()
+
+
+def _help_commands() -> list[tuple[str, ...]]:
+    from tools.cli import SUBCOMMANDS
+    from tools.train import TRAINERS
+
+    return [(name,) for name in SUBCOMMANDS] + [("train", name) for name in TRAINERS]
+
+
+@pytest.mark.parametrize("command", _help_commands(), ids=" ".join)
+def test_every_command_prints_its_help(exo, command):
+    # `exo evaluate --help` raised a TypeError: a scenario's "30 %" read as a format
+    result = exo(*command, "--help")
+    assert result.rc == 0, result.err
+    assert "usage: " in result.out and "Traceback" not in result.err
