@@ -19,6 +19,10 @@ the demo figures are unchanged):
 * ``scale_interpolation="linear"``: between two decisions the scale moves linearly from the
   previous decision to the new one over the ``hold_steps`` steps, so the adapter itself never
   makes the torque jump (``"hold"``, the default, holds each decision as trained).
+
+:meth:`AdapterConfig.safe` is both together with ``scale_relative`` (the policy's output is a
+fraction of the bound): the safe adapters' task (:mod:`controllers.learning.safe_task`); a
+checkpoint trained on it gets these options from :func:`controllers.registry.td3_adapter`.
 """
 
 from __future__ import annotations
@@ -46,7 +50,9 @@ if TYPE_CHECKING:
 #: Margin allowed on the bounds for float32 rounding.
 BOUND_TOLERANCE = 1e-5
 #: Ways the scale goes from one decision to the next.
-SCALE_INTERPOLATIONS = ("hold", "linear")
+SCALE_INTERPOLATIONS = ("hold", "linear", "lowpass")
+#: Cut-off of the ``"lowpass"`` scale filter [Hz]: well below the 25 Hz the HF metric counts.
+SCALE_CUTOFF_HZ = 3.0
 #: Loops the stability bound may be computed for (:class:`controllers.stability.LoopModel`).
 STABILITY_LOOPS = ("device", "simulator")
 
@@ -65,16 +71,59 @@ class AdapterConfig:
             the env's configured subject when it is fixed, or, when subjects are drawn, the
             lightest leg the distribution can draw (smallest mass and height, every segment
             factor at ``1 - scatter``) - never the drawn subject itself.
-        scale_interpolation: ``"hold"`` or ``"linear"``.
+        scale_interpolation: ``"hold"``, ``"linear"`` or ``"lowpass"`` (every control step the
+            scale follows the latest decision through :class:`ScaleSmoother`).
+        scale_cutoff_hz: Cut-off of the ``"lowpass"`` filter [Hz].
+        scale_relative: The policy's output is a fraction of the bound, not the scale: the
+            scale is ``u * b_j`` (the safe task, :mod:`controllers.learning.safe_task`); needs
+            ``stability_bound``.
+
+    ``stability_model="episode"`` takes each episode's wearer as an identification would return
+    it (``exo identify`` recovers the parameters within 0.1 %, ``docs/identification.md``), as
+    the safe task trains with; the margin covers the model error.
     """
 
     stability_bound: bool = False
     stability_margin: float = 0.2
     stability_loop: str = "device"
-    stability_model: LegParameters | ExoLegModel | None = None
+    stability_model: LegParameters | ExoLegModel | str | None = None
     scale_interpolation: str = "hold"
+    scale_relative: bool = False
+    scale_cutoff_hz: float = SCALE_CUTOFF_HZ
+
+    @classmethod
+    def safe(cls, relative: bool = False) -> AdapterConfig:
+        """The options the safe task trains with: the bound of each episode's wearer in the
+        simulator's loop, 20 % margin, the 3 Hz low-pass scale filter; the policy's output the
+        scale, clipped to the bound (``task.safety="bound"``), or with ``relative`` a fraction
+        of the bound (``task.safety="fraction"``)."""
+        return cls(
+            stability_bound=True,
+            stability_margin=0.2,
+            stability_loop="simulator",
+            stability_model="episode",
+            scale_interpolation="lowpass",
+            scale_relative=relative,
+        )
 
     def __post_init__(self) -> None:
+        cutoff = self.scale_cutoff_hz
+        if isinstance(cutoff, bool) or not isinstance(cutoff, int | float) or not cutoff > 0.0:
+            raise ParameterError(f"scale_cutoff_hz={cutoff!r} must be a number > 0 [Hz]")
+        if isinstance(self.stability_model, str) and self.stability_model != "episode":
+            raise ParameterError(
+                f"stability_model={self.stability_model!r}: expected 'episode', a model, "
+                "parameters or None"
+            )
+        if self.scale_relative and not self.stability_bound:
+            raise ParameterError("scale_relative=True needs stability_bound=True")
+        if self.stability_model == "episode" and (
+            self.stability_loop != "simulator" or self.stability_margin != 0.2
+        ):
+            raise ParameterError(
+                "stability_model='episode' is the safe task's bound: "
+                "stability_loop='simulator', stability_margin=0.2"
+            )
         if self.scale_interpolation not in SCALE_INTERPOLATIONS:
             raise ParameterError(
                 f"scale_interpolation={self.scale_interpolation!r} must be one of "
@@ -128,6 +177,8 @@ class PDAdapter(Controller):
         self._prev_decision: np.ndarray | None = None
         self._decision: np.ndarray | None = None
         self._calls = 0
+        self._dt = 0.002
+        self._smoother: ScaleSmoother | None = None
         self.policy = policy
         self.bounds = (lo, hi)
         self.kp = gain_pair("kp", kp)
@@ -148,6 +199,7 @@ class PDAdapter(Controller):
 
     def reset(self, env: ExoLeaderFollowerEnv) -> None:
         super().reset(env)
+        self._dt = float(env.config.control_dt)
         self._calls = 0
         self._prev_decision = self._decision = None
         self.scale_high = self._stability_high(env) if self.config.stability_bound else None
@@ -187,6 +239,11 @@ class PDAdapter(Controller):
         from controllers.stability import LoopModel, stability_bound
 
         model = self.config.stability_model
+        if model == "episode":
+            from controllers.learning.safe_task import episode_bound
+
+            bound = episode_bound(env, self.kp, self.kd)
+            return bound if self.config.scale_relative else np.minimum(self.bounds[1], bound)
         if model is None:
             model = nominal_model(env)
         leg = getattr(model, "parameters", model)
@@ -199,12 +256,15 @@ class PDAdapter(Controller):
                 LoopModel.simulator if self.config.stability_loop == "simulator" else LoopModel
             )
             loop = loop_kind(dt=env.config.control_dt, kp=tuple(self.kp), kd=tuple(self.kd))
-            bound = stability_bound(exo, loop, self.config.stability_margin)
-            self._bounds_cache[key] = np.minimum(self.bounds[1], np.array(bound.per_joint))
-        return self._bounds_cache[key]
+            certified = stability_bound(exo, loop, self.config.stability_margin)
+            self._bounds_cache[key] = np.array(certified.per_joint)
+        bound = self._bounds_cache[key]
+        return bound if self.config.scale_relative else np.minimum(self.bounds[1], bound)
 
     def _decide(self, obs: np.ndarray) -> np.ndarray:
         scale = self.scale(obs)
+        if self.config.scale_relative and self.scale_high is not None:
+            return scale * self.scale_high  # a fraction of the certified bound
         if self.scale_high is not None:
             scale = np.minimum(scale, self.scale_high)  # the device's stability limit
         return scale
@@ -215,7 +275,13 @@ class PDAdapter(Controller):
         if phase == 0 or self._decision is None:
             self._prev_decision = self._decision
             self._decision = self._decide(obs)
-        if self.config.scale_interpolation == "linear" and self._prev_decision is not None:
+        mode = self.config.scale_interpolation
+        if mode == "lowpass":
+            if self._smoother is None or self._calls == 0:
+                self._smoother = ScaleSmoother(self.config.scale_cutoff_hz, self._dt)
+                self._smoother.reset(self._decision)
+            self.last_scale = self._smoother.step(self._decision)
+        elif mode == "linear" and self._prev_decision is not None:
             w = (phase + 1) / self.hold_steps
             self.last_scale = self._prev_decision + w * (self._decision - self._prev_decision)
         else:
@@ -223,6 +289,33 @@ class PDAdapter(Controller):
         self._calls += 1
         scale = self.last_scale
         return scale * pd_torque(arr, self.preview_points, self.kp, self.kd)
+
+
+class ScaleSmoother:
+    """Two cascaded first-order low-pass filters (a critically damped second-order filter).
+
+    ``y1 += alpha (target - y1)``, ``y2 += alpha (y1 - y2)`` each control step, ``alpha = 1 -
+    exp(-2 pi f_c dt)``. Each stage is a convex combination of its input and its state, so the
+    output stays inside the range of the targets (the certified bound holds) and never
+    overshoots; above the cut-off a decision-to-decision change is attenuated by ``(f_c / f)^2``
+    (50 Hz ripple from 50 Hz decisions: by about 280 at 3 Hz).
+    """
+
+    def __init__(self, cutoff_hz: float, dt: float) -> None:
+        self.alpha = 1.0 - float(np.exp(-2.0 * np.pi * cutoff_hz * dt))
+        self.y1 = np.zeros(2)
+        self.y2 = np.zeros(2)
+
+    def reset(self, value: np.ndarray) -> None:
+        """Start at rest at ``value``."""
+        self.y1 = np.array(value, dtype=np.float64)
+        self.y2 = self.y1.copy()
+
+    def step(self, target: np.ndarray) -> np.ndarray:
+        """One control step towards ``target``; the new output."""
+        self.y1 = self.y1 + self.alpha * (target - self.y1)
+        self.y2 = self.y2 + self.alpha * (self.y1 - self.y2)
+        return self.y2
 
 
 def nominal_model(env: ExoLeaderFollowerEnv) -> LegParameters | ExoLegModel:

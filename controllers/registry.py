@@ -23,6 +23,11 @@ if TYPE_CHECKING:
 
 #: The shipped TD3 adapter.
 SHIPPED_TD3 = Path(__file__).resolve().parent / "checkpoints" / "td3_sparse.pt"
+#: The shipped safe adapters (``td3_safe[:sparse|dense]``, ``docs/safe_adaptation.md``).
+SHIPPED_SAFE = {
+    reward: Path(__file__).resolve().parent / "checkpoints" / f"td3_safe_{reward}.pt"
+    for reward in ("sparse", "dense")
+}
 
 
 _FACTORIES: dict[str, Callable[[str | None], Controller]] = {}
@@ -116,10 +121,19 @@ def td3_adapter(
         config: The adapter's safety options (:class:`controllers.adapter.AdapterConfig`).
         name: Label for reports; default ``"td3"`` or ``"td3:<checkpoint stem>"``.
     """
-    from controllers.adapter import PDAdapter, scale_policy_from_checkpoint
+    from controllers.adapter import AdapterConfig, PDAdapter, scale_policy_from_checkpoint
 
     policy, meta = scale_policy_from_checkpoint(SHIPPED_TD3 if path is None else path)
     cfg = meta["config"]
+    safety = cfg.get("safety", "none")
+    if safety != "none":
+        safe = AdapterConfig.safe(relative=safety == "fraction")
+        if config is not None and config != safe:
+            raise ParameterError(
+                f"checkpoint {str(path)!r} was trained on the safe task (safety={safety!r}); "
+                f"it runs with the options it was trained with only, {safe}"
+            )
+        config = safe
     return PDAdapter(
         policy,
         policy.bounds,
@@ -129,6 +143,17 @@ def td3_adapter(
         hold_steps=meta["hold_steps"],
         config=config,
     )
+
+
+def _td3_safe(arg: str | None) -> Controller:
+    reward = arg or "sparse"
+    if reward not in SHIPPED_SAFE:
+        raise ParameterError(
+            f"'td3_safe:{arg}': expected td3_safe, td3_safe:sparse or td3_safe:dense (the "
+            "shipped safe adapters); another safe checkpoint runs as td3:PATH"
+        )
+    name = "td3_safe" if arg is None else f"td3_safe:{reward}"
+    return td3_adapter(SHIPPED_SAFE[reward], name=name)
 
 
 def _transparent(arg: str | None) -> Controller:
@@ -177,6 +202,7 @@ for _prefix, _factory in (
     ("ct", _ct),
     ("pdg", _pdg),
     ("td3", _td3),
+    ("td3_safe", _td3_safe),
     ("const", _constant),
     ("transparent", _transparent),
     ("guarded", _guarded),
@@ -191,7 +217,10 @@ def make_controller(spec: str) -> Controller:
     ``1 + E`` times the true ones), ``ct:FILE`` (a fixed nominal model: a URDF, e.g. an
     identified one, or a parameters file), ``pdg`` / ``pdg:E`` / ``pdg:FILE`` (PD plus the
     nominal model's gravity torque, :mod:`controllers.gravity`), ``td3`` (the shipped adapter),
-    ``td3:PATH`` (a checkpoint), ``const:A`` or ``const:A_HIP/A_KNEE`` (PD with a constant
+    ``td3:PATH`` (a checkpoint; one trained on the safe task runs with
+    :meth:`~controllers.adapter.AdapterConfig.safe`), ``td3_safe`` / ``td3_safe:dense`` (the
+    shipped safe adapters, trained on the benchmark suite's training split with the certified
+    bound and smoothness in the loop), ``const:A`` or ``const:A_HIP/A_KNEE`` (PD with a constant
     scale), ``guarded:SPEC`` (``SPEC`` with the oscillation guard,
     :class:`controllers.guard.GuardedController`), and any prefix added with
     :func:`register_controller` (e.g. ``ppo``).

@@ -48,6 +48,16 @@ def add_arguments(
     return parser
 
 
+def add_safe_argument(parser: argparse.ArgumentParser, preset: dict[str, object]) -> None:
+    """``--safe``: start from ``preset`` (the safe task); ``--set`` still overrides it."""
+    names = ", ".join(f"{k}={v}" for k, v in preset.items())
+    parser.add_argument(
+        "--safe",
+        action="store_true",
+        help=f"train the safe adapter (docs/safe_adaptation.md): {names}",
+    )
+
+
 def run_training(
     args: argparse.Namespace,
     algorithm: str,
@@ -66,12 +76,19 @@ def run_training(
     """
     try:
         changes = parse_set(args.set, config_cls)
+        preset = getattr(args, "safe_preset", None) if getattr(args, "safe", False) else None
+        if preset is not None:
+            leaves = config_cls.field_paths()
+            given = {leaves[k] for k in changes}
+            changes = {**{k: v for k, v in preset.items() if leaves[k] not in given}, **changes}
         changes.update({"reward": args.reward, "seed": args.seed})
         if args.steps is not None:
             changes["total_frames"] = args.steps
         config = config_cls(**changes)
         check_output_folder(args.out, what="--out")
         argv = ["exo", "train", algorithm, "--reward", args.reward, "--seed", str(args.seed)]
+        if preset is not None:
+            argv.append("--safe")
         if args.steps is not None:
             argv += ["--steps", str(args.steps)]
         for item in args.set:

@@ -1,5 +1,8 @@
 """``exo train td3``: train the TD3 PD adapter (:func:`controllers.learning.td3.train_td3`).
 
+``--safe`` trains the safe adapter (the certified bound and smoothness in the loop, on the
+suite's training split: ``docs/safe_adaptation.md``) into ``OUT/td3_safe_<reward>.pt``.
+
 Writes ``OUT/td3_<reward>.pt`` and its JSON (configuration, seed, command, wall time, metrics),
 the resume state ``OUT/resume/`` and a per-episode log ``OUT/log.jsonl``. ``--resume`` continues
 a killed run with the same options.
@@ -12,7 +15,7 @@ import sys
 
 from tools.arguments import Parser
 from tools.errors import main_for
-from tools.train_common import add_arguments, run_training
+from tools.train_common import add_arguments, add_safe_argument, run_training
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
@@ -21,7 +24,12 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         "policy decisions (transitions) to collect, each held for action_repeat (10) "
         "control steps; default 33000 (150 episodes)"
     )
-    return add_arguments(parser, "TD3Config", steps_help, "optim.gamma=0.99")
+    from controllers.learning.td3_config import SAFE_TASK
+
+    add_arguments(parser, "TD3Config", steps_help, "optim.gamma=0.99")
+    add_safe_argument(parser, SAFE_TASK)
+    parser.set_defaults(safe_preset=SAFE_TASK)
+    return parser
 
 
 def run(args: argparse.Namespace) -> int:

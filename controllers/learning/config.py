@@ -28,12 +28,33 @@ from exo_pin.gait.trajectory import DELAY_MODES
 from exo_pin.sim.config import EnvConfig, SubjectDistribution
 from exo_pin.sim.scenarios import DEFAULT_SCENARIO, apply_scenario, get_scenario
 
-__all__ = ["OMITTED_AT_DEFAULT", "EvaluationConfig", "TaskConfig", "TrainingConfig", "check_ints"]
+__all__ = [
+    "CONDITION_SETS",
+    "OMITTED_AT_DEFAULT",
+    "SAFETY_MODES",
+    "EvaluationConfig",
+    "TaskConfig",
+    "TrainingConfig",
+    "check_ints",
+]
 
 #: Fields added after the shipped adapters were trained -> the value every older record means.
 #: ``as_dict()`` leaves such a field out while it holds that value (the record of a run that does
 #: not use it stays byte-identical); reading a record, a missing one is that value.
-OMITTED_AT_DEFAULT: dict[str, Any] = {"delay": "fixed", "scenario": DEFAULT_SCENARIO}
+OMITTED_AT_DEFAULT: dict[str, Any] = {
+    "delay": "fixed",
+    "scenario": DEFAULT_SCENARIO,
+    "safety": "none",
+    "smoothness_weight": 0.0,
+    "conditions": "",
+}
+
+
+#: ``task.safety`` values: ``"none"`` (the paper's task), ``"bound"`` or ``"fraction"`` (the
+#: safe task, :mod:`controllers.learning.safe_task`).
+SAFETY_MODES = ("none", "bound", "fraction")
+#: ``task.conditions`` values: ``""`` (the task's own env) or a split of the benchmark suite.
+CONDITION_SETS = ("", "train")
 
 
 def check_ints(group: Any, names: tuple[str, ...]) -> None:
@@ -70,6 +91,15 @@ class TaskConfig:
         scenario: The wearer (:mod:`exo_pin.sim.scenarios`): ``"oracle"`` (the shipped
             adapters') or a person scenario (``"intent_mild"``, ``"intent_severe"``). Left out of
             the JSON record while ``"oracle"`` (:data:`OMITTED_AT_DEFAULT`).
+        safety: ``"none"`` (the paper's task: the action is the scale itself), ``"bound"``
+            (:mod:`controllers.learning.safe_task`: the action is the scale, clipped to the
+            episode wearer's certified stability bound and low-passed, with the smoothness
+            penalty; ``bounds`` must have ``low >= 0``) or ``"fraction"`` (the same, the action
+            a fraction of the bound; ``bounds`` within ``[0, 1]``).
+        smoothness_weight: Reward per (N m)^2 of applied torque above 25 Hz, per control step
+            (``safety="bound"`` only; :class:`~controllers.learning.safe_task.SafeAdapterWrapper`).
+        conditions: ``""`` (this task's own env) or ``"train"``: each episode draws a
+            condition of the suite's training split (``controllers.suite.SPLITS``).
     """
 
     bounds: tuple[float, float]
@@ -85,8 +115,38 @@ class TaskConfig:
     kp: tuple[float, float] = PAPER_KP
     kd: tuple[float, float] = PAPER_KD
     scenario: str = DEFAULT_SCENARIO
+    safety: str = "none"
+    smoothness_weight: float = 0.0
+    conditions: str = ""
 
     def __post_init__(self) -> None:
+        if self.safety not in SAFETY_MODES:
+            raise ParameterError(f"safety={self.safety!r} must be one of {SAFETY_MODES}")
+        if self.conditions not in CONDITION_SETS:
+            raise ParameterError(f"conditions={self.conditions!r} must be one of {CONDITION_SETS}")
+        weight = self.smoothness_weight
+        if isinstance(weight, bool) or not isinstance(weight, int | float) or not weight >= 0.0:
+            raise ParameterError(f"smoothness_weight={weight!r} must be a number >= 0")
+        if self.safety == "none" and weight != 0.0:
+            raise ParameterError(
+                f"smoothness_weight={weight!r} needs safety='bound' or 'fraction' (the penalty "
+                "is part of the safe task)"
+            )
+        if self.safety == "fraction" and not 0.0 <= self.bounds[0] < self.bounds[1] <= 1.0:
+            raise ParameterError(
+                f"bounds={self.bounds!r}: with safety='fraction' the action is a fraction of "
+                "the certified bound; expected 0 <= low < high <= 1"
+            )
+        if self.safety == "bound" and not self.bounds[0] >= 0.0:
+            raise ParameterError(
+                f"bounds={self.bounds!r}: with safety='bound' the scale is clipped to the "
+                "certified bound and must not be negative; expected 0 <= low < high"
+            )
+        if self.conditions and self.scenario != DEFAULT_SCENARIO:
+            raise ParameterError(
+                f"scenario={self.scenario!r} with conditions={self.conditions!r}: the "
+                "conditions set each episode's wearer scenario"
+            )
         get_scenario(self.scenario)  # an unknown name raises, listing the valid ones
         if self.reward not in ("dense", "sparse"):
             raise ParameterError(f"reward={self.reward!r} must be 'dense' or 'sparse'")

@@ -132,6 +132,11 @@ class PPOConfig(TrainingConfig):
     evaluation: EvaluationConfig = EvaluationConfig(eval_every=8, eval_episodes=4)
 
     def __post_init__(self) -> None:
+        if self.task.safety != "none" or self.task.conditions:
+            raise ParameterError(
+                f"safety={self.task.safety!r}, conditions={self.task.conditions!r}: PPO trains "
+                "the paper's task on one env only; the safe task is TD3's (exo train td3 --safe)"
+            )
         super().__post_init__()
         if not 0 <= self.seed < 1000:
             raise ParameterError(f"seed={self.seed!r} must be in [0, 1000)")

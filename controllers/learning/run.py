@@ -46,7 +46,6 @@ from tensordict import TensorDictBase
 from torchrl.data import TensorDictReplayBuffer
 from tqdm import tqdm
 
-from controllers.evaluation import validation_metrics
 from controllers.learning.checkpoint import save_checkpoint
 from controllers.learning.config import TrainingConfig
 from controllers.learning.resume import (
@@ -56,6 +55,7 @@ from controllers.learning.resume import (
     restore_best_policy,
     write_resume,
 )
+from controllers.learning.safe_task import admissible, task_validation
 from controllers.pd import PD
 from exo_pin.exceptions import CheckpointError
 from exo_pin.io import atomic_path
@@ -280,8 +280,8 @@ class TrainingRun:
         if self._state is not None:  # the RNG where the run stood, after the collector's build
             torch.set_rng_state(self._state["torch_rng"])
         task = self.config.task
-        self.pd_validation = validation_metrics(
-            PD(task.kp, task.kd), task.env_config(), self.config.evaluation.eval_episodes
+        self.pd_validation = task_validation(
+            PD(task.kp, task.kd), task, self.config.evaluation.eval_episodes
         )
         if validate_untrained and not self.counters["history"]:
             untrained = {f"val_{k}": v for k, v in policy.validate().items()}
@@ -329,7 +329,8 @@ class TrainingRun:
         with atomic_path(self.out / LAST_POLICY_FILE) as tmp:
             torch.save(policy.module.state_dict(), tmp)
         best = self.counters["best_rmse_sum_deg"]
-        if val["rom_violations"] == 0 and (best is None or val["rmse_sum_deg"] < best):
+        kept = val["rom_violations"] == 0 and admissible(val, self.pd_validation)
+        if kept and (best is None or val["rmse_sum_deg"] < best):
             self.counters["best_rmse_sum_deg"] = val["rmse_sum_deg"]
             self.counters[f"best_{self.unit.singular}"] = self.batches
             keep_best_policy(self.out, policy.module)

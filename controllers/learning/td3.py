@@ -36,10 +36,10 @@ from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.modules import AdditiveGaussianModule, ValueOperator
 from torchrl.objectives import SoftUpdate, TD3Loss, ValueEstimators
 
-from controllers.adapter import PDAdapter
-from controllers.evaluation import validation_metrics
+from controllers.adapter import AdapterConfig, PDAdapter
 from controllers.learning.networks import ObservationFeatures, QNetwork, ScalePolicy
 from controllers.learning.run import Metrics, RunOptions, TrainedPolicy, TrainingRun, Unit
+from controllers.learning.safe_task import task_validation
 from controllers.learning.td3_collect import (
     EpisodeCollector,
     EpisodeSeeder,
@@ -184,13 +184,15 @@ def validate(policy: ScalePolicy, config: TD3Config, episodes: int) -> dict[str,
         task.kd,
         name="td3",
         hold_steps=config.collector.action_repeat,
+        config=None if task.safety == "none" else AdapterConfig.safe(task.safety == "fraction"),
     )
-    return validation_metrics(controller, config.env_config(), episodes)
+    return task_validation(controller, task, episodes)
 
 
 def checkpoint_name(config: TD3Config) -> str:
-    """The finished policy's file name: ``td3_<reward>.pt``."""
-    return f"td3_{config.task.reward}.pt"
+    """The finished policy's file name: ``td3_<reward>.pt`` (``td3_safe_<reward>.pt`` safe)."""
+    safe = "" if config.task.safety == "none" else "safe_"
+    return f"td3_{safe}{config.task.reward}.pt"
 
 
 class TD3Options(RunOptions, total=False):

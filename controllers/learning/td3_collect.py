@@ -24,6 +24,7 @@ from torchrl.collectors import Collector
 from torchrl.envs import Compose, GymWrapper, InitTracker, RewardScaling, TransformedEnv
 
 from controllers.evaluation import training_seed
+from controllers.learning.safe_task import ConditionMixture, SafeAdapterWrapper, mixture_configs
 from controllers.learning.td3_config import TD3Config
 from exo_pin.sim.env import ExoLeaderFollowerEnv
 from exo_pin.sim.wrappers import PDAdapterWrapper
@@ -112,11 +113,27 @@ class TensorWriter(TensorDictModule):
 def make_env(config: TD3Config) -> tuple[TransformedEnv, EpisodeSeeder]:
     """The adapter task as a torchrl env (``GymWrapper`` + ``InitTracker``) and its seeder."""
     env_config, task = config.env_config(), config.task
-    base = ExoLeaderFollowerEnv(env_config)
-    limited = gym.wrappers.TimeLimit(base, max_episode_steps=env_config.max_episode_steps)
-    adapter = PDAdapterWrapper(limited, bounds=task.bounds, kp=task.kp, kd=task.kd)
+    limited: gym.Env[np.ndarray, np.ndarray]
+    if task.conditions:
+        limited = ConditionMixture(mixture_configs(task))
+    else:
+        base = ExoLeaderFollowerEnv(env_config)
+        limited = gym.wrappers.TimeLimit(base, max_episode_steps=env_config.max_episode_steps)
     repeat = config.collector.action_repeat
-    held = HoldScale(adapter, repeat) if repeat > 1 else adapter
+    held: gym.Env[np.ndarray, np.ndarray]
+    if task.safety != "none":
+        held = SafeAdapterWrapper(
+            limited,
+            task.bounds,
+            task.kp,
+            task.kd,
+            repeat,
+            task.smoothness_weight,
+            relative=task.safety == "fraction",
+        )
+    else:
+        adapter = PDAdapterWrapper(limited, bounds=task.bounds, kp=task.kp, kd=task.kd)
+        held = HoldScale(adapter, repeat) if repeat > 1 else adapter
     seeder = EpisodeSeeder(held, config.seed)
     env = TransformedEnv(
         GymWrapper(seeder, device="cpu"),

@@ -15,7 +15,7 @@ from controllers.learning.config import EvaluationConfig, TaskConfig, TrainingCo
 from exo_pin.conventions import TD3_BOUNDS
 from exo_pin.exceptions import ParameterError
 
-__all__ = ["TD3CollectorConfig", "TD3Config", "TD3NetworkConfig", "TD3OptimConfig"]
+__all__ = ["SAFE_TASK", "TD3CollectorConfig", "TD3Config", "TD3NetworkConfig", "TD3OptimConfig"]
 
 
 @dataclass(frozen=True)
@@ -142,3 +142,19 @@ class TD3Config(TrainingConfig):
     def total_batches(self) -> int:
         """Collector batches (episodes) of the run."""
         return -(-self.collector.total_frames // self.frames_per_batch)
+
+
+#: ``exo train td3 --safe``: the safe-adaptation task (:mod:`controllers.learning.safe_task`) on
+#: the suite's training split. The scale is the action in ``[0.3, 2]``, clipped to the episode
+#: wearer's certified bound (a range 0.8 of the paper's ``[-0.1, 2]``, so the exploration and
+#: target-smoothing noises are 0.8 of theirs).
+SAFE_TASK: dict[str, object] = {
+    "task.safety": "bound",
+    "task.bounds": (0.3, 2.0),
+    "task.conditions": "train",
+    "task.smoothness_weight": 1.0,
+    "collector.exploration_sigma": 0.08,
+    "optim.policy_noise": 0.16,
+    "optim.noise_clip": 0.4,
+    "evaluation.eval_episodes": 10,
+}

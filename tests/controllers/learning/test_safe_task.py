@@ -1,0 +1,288 @@
+"""The safe-adaptation task: training loop and deployed adapter agree, the bound holds, no steps."""
+
+from __future__ import annotations
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from scipy.signal import sosfilt
+
+from controllers.adapter import AdapterConfig, PDAdapter
+from controllers.evaluation import run_episode
+from controllers.learning.config import TaskConfig
+from controllers.learning.ppo_config import PPOConfig
+from controllers.learning.safe_task import (
+    ConditionMixture,
+    HighPass,
+    SafeAdapterWrapper,
+    admissible,
+    episode_bound,
+    mixture_configs,
+)
+from controllers.learning.td3_config import SAFE_TASK, TD3Config
+from controllers.stability import LoopModel, stability_bound
+from controllers.suite import SPLITS
+from exo_pin.exceptions import ParameterError
+from exo_pin.model.leg import load_model
+from exo_pin.model.parameters import subject_from_anthropometry
+from exo_pin.sim.config import EnvConfig
+from exo_pin.sim.env import ExoLeaderFollowerEnv
+
+LIGHT = subject_from_anthropometry(48.0, 1.52)
+
+
+def _wrapped(
+    config: EnvConfig, weight: float = 0.0, relative: bool = True, high: float = 1.0
+) -> SafeAdapterWrapper:
+    env = gym.wrappers.TimeLimit(
+        ExoLeaderFollowerEnv(config), max_episode_steps=config.max_episode_steps
+    )
+    return SafeAdapterWrapper(
+        env, (0.3, high), (100.0, 100.0), (50.0, 50.0), 10, weight, relative=relative
+    )
+
+
+def _schedule(n: int) -> list[np.ndarray]:
+    rng = np.random.default_rng(3)
+    return [rng.uniform(0.3, 1.0, 2) for _ in range(n)]
+
+
+@pytest.mark.parametrize("relative", [False, True])
+def test_the_training_wrapper_and_the_deployed_adapter_apply_the_same_torque(
+    relative: bool,
+) -> None:
+    config = EnvConfig(subject=LIGHT, episode_duration=0.6)
+    high = 1.0 if relative else 2.0
+    decisions = [u * high for u in _schedule(40)]
+    wrapper = _wrapped(config, relative=relative, high=high)
+    wrapper.reset(seed=11)
+    trained = []
+    for u in decisions:
+        _, _, term, trunc, info = wrapper.step(u)
+        trained.append(info["scale"])
+        if term or trunc:
+            break
+    it = iter(decisions)
+    adapter = PDAdapter(
+        lambda obs: next(it), (0.3, high), hold_steps=10, config=AdapterConfig.safe(relative)
+    )
+    ro = run_episode(ExoLeaderFollowerEnv(config), adapter, 11)
+    # the deployed adapter's scale at the last step of each decision is the wrapper's
+    np.testing.assert_allclose(ro.scale[9::10][: len(trained)], np.array(trained), rtol=1e-12)
+
+
+def test_a_scale_above_the_bound_gets_the_bound() -> None:
+    env = ExoLeaderFollowerEnv(EnvConfig(subject=LIGHT, episode_duration=0.2))
+    adapter = PDAdapter(lambda obs: np.array([2.0, 0.5]), (0.3, 2.0), config=AdapterConfig.safe())
+    ro = run_episode(env, adapter, 0)
+    bound = stability_bound(load_model(LIGHT), LoopModel.simulator(), margin=0.2).per_joint
+    np.testing.assert_allclose(ro.scale[:, 0], bound[0])  # asked 2, got the bound
+    np.testing.assert_allclose(ro.scale[:, 1], 0.5)  # below it: what it asked
+
+
+def test_the_scale_is_a_fraction_of_the_episode_wearers_bound() -> None:
+    env = ExoLeaderFollowerEnv(EnvConfig(subject=LIGHT, episode_duration=0.2))
+    adapter = PDAdapter(
+        lambda obs: np.array([1.0, 0.5]), (0.3, 1.0), config=AdapterConfig.safe(relative=True)
+    )
+    ro = run_episode(env, adapter, 0)
+    bound = stability_bound(load_model(LIGHT), LoopModel.simulator(), margin=0.2).per_joint
+    assert bound[0] < 1.5  # the 48 kg wearer's bound is low: the paper's 2 is unstable here
+    np.testing.assert_allclose(ro.scale[:, 0], bound[0])  # the policy's 1 is the bound itself
+    np.testing.assert_allclose(ro.scale[:, 1], 0.5 * bound[1])
+    env.reset(seed=0)
+    np.testing.assert_allclose(episode_bound(env, (100.0, 100.0), (50.0, 50.0)), bound)
+
+
+def test_the_scale_never_steps_and_stays_inside_the_bound() -> None:
+    swings = iter([np.array([0.3, 1.0]), np.array([1.0, 0.3])] * 100)
+    adapter = PDAdapter(
+        lambda obs: next(swings),
+        (0.3, 1.0),
+        hold_steps=10,
+        config=AdapterConfig.safe(relative=True),
+    )
+    env = ExoLeaderFollowerEnv(EnvConfig(subject=LIGHT, episode_duration=1.0))
+    ro = run_episode(env, adapter, 0)
+    bound = episode_bound(env, (100.0, 100.0), (50.0, 50.0))
+    alpha = 1.0 - np.exp(-2.0 * np.pi * 3.0 * 0.002)
+    # each step moves at most alpha of the decisions' range: no step from the adapter
+    assert np.abs(np.diff(ro.scale, axis=0)).max() <= alpha * 0.7 * bound.max() + 1e-12
+    assert np.all(ro.scale >= 0.3 * bound - 1e-12) and np.all(ro.scale <= bound + 1e-12)
+    # decisions swinging 0.7 of the bound every 20 ms (a 25 Hz square wave) leave a ripple
+    # of under 3 % of the swing: the filter's (3 / 25)^2 at the fundamental
+    late = ro.scale[250:]
+    assert np.ptp(late[:, 0]) < 0.03 * 0.7 * bound[0]
+    # held, the same decisions jump by 0.7 of the bound
+    swings = iter([np.array([0.3, 1.0]), np.array([1.0, 0.3])] * 100)
+    config = AdapterConfig(
+        stability_bound=True,
+        stability_loop="simulator",
+        stability_model="episode",
+        scale_relative=True,
+    )
+    held = run_episode(
+        env, PDAdapter(lambda obs: next(swings), (0.3, 1.0), hold_steps=10, config=config), 0
+    )
+    assert np.abs(np.diff(held.scale, axis=0)).max() == pytest.approx(0.7 * bound.max())
+
+
+def test_a_constant_decision_is_reached() -> None:
+    adapter = PDAdapter(
+        lambda obs: np.array([0.9, 0.4]),
+        (0.3, 1.0),
+        hold_steps=10,
+        config=AdapterConfig.safe(relative=True),
+    )
+    env = ExoLeaderFollowerEnv(EnvConfig(subject=LIGHT, episode_duration=0.2))
+    ro = run_episode(env, adapter, 0)
+    bound = episode_bound(env, (100.0, 100.0), (50.0, 50.0))
+    np.testing.assert_allclose(ro.scale, np.tile([0.9, 0.4] * bound, (len(ro), 1)), rtol=1e-12)
+
+
+def test_the_high_pass_is_the_butterworth_filter() -> None:
+    hp = HighPass(25.0, 0.002)
+    x = np.random.default_rng(0).normal(size=(400, 2))
+    y = np.array([hp(row) for row in x])
+    np.testing.assert_allclose(y, sosfilt(hp.sos, x, axis=0), atol=1e-12)
+    hp.reset()
+    np.testing.assert_allclose(hp(x[0]), y[0])
+
+
+class _Recorder(gym.Wrapper):  # type: ignore[type-arg]
+    """Keeps the applied torque of every control step."""
+
+    def __init__(self, env: gym.Env) -> None:  # type: ignore[type-arg]
+        super().__init__(env)
+        self.taus: list[np.ndarray] = []
+
+    def step(self, action: np.ndarray):  # type: ignore[no-untyped-def]
+        out = self.env.step(action)
+        self.taus.append(np.array(out[4]["tau_applied"]))
+        return out
+
+
+def test_the_penalty_is_the_high_passed_torque_power() -> None:
+    config = EnvConfig(subject=LIGHT, episode_duration=0.2)
+    plain = _wrapped(config, 0.0)
+    inner = _Recorder(
+        gym.wrappers.TimeLimit(ExoLeaderFollowerEnv(config), config.max_episode_steps)
+    )
+    weighted = SafeAdapterWrapper(
+        inner, (0.3, 1.0), (100.0, 100.0), (50.0, 50.0), 10, 2.0, relative=True
+    )
+    plain.reset(seed=5)
+    weighted.reset(seed=5)
+    total = 0.0
+    for u in _schedule(5):
+        _, r0, *_ = plain.step(u)
+        _, r1, _, _, info = weighted.step(u)
+        assert r1 == pytest.approx(r0 - info["smoothness_penalty"])
+        total += info["smoothness_penalty"]
+    hp = HighPass(25.0, config.control_dt)
+    expected = 2.0 * sum(float(h @ h) for h in (hp(t) for t in inner.taus))
+    assert len(inner.taus) == 50
+    assert total == pytest.approx(expected, rel=1e-12)
+    assert total > 0.0
+
+
+def test_the_mixture_draws_the_training_conditions_by_seed() -> None:
+    task = TD3Config(**SAFE_TASK).task
+    names = [name for name, _ in mixture_configs(task)]
+    assert tuple(names) == SPLITS["train"]
+    mix = ConditionMixture(mixture_configs(task))
+    drawn = []
+    for seed in range(40):
+        _, info = mix.reset(seed=seed)
+        drawn.append(info["condition"])
+        assert mix.unwrapped.config.reward_mode == "sparse"
+    assert set(drawn) == set(names)  # 40 draws cover the ten conditions
+    mix.reset(seed=7)
+    first = mix.condition
+    mix.reset(seed=8)
+    mix.reset(seed=7)
+    assert mix.condition == first
+
+
+def test_bad_safe_task_settings_are_refused() -> None:
+    with pytest.raises(ParameterError, match=r"safety='maybe' must be one of"):
+        TaskConfig(bounds=(0.3, 1.0), safety="maybe")
+    with pytest.raises(ParameterError, match=r"bounds=\(-0.1, 2.0\): .* must not be negative"):
+        TaskConfig(bounds=(-0.1, 2.0), safety="bound")
+    with pytest.raises(ParameterError, match=r"with safety='fraction' the action is a fraction"):
+        TaskConfig(bounds=(0.3, 2.0), safety="fraction")
+    with pytest.raises(ParameterError, match=r"smoothness_weight=1.0 needs safety='bound'"):
+        TaskConfig(bounds=(0.0, 2.0), smoothness_weight=1.0)
+    with pytest.raises(ParameterError, match=r"smoothness_weight=-1.0 must be a number >= 0"):
+        TaskConfig(bounds=(0.3, 1.0), safety="bound", smoothness_weight=-1.0)
+    with pytest.raises(ParameterError, match=r"conditions='all' must be one of"):
+        TaskConfig(bounds=(0.0, 2.0), conditions="all")
+    with pytest.raises(ParameterError, match=r"the conditions set each episode's wearer"):
+        TaskConfig(bounds=(0.0, 2.0), conditions="train", scenario="intent_mild")
+    with pytest.raises(ParameterError, match=r"PPO trains the paper's task on one env only"):
+        PPOConfig(**{"task.safety": "bound", "task.bounds": (0.0, 1.0)})
+    with pytest.raises(ParameterError, match=r"scale_relative=True needs stability_bound"):
+        AdapterConfig(scale_relative=True)
+    with pytest.raises(ParameterError, match=r"stability_model='truth': expected 'episode'"):
+        AdapterConfig(stability_model="truth")
+
+
+def test_old_records_are_unchanged_by_the_new_fields() -> None:
+    record = TD3Config().as_dict()
+    assert not {"safety", "smoothness_weight", "conditions"} & set(record)
+    safe = TD3Config(**SAFE_TASK).as_dict()
+    assert safe["safety"] == "bound" and safe["conditions"] == "train"
+    assert TD3Config.from_dict(json.loads(json.dumps(safe))) == TD3Config(**SAFE_TASK)
+
+
+def test_a_validation_rougher_than_pd_is_not_admissible() -> None:
+    pd = {"hf_fraction_hip": 1e-4, "hf_fraction_knee": 4e-4, "chatter_events": 0}
+    assert admissible({"hf_fraction_hip": 2e-4, "hf_fraction_knee": 8e-4, "chatter_events": 0}, pd)
+    assert not admissible({"hf_fraction_hip": 2.1e-4, "hf_fraction_knee": 1e-4}, pd)
+    assert not admissible(
+        {"hf_fraction_hip": 1e-5, "hf_fraction_knee": 1e-5, "chatter_events": 1}, pd
+    )
+    assert admissible({"rmse_sum_deg": 1.0}, {"rmse_sum_deg": 2.0})  # the paper's task: no HF
+
+
+def test_the_shipped_safe_adapters_run_as_trained() -> None:
+    from controllers.registry import SHIPPED_SAFE, make_controller, td3_adapter
+
+    for spec, reward in (("td3_safe", "sparse"), ("td3_safe:dense", "dense")):
+        adapter = make_controller(spec)
+        assert isinstance(adapter, PDAdapter) and adapter.name == spec
+        assert adapter.config == AdapterConfig.safe() and adapter.hold_steps == 10
+        assert adapter.bounds == (0.3, 2.0)
+        record = json.loads(SHIPPED_SAFE[reward].with_suffix(".json").read_text())
+        assert record["config"]["safety"] == "bound" and record["config"]["reward"] == reward
+        assert record["config"]["conditions"] == "train"
+    # td3:PATH of a safe checkpoint is the same adapter; another safety option is refused
+    assert td3_adapter(SHIPPED_SAFE["sparse"]).config == AdapterConfig.safe()
+    with pytest.raises(ParameterError, match="was trained on the safe task"):
+        td3_adapter(SHIPPED_SAFE["sparse"], AdapterConfig(stability_bound=True))
+    with pytest.raises(ParameterError, match=r"'td3_safe:fast': expected td3_safe"):
+        make_controller("td3_safe:fast")
+    env = ExoLeaderFollowerEnv(EnvConfig(subject=LIGHT, episode_duration=0.4))
+    ro = run_episode(env, make_controller("td3_safe"), 0)
+    bound = episode_bound(env, (100.0, 100.0), (50.0, 50.0))
+    assert np.all(ro.scale <= bound + 1e-9) and np.all(ro.scale >= 0.3 - 1e-9)
+
+
+def test_exo_train_td3_safe_starts_from_the_preset_and_set_overrides_it(tmp_path, capsys) -> None:
+    from tools.train import main
+
+    out = tmp_path / "run"
+    argv = ["td3", "--safe", "--steps", "230", "--out", str(out), "--no-progress"]
+    assert main([*argv, "--set", "task.smoothness_weight=0.5", "--set", "eval_episodes=2"]) == 0
+    text = capsys.readouterr().out
+    summary = json.loads(text[text.index("{\n") :])
+    assert summary["checkpoint"].endswith("td3_safe_sparse.pt")
+    record = json.loads((out / "td3_safe_sparse.json").read_text())
+    config = record["config"]
+    assert config["smoothness_weight"] == 0.5 and config["eval_episodes"] == 2  # --set wins
+    assert config["safety"] == "bound" and config["bounds"] == [0.3, 2.0]  # the preset
+    assert config["conditions"] == "train" and config["exploration_sigma"] == 0.08
+    for key in ("hf_fraction_hip", "hf_fraction_knee", "chatter_events"):
+        assert key in record["metrics"]["validation_pd"]
