@@ -23,7 +23,9 @@ from tools.errors import main_for
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
     parser = parser or Parser(prog="exo export", description=__doc__.splitlines()[0])
     parser.add_argument(
-        "--controller", default="td3", help="td3 (the shipped adapter) or td3:CHECKPOINT"
+        "--controller",
+        default="td3",
+        help="td3 (the shipped adapter), td3_safe[:dense] (the safe ones) or td3:CHECKPOINT",
     )
     parser.add_argument("--out", type=Path, required=True, help="folder to write (created)")
     return parser

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from controllers.adapter import scale_policy_from_checkpoint
+from controllers.adapter import AdapterConfig, scale_policy_from_checkpoint
 from controllers.learning.checkpoint import sidecar_path
 from controllers.learning.networks import (
     ACCELERATION_SCALE,
@@ -56,10 +56,20 @@ UNITS = {"q": "rad", "v": "rad/s", "a": "rad/s^2", "q_des": "rad", "v_des": "rad
 
 
 def checkpoint_of(spec: str) -> Path:
-    """The checkpoint a ``td3[:CKPT]`` specification names."""
+    """The checkpoint a ``td3[:CKPT]`` or ``td3_safe[:REWARD]`` specification names."""
+    from controllers.registry import SHIPPED_SAFE
+
     prefix, sep, arg = spec.strip().partition(":")
+    if prefix == "td3_safe":
+        if arg and arg not in SHIPPED_SAFE:
+            raise ParameterError(
+                f"controller {spec!r}: expected td3_safe, td3_safe:sparse or td3_safe:dense"
+            )
+        return SHIPPED_SAFE[arg or "sparse"]
     if prefix != "td3":
-        raise ParameterError(f"controller {spec!r}: only td3[:CKPT] adapters can be exported")
+        raise ParameterError(
+            f"controller {spec!r}: only td3[:CKPT] and td3_safe[:REWARD] adapters can be exported"
+        )
     return Path(arg) if sep and arg else SHIPPED_TD3
 
 
@@ -208,5 +218,21 @@ def export_policy(spec: str, out: str | Path) -> dict[str, Any]:
         },
         "sha256": {name: hashlib.sha256(blob).hexdigest() for name, blob in written.items()},
     }
+    safety = config.get("safety", "none")
+    if safety != "none":  # the safe task's adapter (docs/safe_adaptation.md)
+        safe = AdapterConfig.safe(relative=safety == "fraction")
+        contract["safety"] = {
+            "mode": safety,
+            "scale": "scale * b" if safe.scale_relative else "min(scale, b)",
+            "bound": "b: the certified per-joint bound of the wearer's identified model "
+            "(controllers.stability.stability_bound), the simulator's loop (no delay), margin "
+            f"{safe.stability_margin}; a device loop with one period of delay needs its own",
+            "stability_loop": safe.stability_loop,
+            "stability_margin": safe.stability_margin,
+            "scale_interpolation": safe.scale_interpolation,
+            "scale_cutoff_hz": safe.scale_cutoff_hz,
+            "filter": "y1 += alpha (target - y1); y2 += alpha (y1 - y2) every control step, "
+            "alpha = 1 - exp(-2 pi f_c / control_hz), at rest at the first decision",
+        }
     atomic_write_text(folder / CONTRACT_FILE, json.dumps(contract, indent=2) + "\n")
     return contract

@@ -2,13 +2,14 @@
 
 The folder ``exo export`` wrote, run by :class:`exo_pin.device.policy.ExportedPolicy` (NumPy by
 default, onnxruntime with ``onnx:``) inside :class:`controllers.adapter.PDAdapter` with the
-contract's PD gains, bounds and decision period. ``exo evaluate`` and ``exo run`` know the
+contract's PD gains, bounds and decision period (and, for a safe adapter, its certified bound and
+scale filter: the contract's ``safety``). ``exo evaluate`` and ``exo run`` know the
 prefix through :data:`controllers.registry.PLUGINS`.
 """
 
 from __future__ import annotations
 
-from controllers.adapter import PDAdapter
+from controllers.adapter import AdapterConfig, PDAdapter
 from controllers.base import Controller
 from controllers.registry import register_controller
 from exo_pin.device.policy import ExportedPolicy
@@ -19,6 +20,15 @@ def exported_adapter(folder: str, backend: str = "numpy") -> PDAdapter:
     """The adapter an export folder holds, as a :class:`~controllers.adapter.PDAdapter`."""
     policy = ExportedPolicy(folder, backend)
     gains = policy.contract["pd_gains"]
+    safety = policy.contract.get("safety")
+    config = None
+    if safety is not None:  # a safe adapter: its bound and scale filter, as trained
+        config = AdapterConfig.safe(relative=safety["mode"] == "fraction")
+        if config.scale_cutoff_hz != safety["scale_cutoff_hz"]:
+            raise ParameterError(
+                f"{folder}: contract scale_cutoff_hz={safety['scale_cutoff_hz']!r}; this "
+                f"runtime's safe adapter filters at {config.scale_cutoff_hz} Hz"
+            )
     return PDAdapter(
         policy,
         policy.bounds,
@@ -26,6 +36,7 @@ def exported_adapter(folder: str, backend: str = "numpy") -> PDAdapter:
         tuple(gains["kd_nm_s_per_rad"]),
         name="exported" if backend == "numpy" else "exported:onnx",
         hold_steps=int(policy.contract["rates"]["hold_steps"]),
+        config=config,
     )
 
 

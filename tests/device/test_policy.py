@@ -140,7 +140,7 @@ def test_exported_runs_as_a_controller_like_td3(exported: Path) -> None:
     assert ours.hold_steps == td3.hold_steps and ours.bounds == td3.bounds  # type: ignore[attr-defined]
     with pytest.raises(ParameterError, match="'exported' needs a folder"):
         make_controller("exported")
-    with pytest.raises(ParameterError, match="only td3"):
+    with pytest.raises(ParameterError, match="only td3\[:CKPT\] and td3_safe"):
         export_policy("ppo", exported.parent / "x")
     assert json.loads((exported / "contract.json").read_text())["controller"] == "td3"
 
@@ -153,4 +153,26 @@ def test_exo_export_writes_the_folder(tmp_path: Path, capsys: pytest.CaptureFixt
     assert {p.name for p in out.iterdir()} == {"contract.json", "policy.onnx", "weights.npz"}
     assert "exported td3" in capsys.readouterr().out
     assert main(["export", "--controller", "pd", "--out", str(out)]) == 2
-    assert "only td3[:CKPT] adapters can be exported" in capsys.readouterr().err
+    assert (
+        "only td3[:CKPT] and td3_safe[:REWARD] adapters can be exported" in capsys.readouterr().err
+    )
+
+
+def test_an_exported_safe_adapter_runs_with_its_bound_and_filter(tmp_path: Path) -> None:
+    from controllers.adapter import AdapterConfig
+    from controllers.evaluation import run_episode
+    from exo_pin.model.parameters import subject_from_anthropometry
+    from exo_pin.sim.config import EnvConfig
+    from exo_pin.sim.env import ExoLeaderFollowerEnv
+
+    contract = export_policy("td3_safe", tmp_path / "safe")
+    assert contract["safety"]["mode"] == "bound" and contract["safety"]["scale_cutoff_hz"] == 3.0
+    exported = make_controller(f"exported:{tmp_path / 'safe'}")
+    assert exported.config == AdapterConfig.safe()  # type: ignore[attr-defined]
+    env = ExoLeaderFollowerEnv(EnvConfig(subject=subject_from_anthropometry(48.0, 1.52),
+                                         episode_duration=0.6))  # fmt: skip
+    ours = run_episode(env, exported, 3)
+    theirs = run_episode(env, make_controller("td3_safe"), 3)
+    np.testing.assert_allclose(ours.scale, theirs.scale, atol=1e-5)
+    with pytest.raises(ParameterError, match="expected td3_safe, td3_safe:sparse"):
+        export_policy("td3_safe:fast", tmp_path / "x")
