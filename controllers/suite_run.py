@@ -42,7 +42,7 @@ SLOW_STRIDE = 1.3
 #: Samples of the derived cycle (a closing row is added).
 SLOW_ROWS = 260
 #: Scales tried per joint (then only those at most the bound, and the bound itself).
-GRID_VALUES = (0.5, 1.0, 1.5, 2.0, 3.0)
+GRID_VALUES = (0.5, 1.0, 1.25, 1.5, 2.0, 3.0)
 #: Model-error margin of the condition's bound.
 BOUND_MARGIN = 0.2
 

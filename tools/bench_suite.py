@@ -4,9 +4,13 @@ held-out wearers / held-out gaits, with issue 16's targets per adapter.
 Per condition (``controllers.suite``; split ``controllers.suite.SPLITS``), on ``--episodes``
 evaluation episodes (the same seeds for every controller): ``pd``; ``best_const``, the best
 ``const:a/b`` of a per-joint grid within the condition's certified stability bound
-(``controllers.suite_run``; it knows the condition: an oracle baseline); ``ct`` (true model);
-``pdg``; the adapters ``td3`` (shipped), ``td3_safe`` (the same policy with the bound and linear
-interpolation, ``controllers.adapter.AdapterConfig``) and ``ppo`` (shipped); and, unless
+(``controllers.suite_run``; it knows the condition: an oracle baseline) and
+``best_smooth_const``, the best of the same grid whose torque meets the smoothness targets
+(sign flips, HF fraction, no chatter: what a constant can do within the rules); ``ct`` (true model);
+``pdg``; the adapters ``td3`` (shipped, the paper's task), ``td3_bounded`` (the same policy with
+the bound and linear interpolation, ``controllers.adapter.AdapterConfig``), ``td3_safe`` and
+``td3_safe_dense`` (the safe adapters trained on the training split with the bound and
+smoothness in the loop, ``docs/safe_adaptation.md``) and ``ppo`` (shipped); and, unless
 ``--no-floor``, the optimal-control ``floor`` on the first episode of the ``--floor-conditions``
 (cached under ``--cache`` by ``Condition.key``). Metrics per controller: RMSE per joint and
 summed, its ratio to PD's, sign-flip rate, HF fraction, chatter events, saturation, ROM exits;
@@ -33,7 +37,13 @@ from controllers.base import Controller
 from controllers.evaluation import evaluate_controller, evaluation_seed
 from controllers.registry import make_controller, td3_adapter
 from controllers.suite import CORNERS, SPLITS, condition
-from controllers.suite_run import check_split, condition_bound, constant_grid, target_checks
+from controllers.suite_run import (
+    check_split,
+    condition_bound,
+    constant_grid,
+    pd_like_smoothness,
+    target_checks,
+)
 from exo_pin.conventions import JOINTS
 from exo_pin.io import atomic_write_text
 from tools.arguments import Parser, bounded_int
@@ -41,11 +51,13 @@ from tools.bench_floor import torque_need
 from tools.errors import main_for
 
 #: Controllers every condition runs (``best_const`` and ``floor`` besides).
-BASE = ("pd", "ct", "pdg", "td3", "td3_safe", "ppo")
-#: Column order of the reports.
-COLUMNS = ("pd", "best_const", "ct", "pdg", "td3", "td3_safe", "ppo", "floor")
+BASE = ("pd", "ct", "pdg", "td3", "td3_bounded", "td3_safe", "td3_safe_dense", "ppo")
 #: Adapters whose targets the report counts.
-ADAPTERS = ("td3", "td3_safe", "ppo")
+ADAPTERS = ("td3", "td3_bounded", "td3_safe", "td3_safe_dense", "ppo")
+#: Column order of the reports.
+COLUMNS = ("pd", "best_const", "best_smooth_const", "ct", "pdg", *ADAPTERS, "floor")
+#: Registry specifications of the keys that are not one.
+SPECS = {"td3_safe_dense": "td3_safe:dense"}
 #: Conditions of ``--quick`` (episode 1.1 s, one episode).
 QUICK = ("default", "45kg_1.50m")
 QUICK_DURATION = 1.1
@@ -65,18 +77,18 @@ LIMITED_SHARE = 0.01
 
 def make(key: str, cache: Path | None) -> Controller:
     """The suite's controller ``key`` (module docstring)."""
-    if key == "td3_safe":
+    if key == "td3_bounded":
         cfg = AdapterConfig(
             stability_bound=True, stability_loop="simulator", scale_interpolation="linear"
         )
-        ctrl = td3_adapter(None, cfg)
-        ctrl.name = "td3_safe"
-        return ctrl
+        return td3_adapter(None, cfg, name="td3_bounded")
     if key == "floor":
         from controllers.optimal.floor import FloorController
 
         return FloorController(cache_dir=None if cache is None else cache / "floor")
-    return make_controller(key)
+    ctrl = make_controller(SPECS.get(key, key))
+    ctrl.name = key
+    return ctrl
 
 
 def summary(res: dict[str, Any]) -> dict[str, Any]:
@@ -123,13 +135,21 @@ def run_condition(
             need = torque_need(res, cfg)
     grid: dict[str, float | None] = {}
     best: tuple[float, str, dict[str, Any]] | None = None
+    smooth: tuple[float, str, dict[str, Any]] | None = None
     for spec in constant_grid((bound["per_joint"]["hip"], bound["per_joint"]["knee"])):
         s = summary(evaluate_controller(make_controller(spec), cfg, seeds))
         grid[spec] = s["rmse_sum_deg"]
-        if s["rmse_sum_deg"] is not None and (best is None or s["rmse_sum_deg"] < best[0]):
+        if s["rmse_sum_deg"] is None:
+            continue
+        if best is None or s["rmse_sum_deg"] < best[0]:
             best = (s["rmse_sum_deg"], spec, s)
+        smooth_ok = all(pd_like_smoothness(s, rows["pd"])) and s["chatter_events"] == 0
+        if smooth_ok and (smooth is None or s["rmse_sum_deg"] < smooth[0]):
+            smooth = (s["rmse_sum_deg"], spec, s)
     if best is not None:
         rows["best_const"] = {**best[2], "spec": best[1]}
+    if smooth is not None:  # the best constant whose torque meets the smoothness targets
+        rows["best_smooth_const"] = {**smooth[2], "spec": smooth[1]}
     if floor:
         rows["floor"] = _floor_row(cond, cfg, seeds[0], cache)
     pd = rows["pd"]
@@ -223,11 +243,16 @@ def _checks(t: dict[str, Any] | None) -> str:
 
 def markdown(report: dict[str, Any]) -> str:
     """The summary table: per condition the RMSE ratio to PD and the adapters' target checks."""
+    shown = ("ct", "pdg", *ADAPTERS, "floor")
     head = (
-        "| split | condition | PD sum [deg] | best const | ct | pdg | td3 | td3_safe | ppo "
-        "| floor (ep. 0) | need > limit | bound | td3 | td3_safe | ppo |"
+        "| split | condition | PD sum [deg] | best const / smooth | "
+        + " | ".join(shown)
+        + " | need > limit | bound | "
+        + " | ".join(ADAPTERS)
+        + " |"
     )
-    lines = [head, "|" + "---|" * 15]
+    ncols = 4 + len(shown) + 2 + len(ADAPTERS)
+    lines = [head, "|" + "---|" * ncols]
     for part, names in SPLITS.items():
         for n in names:
             c = report["conditions"].get(n)
@@ -242,17 +267,20 @@ def markdown(report: dict[str, Any]) -> str:
                 sat_s += " (limit)"
             best = rows.get("best_const")
             best_s = "-" if best is None else f"{_cell(best)} ({best['spec'][6:]})"
+            sm = rows.get("best_smooth_const")
+            best_s += " / " + ("none" if sm is None else f"{_cell(sm)} ({sm['spec'][6:]})")
             pd_sum = rows["pd"]["rmse_sum_deg"]
             cells = [
                 part, n, "failed" if pd_sum is None else f"{pd_sum:.2f}", best_s,
-                *(_cell(rows.get(k)) for k in ("ct", "pdg", "td3", "td3_safe", "ppo", "floor")),
+                *(_cell(rows.get(k)) for k in shown),
                 sat_s, f"{c['bound']['common']:.2f}",
                 *(_checks(t.get(a)) for a in ADAPTERS),
             ]  # fmt: skip
             lines.append("| " + " | ".join(cells) + " |")
     lines.append("")
-    lines.append("| split | " + " | ".join(COLUMNS) + " | td3 pass | td3_safe pass | ppo pass |")
-    lines.append("|" + "---|" * (len(COLUMNS) + 4))
+    passes = " | ".join(f"{a} pass" for a in ADAPTERS)
+    lines.append("| split | " + " | ".join(COLUMNS) + " | " + passes + " |")
+    lines.append("|" + "---|" * (len(COLUMNS) + 1 + len(ADAPTERS)))
     for part, s in report["splits"].items():
         r = s["mean_rmse_vs_pd"]
         cells = [part, *("-" if r[k] is None else f"{r[k]:.2f}" for k in COLUMNS)]
@@ -277,7 +305,7 @@ def heatmap(report: dict[str, Any], path: Path) -> Path:
             v = report["conditions"][n]["controllers"].get(k, {}).get("rmse_vs_pd")
             if v is not None:
                 data[i, j] = v
-    fig, ax = plt.subplots(figsize=(8.0, 0.42 * len(names) + 1.6))
+    fig, ax = plt.subplots(figsize=(10.0, 0.42 * len(names) + 1.6))
     im = ax.imshow(data, cmap="RdYlGn_r", vmin=0.0, vmax=2.0, aspect="auto")
     for i in range(len(names)):
         for j in range(len(COLUMNS)):
