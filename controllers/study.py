@@ -17,7 +17,18 @@ import numpy as np
 from exo_pin.conventions import JOINTS
 
 #: Learned algorithms of the study, in table order, with their labels.
-LEARNED = {"ppo": "PPO (TCN + Beta)", "td3_dense": "TD3 dense", "td3_sparse": "TD3 sparse"}
+LEARNED = {
+    "ppo": "PPO (TCN + Beta)",
+    "td3_dense": "TD3 dense",
+    "td3_sparse": "TD3 sparse",
+    "td3_safe_dense": "TD3 safe dense",
+    "td3_safe_sparse": "TD3 safe sparse",
+}
+#: The paper's algorithms (its claims are about these); the others are the safe adapters
+#: (``exo train td3 --safe``, ``docs/safe_adaptation.md``), not in the paper.
+PAPER = ("ppo", "td3_dense", "td3_sparse")
+#: Smoothness figures per group: mean over the seeds of each seed's pooled value, per joint.
+SMOOTHNESS = ("torque_sign_flip_rate", "torque_hf_fraction", "saturation_fraction")
 
 
 #: A mean RMSE ratio to PD at or above this counts as "no significant reduction" (< 10 %).
@@ -29,7 +40,7 @@ class Run:
     """One training run of the study.
 
     Attributes:
-        algorithm: ``"ppo"``, ``"td3_dense"`` or ``"td3_sparse"``.
+        algorithm: A key of :data:`LEARNED` (``"ppo"``, ``"td3_dense"``, ``"td3_safe_sparse"``).
         seed: Run seed.
         checkpoint: The policy file.
         metrics: The checkpoint's training metrics (wall time, history, ...).
@@ -74,7 +85,9 @@ def summarize(
     groups: dict[str, list[str]] = {"pd": ["pd"]}
     groups.update({ref: [ref] for ref in references})
     for algorithm in LEARNED:
-        groups[algorithm] = [r.label for r in runs if r.algorithm == algorithm]
+        labels = [r.label for r in runs if r.algorithm == algorithm]
+        if labels:
+            groups[algorithm] = labels
     rows: dict[str, Any] = {}
     pd = controllers["pd"]["rmse_deg"]
     pd_sum = None if pd is None else pd["hip"] + pd["knee"]
@@ -103,6 +116,13 @@ def summarize(
             row["rmse_sum_deg"] = spread(sums)
             if pd_sum is not None:
                 row["ratio_to_pd"] = spread([s / pd_sum for s in sums])
+        for key in SMOOTHNESS:
+            values: list[dict[str, float]] = [controllers[n].get(key) or {} for n in names]
+            if all(values):
+                row[key] = {j: float(np.mean([v[j] for v in values])) for j in JOINTS}
+        chatter: list[dict[str, int]] = [controllers[n].get("chatter_events") or {} for n in names]
+        if all(chatter):
+            row["chatter_events"] = int(sum(sum(c.values()) for c in chatter))
         trained = [r for r in runs if r.algorithm == group]
         if trained:
             row["train_wall_time_s"] = spread([float(r.metrics["wall_time_s"]) for r in trained])
@@ -138,7 +158,7 @@ def _failure_claims(rows: dict[str, Any]) -> list[str]:
         "RMSE and ranks nowhere."
         for g in failed
     ]
-    if any(g in failed for g in ("pd", *LEARNED)):
+    if any(g in failed for g in ("pd", *PAPER)):
         out.append(
             "**The paper's claims are not checked**: they compare PD and the learned adapters, "
             "and at least one of them failed."
@@ -153,10 +173,17 @@ def claims(rows: dict[str, Any]) -> list[str]:
     failed, no claim comparing them is made.
     """
     failures = _failure_claims(rows)
-    if any(g in failed_groups(rows) for g in ("pd", *LEARNED)):
+    if any(g not in rows for g in PAPER):
+        return [
+            *failures,
+            "**The paper's claims are not checked**: the study ran without "
+            "all of its algorithms (ppo, td3_dense, td3_sparse).",
+            *smoothness_claims(rows),
+        ]
+    if any(g in failed_groups(rows) for g in ("pd", *PAPER)):
         return failures
-    mean = {g: rows[g]["rmse_sum_deg"]["mean"] for g in ("pd", *LEARNED)}
-    best = min(LEARNED, key=lambda g: mean[g])
+    mean = {g: rows[g]["rmse_sum_deg"]["mean"] for g in ("pd", *PAPER)}
+    best = min(PAPER, key=lambda g: mean[g])
     out = []
     runner_up = "td3_dense" if best == "td3_sparse" else "td3_sparse"
     gap, resolved = _gap(rows[best]["rmse_sum_deg"], rows[runner_up]["rmse_sum_deg"])
@@ -202,7 +229,13 @@ def claims(rows: dict[str, Any]) -> list[str]:
         )
     for ref in (g for g in rows if g not in ("pd", *LEARNED, *failed_groups(rows))):
         value = rows[ref]["rmse_sum_deg"]["mean"]
-        beaten = [LEARNED[g] for g in LEARNED if rows[g]["rmse_sum_deg"]["mean"] < value]
+        beaten = [
+            LEARNED[g]
+            for g in LEARNED
+            if g in rows
+            and g not in failed_groups(rows)
+            and rows[g]["rmse_sum_deg"]["mean"] < value
+        ]
         out.append(
             f"**Not in the paper: the constant scale {ref}** (PD with the gains scaled, no "
             f"learning) gives {value:.2f} deg (ratio {rows[ref]['ratio_to_pd']['mean']:.2f}); "
@@ -215,4 +248,34 @@ def claims(rows: dict[str, Any]) -> list[str]:
         f"{knee_s['mean']:.2f} deg vs TD3 dense {knee_d['mean']:.2f} deg ({gap}): our result "
         f"{_verdict(knee_s['mean'] < knee_d['mean'], resolved)}."
     )
+    out += smoothness_claims(rows)
     return failures + out
+
+
+def smoothness_claims(rows: dict[str, Any]) -> list[str]:
+    """Sentences on the torque each group applies against PD's (issue 16's rules)."""
+    pd = rows["pd"]
+    if "torque_hf_fraction" not in pd:
+        return []
+    out = []
+    for group, row in rows.items():
+        if group == "pd" or "torque_hf_fraction" not in row or row.get("status") == "failed":
+            continue
+        hf = {j: row["torque_hf_fraction"][j] / max(pd["torque_hf_fraction"][j], 1e-12)
+              for j in JOINTS}  # fmt: skip
+        flips_ok = all(
+            row["torque_sign_flip_rate"][j] <= 1.5 * pd["torque_sign_flip_rate"][j] + 0.01
+            for j in JOINTS
+        )
+        smooth = flips_ok and max(hf.values()) <= 2.0 and row.get("chatter_events", 0) == 0
+        label = LEARNED.get(group, group)
+        out.append(
+            f"**Torque of {label}:** HF fraction {hf['hip']:.1f}x / {hf['knee']:.1f}x PD's "
+            f"(hip / knee), {row.get('chatter_events', 0)} chatter events, sign flips "
+            f"{100 * row['torque_sign_flip_rate']['hip']:.1f} % / "
+            f"{100 * row['torque_sign_flip_rate']['knee']:.1f} % of steps (PD "
+            f"{100 * pd['torque_sign_flip_rate']['hip']:.1f} % / "
+            f"{100 * pd['torque_sign_flip_rate']['knee']:.1f} %): "
+            + ("PD-like by issue 16's rules." if smooth else "rougher than issue 16's rules allow.")
+        )
+    return out

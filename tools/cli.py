@@ -24,7 +24,10 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "train": ("tools.train", "train a learned PD adapter (exo train td3 ...)"),
     "evaluate": ("tools.evaluate", "run controllers on the same subjects and seeds; table, JSON"),
     "demo": ("tools.demo", "PD vs computed torque vs the shipped TD3 adapter (plots, JSON)"),
-    "study": ("tools.study", "the paper's comparison: PD, PPO, TD3 dense/sparse over seeds"),
+    "study": (
+        "tools.study",
+        "the paper's comparison over seeds: PD, PPO, TD3 dense/sparse and the safe TD3",
+    ),
     "sweep": ("tools.sweep", "train every point of a grid of configurations (TOML), on Ray"),
     "export": ("tools.export", "export a trained adapter: ONNX, NumPy weights, contract.json"),
     "run": ("tools.run_device", "the 500 Hz runtime over CAN against the simulated device"),

@@ -1,14 +1,16 @@
-"""``exo study``: the paper's section 4 comparison, reproducible: PD, PPO, TD3 dense, TD3 sparse.
+"""``exo study``: the paper's comparison over seeds: PD, PPO, TD3 dense/sparse and the safe TD3.
 
 For every seed it trains (or loads, when the run folder already holds a finished checkpoint with
 the same configuration; or resumes a killed run) the PPO adapter (:func:`controllers.learning.ppo.
 train_ppo`), the TD3 adapter with dense and with sparse reward (:func:`controllers.learning.td3.
-train_td3`), then evaluates every policy and the PD baseline with
+train_td3`) and the safe TD3 adapters (``td3_safe_dense``, ``td3_safe_sparse``: ``exo train td3
+--safe``, docs/safe_adaptation.md; ``--algorithms`` picks a subset), then evaluates every policy
+and the PD baseline with
 :func:`controllers.evaluation.evaluate` on the same randomised subjects (evaluation seeds,
 disjoint from the training and validation seeds), and writes
 
 * ``DOCS/study.md``: the results table (mean and spread over the seeds, RMSE per joint in
-  degrees), per-seed values, the commands, wall-clock times and the comparison with the paper's
+  degrees, the torque's sign flips, HF fraction, chatter events and saturation), per-seed values, the commands, wall-clock times and the comparison with the paper's
   claims (generated from the numbers);
 * ``DOCS/study/*.png``: Fig. 4 (desired vs actual angle per controller), Fig. 5 (tracking error
   over time and RMSE bars with the spread over seeds), and the learning curves;
@@ -53,16 +55,22 @@ def _config(algorithm: str, seed: int, args: argparse.Namespace) -> Any:
         changes = parse_set(args.ppo_set, PPOConfig)
         changes.update(seed=seed, total_frames=args.ppo_steps, reward=args.ppo_reward)
         return PPOConfig(**changes)
-    from controllers.learning.td3 import TD3Config
+    from controllers.learning.td3_config import SAFE_TASK, TD3Config
 
     changes = parse_set(args.td3_set, TD3Config)
-    changes.update(seed=seed, total_frames=args.td3_steps, reward=algorithm.split("_")[1])
+    if algorithm.startswith("td3_safe_"):
+        leaves = TD3Config.field_paths()
+        given = {leaves[k] for k in changes}
+        changes = {**{k: v for k, v in SAFE_TASK.items() if leaves[k] not in given}, **changes}
+    changes.update(seed=seed, total_frames=args.td3_steps, reward=algorithm.split("_")[-1])
     return TD3Config(**changes)
 
 
 def _command(algorithm: str, config: Any, folder: Path, sets: list[str]) -> str:
     name = "ppo" if algorithm == "ppo" else "td3"
     argv = ["exo", "train", name, "--reward", config.reward, "--seed", str(config.seed)]
+    if algorithm.startswith("td3_safe_"):
+        argv.append("--safe")
     argv += ["--steps", str(config.total_frames)]
     for item in sets:
         argv += ["--set", item]
@@ -130,7 +138,7 @@ def _on_ray(args: argparse.Namespace) -> tuple[list[Run], dict[str, Any]]:
 
     torch.set_num_threads(1)  # the driver's inference timings, as the sequential path's
     storage = storage_path(str(args.out), "--out")
-    pairs = [(algorithm, seed) for seed in args.seeds for algorithm in LEARNED]
+    pairs = [(algorithm, seed) for seed in args.seeds for algorithm in args.algorithms]
     specs, tasks = [], []
     for algorithm, seed in pairs:
         config, _, command = _planned(algorithm, seed, args)
@@ -196,9 +204,26 @@ def _seeds(text: str) -> list[int]:
     return seeds
 
 
+def _algorithms(text: str) -> list[str]:
+    names = [t.strip() for t in text.split(",") if t.strip()]
+    unknown = [n for n in names if n not in LEARNED]
+    if not names or unknown:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected a comma-separated subset of {', '.join(LEARNED)}"
+        )
+    return list(dict.fromkeys(names))
+
+
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
     parser = parser or Parser(prog="exo study", description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=_seeds, default=[0, 1, 2], help="run seeds (0,1,2)")
+    parser.add_argument(
+        "--algorithms",
+        type=_algorithms,
+        default=list(LEARNED),
+        help=f"comma-separated subset of {','.join(LEARNED)} (default: all; the paper's claims "
+        "need ppo, td3_dense and td3_sparse)",
+    )
     parser.add_argument("--out", type=Path, default=Path("out/study"), help="run folders")
     parser.add_argument(
         "--docs", type=Path, default=Path("docs"), help="where study.md and study/*.png go"
@@ -252,6 +277,7 @@ def _argv(args: argparse.Namespace) -> str:
         "study",
         "--seeds",
         ",".join(str(s) for s in args.seeds),
+        *([] if args.algorithms == list(LEARNED) else ["--algorithms", ",".join(args.algorithms)]),
         "--ppo-steps",
         str(args.ppo_steps),
         "--ppo-reward",
@@ -320,7 +346,9 @@ def run(args: argparse.Namespace) -> int:
             t_trained = time.perf_counter()  # training and evaluation overlap on Ray
         else:
             runs = [
-                train_or_load(algorithm, seed, args) for seed in args.seeds for algorithm in LEARNED
+                train_or_load(algorithm, seed, args)
+                for seed in args.seeds
+                for algorithm in args.algorithms
             ]
             t_trained = time.perf_counter()
         extra = [make_controller(spec) for spec in dict.fromkeys(args.reference_scale)]

@@ -50,3 +50,41 @@ def test_study_summary_spread_and_claims() -> None:
     assert (
         "20% on average, over 10% on some seeds only: our result partly agrees" in claims(rows)[1]
     )
+
+
+def _smooth(hip: float, knee: float, hf: tuple[float, float], flips: tuple[float, float],
+            chatter: int) -> dict[str, Any]:  # fmt: skip
+    return {
+        **_metrics(hip, knee),
+        "torque_hf_fraction": {"hip": hf[0], "knee": hf[1]},
+        "torque_sign_flip_rate": {"hip": flips[0], "knee": flips[1]},
+        "saturation_fraction": {"hip": 0.1, "knee": 0.0},
+        "chatter_events": {"hip": chatter, "knee": 0},
+    }
+
+
+def test_the_study_reports_the_torque_beside_the_rmse() -> None:
+    controllers = {"pd": _smooth(2.0, 1.0, (1e-4, 4e-4), (0.01, 0.01), 0)}
+    runs = []
+    for seed, (hf_hip, chatter) in enumerate([(1.5e-4, 0), (2.5e-4, 0)]):
+        controllers[f"td3_safe_sparse/s{seed}"] = _smooth(
+            1.5, 0.8, (hf_hip, 4e-4), (0.012, 0.011), chatter
+        )
+        controllers[f"td3_sparse/s{seed}"] = _smooth(1.2, 0.6, (4e-3, 1e-2), (0.02, 0.03), 3)
+        runs += [
+            Run("td3_safe_sparse", seed, Path("a.pt"), {"wall_time_s": 1.0, "frames": 5}),
+            Run("td3_sparse", seed, Path("b.pt"), {"wall_time_s": 1.0, "frames": 5}),
+        ]
+    rows = summarize(controllers, runs, [])
+    assert set(rows) == {"pd", "td3_sparse", "td3_safe_sparse"}  # no empty groups
+    safe = rows["td3_safe_sparse"]
+    assert safe["torque_hf_fraction"]["hip"] == pytest.approx(2e-4)  # mean over the seeds
+    assert safe["chatter_events"] == 0 and rows["td3_sparse"]["chatter_events"] == 6
+    text = claims(rows)
+    assert text[0].startswith("**The paper's claims are not checked**")
+    (safe_line,) = [t for t in text if "TD3 safe sparse" in t]
+    assert "HF fraction 2.0x / 1.0x PD's" in safe_line and safe_line.endswith(
+        "PD-like by issue 16's rules."
+    )
+    (plain_line,) = [t for t in text if "**Torque of TD3 sparse:**" in t]
+    assert "6 chatter events" in plain_line and plain_line.endswith("rules allow.")
