@@ -175,7 +175,12 @@ def run_virtual(
             env_config.preview_offsets,
             int(round(ref_traj.imu_time[0] * env_config.reference.imu_rate)),
         )
-        ctrl.reset(ExoLeaderFollowerEnv(env_config))
+        # the controller's own env, reset as the device's: the wearer's model a device holds
+        # after identifying its wearer (a model-aware controller or the safe adapter's bound
+        # reads it), never the device's simulation state
+        own = ExoLeaderFollowerEnv(env_config)
+        own.reset(seed=seed, options=None if subject is None else {"subject": subject})
+        ctrl.reset(own)
         safety = (
             None
             if supervisor is None

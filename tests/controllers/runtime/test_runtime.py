@@ -171,3 +171,20 @@ def test_evaluate_gains_device_options_that_default_off() -> None:
         with_latency([PD()], -0.1, 0.002)
     plain = evaluate(["pd"], n_subjects=1, episode_duration=0.2)
     assert "latency_s" not in plain["config"] and "encoder_bits" not in plain["config"]
+
+
+def test_the_safe_adapter_runs_on_the_device_inside_its_wearers_bound() -> None:
+    """``exo run --controller td3_safe`` raised: the controller was reset on an env without an
+    episode, so it had no wearer model for its bound; it now gets the device's wearer."""
+    from controllers.learning.safe_task import episode_bound
+    from exo_pin.sim.env import ExoLeaderFollowerEnv
+
+    config = evaluation_config(episode_duration=0.6, subject_file=SUBJECT)
+    run = run_virtual("td3_safe", config, evaluation_seed(0, 0), supervisor=standard_supervisor)
+    assert [e["to"] for e in run["supervisor_events"]] == ["enable", "assist", "stopped"]
+    env = ExoLeaderFollowerEnv(config)
+    env.reset(seed=evaluation_seed(0, 0))
+    bound = episode_bound(env, (100.0, 100.0), (50.0, 50.0))
+    scale = run["rollout"].scale
+    assert np.all(scale[np.isfinite(scale)] <= bound.max() + 1e-9)
+    assert run["controllers"]["td3_safe"]["rmse_deg"] is not None
