@@ -74,6 +74,9 @@ class AdapterConfig:
         scale_interpolation: ``"hold"``, ``"linear"`` or ``"lowpass"`` (every control step the
             scale follows the latest decision through :class:`ScaleSmoother`).
         scale_cutoff_hz: Cut-off of the ``"lowpass"`` filter [Hz].
+        gravity: Add the gravity torque ``G(q)`` of the wearer's identified model at the
+            measured angles, unscaled (a model-aware base: ``tau = a tau_PD + G(q)``, issue 17);
+            needs ``stability_model="episode"`` (the same model as the bound).
         scale_relative: The policy's output is a fraction of the bound, not the scale: the
             scale is ``u * b_j`` (the safe task, :mod:`controllers.learning.safe_task`); needs
             ``stability_bound``.
@@ -90,13 +93,15 @@ class AdapterConfig:
     scale_interpolation: str = "hold"
     scale_relative: bool = False
     scale_cutoff_hz: float = SCALE_CUTOFF_HZ
+    gravity: bool = False
 
     @classmethod
-    def safe(cls, relative: bool = False) -> AdapterConfig:
+    def safe(cls, relative: bool = False, gravity: bool = False) -> AdapterConfig:
         """The options the safe task trains with: the bound of each episode's wearer in the
         simulator's loop, 20 % margin, the 3 Hz low-pass scale filter; the policy's output the
         scale, clipped to the bound (``task.safety="bound"``), or with ``relative`` a fraction
-        of the bound (``task.safety="fraction"``)."""
+        of the bound (``task.safety="fraction"``); with ``gravity`` plus ``G(q)``
+        (``task.base="pdg"``)."""
         return cls(
             stability_bound=True,
             stability_margin=0.2,
@@ -104,6 +109,7 @@ class AdapterConfig:
             stability_model="episode",
             scale_interpolation="lowpass",
             scale_relative=relative,
+            gravity=gravity,
         )
 
     def __post_init__(self) -> None:
@@ -114,6 +120,11 @@ class AdapterConfig:
             raise ParameterError(
                 f"stability_model={self.stability_model!r}: expected 'episode', a model, "
                 "parameters or None"
+            )
+        if self.gravity and self.stability_model != "episode":
+            raise ParameterError(
+                "gravity=True needs stability_model='episode' (G comes from the wearer's "
+                "identified model, the bound's)"
             )
         if self.scale_relative and not self.stability_bound:
             raise ParameterError("scale_relative=True needs stability_bound=True")
@@ -179,6 +190,7 @@ class PDAdapter(Controller):
         self._calls = 0
         self._dt = 0.002
         self._smoother: ScaleSmoother | None = None
+        self._gravity: tuple[Any, Any] | None = None
         self.policy = policy
         self.bounds = (lo, hi)
         self.kp = gain_pair("kp", kp)
@@ -203,6 +215,10 @@ class PDAdapter(Controller):
         self._calls = 0
         self._prev_decision = self._decision = None
         self.scale_high = self._stability_high(env) if self.config.stability_bound else None
+        self._gravity = None
+        if self.config.gravity:
+            model = env.episode.model.model  # the wearer as identified (AdapterConfig)
+            self._gravity = (model, model.createData())
         features = getattr(self.policy, "features", None)
         needed = getattr(features, "preview_points", None)
         if needed is not None and needed != self.preview_points:
@@ -288,7 +304,17 @@ class PDAdapter(Controller):
             self.last_scale = self._decision
         self._calls += 1
         scale = self.last_scale
-        return scale * pd_torque(arr, self.preview_points, self.kp, self.kd)
+        tau = scale * pd_torque(arr, self.preview_points, self.kp, self.kd)
+        if self._gravity is not None:
+            tau = tau + gravity_torque(*self._gravity, arr[0:2])
+        return tau
+
+
+def gravity_torque(model: Any, data: Any, q: np.ndarray) -> np.ndarray:
+    """``G(q)`` of a Pinocchio model [N m] (the model-aware base's term)."""
+    import pinocchio as pin
+
+    return np.asarray(pin.computeGeneralizedGravity(model, data, np.asarray(q, dtype=np.float64)))
 
 
 class ScaleSmoother:

@@ -25,8 +25,8 @@ if TYPE_CHECKING:
 SHIPPED_TD3 = Path(__file__).resolve().parent / "checkpoints" / "td3_sparse.pt"
 #: The shipped safe adapters (``td3_safe[:sparse|dense]``, ``docs/safe_adaptation.md``).
 SHIPPED_SAFE = {
-    reward: Path(__file__).resolve().parent / "checkpoints" / f"td3_safe_{reward}.pt"
-    for reward in ("sparse", "dense")
+    variant: Path(__file__).resolve().parent / "checkpoints" / f"td3_safe_{variant}.pt"
+    for variant in ("sparse", "dense", "pdg_sparse")
 }
 
 
@@ -127,7 +127,9 @@ def td3_adapter(
     cfg = meta["config"]
     safety = cfg.get("safety", "none")
     if safety != "none":
-        safe = AdapterConfig.safe(relative=safety == "fraction")
+        safe = AdapterConfig.safe(
+            relative=safety == "fraction", gravity=cfg.get("base", "pd") == "pdg"
+        )
         if config is not None and config != safe:
             raise ParameterError(
                 f"checkpoint {str(path)!r} was trained on the safe task (safety={safety!r}); "
@@ -146,14 +148,15 @@ def td3_adapter(
 
 
 def _td3_safe(arg: str | None) -> Controller:
-    reward = arg or "sparse"
-    if reward not in SHIPPED_SAFE:
+    variant = arg or "sparse"
+    if variant not in SHIPPED_SAFE:
         raise ParameterError(
-            f"'td3_safe:{arg}': expected td3_safe, td3_safe:sparse or td3_safe:dense (the "
-            "shipped safe adapters); another safe checkpoint runs as td3:PATH"
+            f"'td3_safe:{arg}': expected td3_safe, td3_safe:sparse, td3_safe:dense or "
+            "td3_safe:pdg_sparse (the shipped safe adapters); another safe checkpoint runs as "
+            "td3:PATH"
         )
-    name = "td3_safe" if arg is None else f"td3_safe:{reward}"
-    return td3_adapter(SHIPPED_SAFE[reward], name=name)
+    name = "td3_safe" if arg is None else f"td3_safe:{variant}"
+    return td3_adapter(SHIPPED_SAFE[variant], name=name)
 
 
 def _transparent(arg: str | None) -> Controller:

@@ -29,6 +29,7 @@ from exo_pin.sim.config import EnvConfig, SubjectDistribution
 from exo_pin.sim.scenarios import DEFAULT_SCENARIO, apply_scenario, get_scenario
 
 __all__ = [
+    "BASES",
     "CONDITION_SETS",
     "OMITTED_AT_DEFAULT",
     "SAFETY_MODES",
@@ -47,6 +48,7 @@ OMITTED_AT_DEFAULT: dict[str, Any] = {
     "safety": "none",
     "smoothness_weight": 0.0,
     "conditions": "",
+    "base": "pd",
 }
 
 
@@ -55,6 +57,8 @@ OMITTED_AT_DEFAULT: dict[str, Any] = {
 SAFETY_MODES = ("none", "bound", "fraction")
 #: ``task.conditions`` values: ``""`` (the task's own env) or a split of the benchmark suite.
 CONDITION_SETS = ("", "train")
+#: ``task.base`` values: the torque the scale multiplies (``"pdg"`` adds the model's gravity).
+BASES = ("pd", "pdg")
 
 
 def check_ints(group: Any, names: tuple[str, ...]) -> None:
@@ -100,6 +104,9 @@ class TaskConfig:
             (``safety="bound"`` only; :class:`~controllers.learning.safe_task.SafeAdapterWrapper`).
         conditions: ``""`` (this task's own env) or ``"train"``: each episode draws a
             condition of the suite's training split (``controllers.suite.SPLITS``).
+        base: ``"pd"`` (``tau = a tau_PD``) or ``"pdg"`` (``tau = a tau_PD + G(q)``, the
+            gravity of the wearer's identified model unscaled: the model-aware base of issue
+            17); ``"pdg"`` needs a safe task.
     """
 
     bounds: tuple[float, float]
@@ -118,6 +125,7 @@ class TaskConfig:
     safety: str = "none"
     smoothness_weight: float = 0.0
     conditions: str = ""
+    base: str = "pd"
 
     def __post_init__(self) -> None:
         if self.safety not in SAFETY_MODES:
@@ -141,6 +149,13 @@ class TaskConfig:
             raise ParameterError(
                 f"bounds={self.bounds!r}: with safety='bound' the scale is clipped to the "
                 "certified bound and must not be negative; expected 0 <= low < high"
+            )
+        if self.base not in BASES:
+            raise ParameterError(f"base={self.base!r} must be one of {BASES}")
+        if self.base != "pd" and self.safety == "none":
+            raise ParameterError(
+                f"base={self.base!r} needs safety='bound' or 'fraction' (the model-aware base "
+                "is trained on the safe task)"
             )
         if self.conditions and self.scenario != DEFAULT_SCENARIO:
             raise ParameterError(

@@ -63,7 +63,8 @@ def checkpoint_of(spec: str) -> Path:
     if prefix == "td3_safe":
         if arg and arg not in SHIPPED_SAFE:
             raise ParameterError(
-                f"controller {spec!r}: expected td3_safe, td3_safe:sparse or td3_safe:dense"
+                f"controller {spec!r}: expected td3_safe, td3_safe:sparse, td3_safe:dense or "
+                "td3_safe:pdg_sparse"
             )
         return SHIPPED_SAFE[arg or "sparse"]
     if prefix != "td3":
@@ -220,10 +221,13 @@ def export_policy(spec: str, out: str | Path) -> dict[str, Any]:
     }
     safety = config.get("safety", "none")
     if safety != "none":  # the safe task's adapter (docs/safe_adaptation.md)
-        safe = AdapterConfig.safe(relative=safety == "fraction")
+        safe = AdapterConfig.safe(
+            relative=safety == "fraction", gravity=config.get("base", "pd") == "pdg"
+        )
         contract["safety"] = {
             "mode": safety,
             "scale": "scale * b" if safe.scale_relative else "min(scale, b)",
+            "gravity": safe.gravity,
             "bound": "b: the certified per-joint bound of the wearer's identified model "
             "(controllers.stability.stability_bound), the simulator's loop (no delay), margin "
             f"{safe.stability_margin}; a device loop with one period of delay needs its own",

@@ -46,7 +46,7 @@ import numpy as np
 from gymnasium import spaces
 from scipy.signal import butter
 
-from controllers.adapter import SCALE_CUTOFF_HZ, ScaleSmoother
+from controllers.adapter import SCALE_CUTOFF_HZ, ScaleSmoother, gravity_torque
 from controllers.learning.config import CONDITION_SETS, SAFETY_MODES
 from exo_pin.conventions import CONTROL_RATE
 from exo_pin.exceptions import ParameterError, ShapeError
@@ -146,6 +146,7 @@ class SafeAdapterWrapper(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndar
         repeat: int,
         smoothness_weight: float,
         relative: bool = False,
+        gravity: bool = False,
     ) -> None:
         super().__init__(env)
         from controllers.smoothness import HF_CUTOFF_HZ
@@ -160,6 +161,8 @@ class SafeAdapterWrapper(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndar
                 expected += " <= 1 (a fraction of the bound)"
             raise ParameterError(f"bounds={bounds!r}: expected {expected}")
         self.relative = bool(relative)
+        self.gravity = bool(gravity)
+        self._gravity: tuple[Any, Any] | None = None
         if not (np.isfinite(smoothness_weight) and smoothness_weight >= 0.0):
             raise ParameterError(f"smoothness_weight={smoothness_weight!r} must be >= 0")
         self.bounds = (lo, hi)
@@ -187,6 +190,9 @@ class SafeAdapterWrapper(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndar
         obs, info = self.env.reset(seed=seed, options=options)
         base = self._base()
         self._bound = episode_bound(base, self.kp, self.kd)
+        if self.gravity:
+            model = base.episode.model.model
+            self._gravity = (model, model.createData())
         self._prev = None
         self._obs = obs
         self._highpass.reset()
@@ -214,8 +220,11 @@ class SafeAdapterWrapper(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndar
         for _ in range(self.repeat):
             scale = self._smoother.step(decision)
             tau_pd = pd_torque(obs.astype(np.float64), base.config.preview_points, self.kp, self.kd)
-            obs, reward, terminated, truncated, info = self.env.step(scale * tau_pd)
-            high = self._highpass(np.asarray(info.get("tau_applied", scale * tau_pd)))
+            tau = scale * tau_pd
+            if self._gravity is not None:
+                tau = tau + gravity_torque(*self._gravity, obs[0:2])
+            obs, reward, terminated, truncated, info = self.env.step(tau)
+            high = self._highpass(np.asarray(info.get("tau_applied", tau)))
             cost = weight * float(high @ high)
             penalty += cost
             total += float(reward) - cost

@@ -130,6 +130,7 @@ def make_env(config: TD3Config) -> tuple[TransformedEnv, EpisodeSeeder]:
             repeat,
             task.smoothness_weight,
             relative=task.safety == "fraction",
+            gravity=task.base == "pdg",
         )
     else:
         adapter = PDAdapterWrapper(limited, bounds=task.bounds, kp=task.kp, kd=task.kd)

@@ -23,7 +23,9 @@ def exported_adapter(folder: str, backend: str = "numpy") -> PDAdapter:
     safety = policy.contract.get("safety")
     config = None
     if safety is not None:  # a safe adapter: its bound and scale filter, as trained
-        config = AdapterConfig.safe(relative=safety["mode"] == "fraction")
+        config = AdapterConfig.safe(
+            relative=safety["mode"] == "fraction", gravity=bool(safety.get("gravity", False))
+        )
         if config.scale_cutoff_hz != safety["scale_cutoff_hz"]:
             raise ParameterError(
                 f"{folder}: contract scale_cutoff_hz={safety['scale_cutoff_hz']!r}; this "

@@ -140,7 +140,7 @@ def test_exported_runs_as_a_controller_like_td3(exported: Path) -> None:
     assert ours.hold_steps == td3.hold_steps and ours.bounds == td3.bounds  # type: ignore[attr-defined]
     with pytest.raises(ParameterError, match="'exported' needs a folder"):
         make_controller("exported")
-    with pytest.raises(ParameterError, match="only td3\[:CKPT\] and td3_safe"):
+    with pytest.raises(ParameterError, match=r"only td3\[:CKPT\] and td3_safe"):
         export_policy("ppo", exported.parent / "x")
     assert json.loads((exported / "contract.json").read_text())["controller"] == "td3"
 

@@ -44,19 +44,36 @@ def _wrapped(
     )
 
 
+class _Recorder(gym.Wrapper):  # type: ignore[type-arg]
+    """Keeps the applied torque of every control step."""
+
+    def __init__(self, env: gym.Env) -> None:  # type: ignore[type-arg]
+        super().__init__(env)
+        self.taus: list[np.ndarray] = []
+
+    def step(self, action: np.ndarray):  # type: ignore[no-untyped-def]
+        out = self.env.step(action)
+        self.taus.append(np.array(out[4]["tau_applied"]))
+        return out
+
+
 def _schedule(n: int) -> list[np.ndarray]:
     rng = np.random.default_rng(3)
     return [rng.uniform(0.3, 1.0, 2) for _ in range(n)]
 
 
-@pytest.mark.parametrize("relative", [False, True])
+@pytest.mark.parametrize(("relative", "gravity"), [(False, False), (True, False), (False, True)])
 def test_the_training_wrapper_and_the_deployed_adapter_apply_the_same_torque(
-    relative: bool,
+    relative: bool, gravity: bool
 ) -> None:
     config = EnvConfig(subject=LIGHT, episode_duration=0.6)
     high = 1.0 if relative else 2.0
     decisions = [u * high for u in _schedule(40)]
-    wrapper = _wrapped(config, relative=relative, high=high)
+    env = gym.wrappers.TimeLimit(ExoLeaderFollowerEnv(config), config.max_episode_steps)
+    recorder = _Recorder(env)
+    wrapper = SafeAdapterWrapper(
+        recorder, (0.3, high), (100.0, 100.0), (50.0, 50.0), 10, 0.0, relative, gravity
+    )
     wrapper.reset(seed=11)
     trained = []
     for u in decisions:
@@ -65,12 +82,32 @@ def test_the_training_wrapper_and_the_deployed_adapter_apply_the_same_torque(
         if term or trunc:
             break
     it = iter(decisions)
-    adapter = PDAdapter(
-        lambda obs: next(it), (0.3, high), hold_steps=10, config=AdapterConfig.safe(relative)
-    )
+    safe = AdapterConfig.safe(relative, gravity=gravity)
+    adapter = PDAdapter(lambda obs: next(it), (0.3, high), hold_steps=10, config=safe)
     ro = run_episode(ExoLeaderFollowerEnv(config), adapter, 11)
-    # the deployed adapter's scale at the last step of each decision is the wrapper's
+    # the deployed adapter's scale at the last step of each decision is the wrapper's, and so
+    # is the torque it applies at every step
     np.testing.assert_allclose(ro.scale[9::10][: len(trained)], np.array(trained), rtol=1e-12)
+    n = len(recorder.taus)
+    np.testing.assert_allclose(ro.tau_applied[:n], np.array(recorder.taus), rtol=1e-9, atol=1e-9)
+
+
+def test_the_model_aware_base_adds_the_wearers_gravity_unscaled() -> None:
+    env = ExoLeaderFollowerEnv(EnvConfig(subject=LIGHT, episode_duration=0.2))
+    obs, _ = env.reset(seed=0)
+    plain = PDAdapter(lambda o: np.array([1.2, 0.8]), (0.3, 2.0), config=AdapterConfig.safe())
+    model = PDAdapter(
+        lambda o: np.array([1.2, 0.8]), (0.3, 2.0), config=AdapterConfig.safe(gravity=True)
+    )
+    plain.reset(env)
+    model.reset(env)
+    expected = plain(obs, {}) + env.episode.model.gravity(obs[0:2])
+    np.testing.assert_allclose(model(obs, {}), expected, rtol=1e-12)
+    assert np.abs(env.episode.model.gravity(obs[0:2])).max() > 1.0  # a term that matters
+    with pytest.raises(ParameterError, match="gravity=True needs stability_model='episode'"):
+        AdapterConfig(gravity=True)
+    with pytest.raises(ParameterError, match="base='pdg' needs safety='bound' or 'fraction'"):
+        TaskConfig(bounds=(0.0, 2.0), base="pdg")
 
 
 def test_a_scale_above_the_bound_gets_the_bound() -> None:
@@ -149,19 +186,6 @@ def test_the_high_pass_is_the_butterworth_filter() -> None:
     np.testing.assert_allclose(y, sosfilt(hp.sos, x, axis=0), atol=1e-12)
     hp.reset()
     np.testing.assert_allclose(hp(x[0]), y[0])
-
-
-class _Recorder(gym.Wrapper):  # type: ignore[type-arg]
-    """Keeps the applied torque of every control step."""
-
-    def __init__(self, env: gym.Env) -> None:  # type: ignore[type-arg]
-        super().__init__(env)
-        self.taus: list[np.ndarray] = []
-
-    def step(self, action: np.ndarray):  # type: ignore[no-untyped-def]
-        out = self.env.step(action)
-        self.taus.append(np.array(out[4]["tau_applied"]))
-        return out
 
 
 def test_the_penalty_is_the_high_passed_torque_power() -> None:
