@@ -26,7 +26,7 @@ SHIPPED_TD3 = Path(__file__).resolve().parent / "checkpoints" / "td3_sparse.pt"
 #: The shipped safe adapters (``td3_safe[:sparse|dense]``, ``docs/safe_adaptation.md``).
 SHIPPED_SAFE = {
     variant: Path(__file__).resolve().parent / "checkpoints" / f"td3_safe_{variant}.pt"
-    for variant in ("sparse", "dense", "pdg_sparse")
+    for variant in ("sparse", "dense")
 }
 
 
@@ -151,9 +151,8 @@ def _td3_safe(arg: str | None) -> Controller:
     variant = arg or "sparse"
     if variant not in SHIPPED_SAFE:
         raise ParameterError(
-            f"'td3_safe:{arg}': expected td3_safe, td3_safe:sparse, td3_safe:dense or "
-            "td3_safe:pdg_sparse (the shipped safe adapters); another safe checkpoint runs as "
-            "td3:PATH"
+            f"'td3_safe:{arg}': expected td3_safe, td3_safe:sparse or td3_safe:dense (the "
+            "shipped safe adapters); another safe checkpoint runs as td3:PATH"
         )
     name = "td3_safe" if arg is None else f"td3_safe:{variant}"
     return td3_adapter(SHIPPED_SAFE[variant], name=name)

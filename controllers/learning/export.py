@@ -63,8 +63,7 @@ def checkpoint_of(spec: str) -> Path:
     if prefix == "td3_safe":
         if arg and arg not in SHIPPED_SAFE:
             raise ParameterError(
-                f"controller {spec!r}: expected td3_safe, td3_safe:sparse, td3_safe:dense or "
-                "td3_safe:pdg_sparse"
+                f"controller {spec!r}: expected td3_safe, td3_safe:sparse or td3_safe:dense"
             )
         return SHIPPED_SAFE[arg or "sparse"]
     if prefix != "td3":
