@@ -42,6 +42,11 @@ DERIVED_GAITS: dict[str, Path] = {
     / "data"
     / "gait"
     / "derived_slow_stance_cycle.csv",
+    "crouch": Path(__file__).resolve().parents[1]
+    / "exo_pin"
+    / "data"
+    / "gait"
+    / "synthetic_crouch_cycle.csv",
 }
 
 
@@ -278,6 +283,18 @@ register_condition(
     )
 )
 
+register_condition(
+    Condition(
+        "crouch",
+        reference="derived:crouch",
+        cycle_duration=1.3,
+        description="randomised wearers; synthetic crouch-like cycle (hip 17-64 deg, knee "
+        "37-72 deg: gravity-dominated); 1.3 s",
+        source="synthetic, not measured: two cosines spanning issue 17's crouch ranges "
+        "(controllers.suite_run.derived_crouch_cycle)",
+    )
+)
+
 #: The suite's split (condition names): train on part of the wearer and gait space, report the
 #: held-out wearers (outside the training masses and heights) and gait shapes separately.
 SPLITS: dict[str, tuple[str, ...]] = {
@@ -294,7 +311,7 @@ SPLITS: dict[str, tuple[str, ...]] = {
         "walk_stop_and_go",
     ),
     "heldout_wearers": ("45kg_1.50m", "45kg_1.95m", "120kg_1.50m", "120kg_1.95m"),
-    "heldout_gaits": ("eq8", "slow_stance"),
+    "heldout_gaits": ("eq8", "slow_stance", "crouch"),
 }
 #: The training part's wearer ranges (the default distribution's): body mass [kg], height [m].
 TRAINING_BODY_MASS = SubjectDistribution().body_mass

@@ -1,5 +1,6 @@
 """The benchmark suite's pieces that tests check: derived gait, condition bound, grid, targets.
 
+* :func:`derived_crouch_cycle`: the ``crouch`` gait shape, synthetic (gravity-dominated).
 * :func:`derived_slow_cycle`: the ``slow_stance`` gait shape (:data:`controllers.suite.
   DERIVED_GAITS`), derived from the bundled cycle, not measured (``docs/suite.md``).
 * :func:`condition_bound`: the certified stability bound of a condition's episodes
@@ -73,22 +74,56 @@ def derived_slow_cycle() -> tuple[np.ndarray, np.ndarray]:
     return time, np.vstack([angles, angles[:1]])
 
 
-def derived_slow_csv_text() -> str:
-    """:func:`derived_slow_cycle` as a leader CSV (``time_s,hip_rad,knee_rad``)."""
-    time, angles = derived_slow_cycle()
+#: The crouch-like cycle: mean and amplitude of hip and knee flexion [deg], knee phase lag [rad].
+CROUCH_HIP = (40.5, 23.5)
+CROUCH_KNEE = (54.5, 17.5)
+CROUCH_KNEE_LAG = 1.0
+#: Its stride [s] and samples (a closing row is added).
+CROUCH_STRIDE = 1.3
+CROUCH_ROWS = 260
+
+
+def derived_crouch_cycle() -> tuple[np.ndarray, np.ndarray]:
+    """The ``crouch`` cycle: time [s] (``CROUCH_ROWS + 1``) and (hip, knee) angles [rad].
+
+    **Synthetic, not measured**: ``hip = 40.5 + 23.5 cos(2 pi u)`` and ``knee = 54.5 + 17.5
+    cos(2 pi u - 1)`` deg, ``u = t / 1.3 s``: a leg that never straightens (hip 17-64 deg, knee
+    37-72 deg: the crouch-like ranges of issue 17), so gravity, not the swing's inertia,
+    dominates the torque it needs. The last row closes the loop.
+    """
+    u = np.arange(CROUCH_ROWS + 1) / CROUCH_ROWS
+    hip = CROUCH_HIP[0] + CROUCH_HIP[1] * np.cos(2.0 * np.pi * u)
+    knee = CROUCH_KNEE[0] + CROUCH_KNEE[1] * np.cos(2.0 * np.pi * u - CROUCH_KNEE_LAG)
+    return u * CROUCH_STRIDE, np.radians(np.column_stack([hip, knee]))
+
+
+def _csv_text(time: np.ndarray, angles: np.ndarray) -> str:
     rows = ["time_s,hip_rad,knee_rad"]
     rows += [f"{t:.6f},{h:.9f},{k:.9f}" for t, (h, k) in zip(time, angles, strict=True)]
     return "\n".join(rows) + "\n"
+
+
+def derived_slow_csv_text() -> str:
+    """:func:`derived_slow_cycle` as a leader CSV (``time_s,hip_rad,knee_rad``)."""
+    return _csv_text(*derived_slow_cycle())
+
+
+def derived_crouch_csv_text() -> str:
+    """:func:`derived_crouch_cycle` as a leader CSV (``time_s,hip_rad,knee_rad``)."""
+    return _csv_text(*derived_crouch_cycle())
 
 
 def write_derived_gaits() -> list[str]:
     """(Re)write the committed derived-gait CSVs; returns their paths."""
     from exo_pin.io import atomic_write_text
 
-    path = DERIVED_GAITS["slow_stance"]
-    path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(path, derived_slow_csv_text())
-    return [str(path)]
+    written = []
+    for name, text in (("slow_stance", derived_slow_csv_text), ("crouch", derived_crouch_csv_text)):
+        path = DERIVED_GAITS[name]
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(path, text())
+        written.append(str(path))
+    return written
 
 
 def condition_bound(cond: Condition, seeds: list[int]) -> dict[str, Any]:

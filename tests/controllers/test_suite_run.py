@@ -25,6 +25,8 @@ from controllers.suite_run import (
     check_split,
     condition_bound,
     constant_grid,
+    derived_crouch_csv_text,
+    derived_crouch_cycle,
     derived_slow_csv_text,
     derived_slow_cycle,
     grid_values,
@@ -192,3 +194,14 @@ def test_quick_run_json_structure(tmp_path: Path, capsys: pytest.CaptureFixture[
     assert "| heldout_wearers | 45kg_1.50m |" in report["table_md"]
     assert main(["--conditions", "nowhere", "--quick"]) == 2  # bad input
     assert "unknown condition 'nowhere'" in capsys.readouterr().err
+
+
+def test_the_crouch_cycle_matches_its_definition_and_the_committed_file() -> None:
+    assert DERIVED_GAITS["crouch"].read_text() == derived_crouch_csv_text()
+    time, angles = read_leader_csv(DERIVED_GAITS["crouch"])
+    assert time[-1] == pytest.approx(1.3) and np.allclose(angles[0], angles[-1])
+    deg = np.degrees(derived_crouch_cycle()[1])
+    np.testing.assert_allclose(deg.min(axis=0), [17.0, 37.0], atol=0.01)  # never straight
+    np.testing.assert_allclose(deg.max(axis=0), [64.0, 72.0], atol=0.01)
+    assert condition("crouch").env_config(0.1).reference.source == str(DERIVED_GAITS["crouch"])
+    assert "crouch" in SPLITS["heldout_gaits"]
