@@ -358,8 +358,20 @@ def task_validation(controller: Controller, task: TaskConfig, episodes: int) -> 
 
 
 def admissible(val: dict[str, Any], pd: dict[str, Any]) -> bool:
-    """Whether a validation's torque is PD-like: no chatter, HF <= 2x PD's on each joint."""
+    """Whether a validation may be kept as the best policy.
+
+    The paper's task (no HF figures in the validation): always. The safe task: its torque is
+    PD-like (no chatter, HF fraction <= 2x PD's on each joint) and it tracks better than PD on
+    the same episodes: an early, near-PD-gain policy is smooth but no adapter worth keeping
+    (one such validation was the only admissible one of a short run, and was kept, at 1.5x
+    PD's error, over later ones at 0.75-0.82x a little above the HF rule). With none admissible
+    the run keeps its last validated policy (:class:`~controllers.learning.run.TrainingRun`).
+    """
+    if "hf_fraction_hip" not in val:
+        return True
     if int(val.get("chatter_events", 0)) > 0:
+        return False
+    if "rmse_sum_deg" in pd and not val["rmse_sum_deg"] < pd["rmse_sum_deg"]:
         return False
     for j in ("hip", "knee"):
         mine, ref = val.get(f"hf_fraction_{j}"), pd.get(f"hf_fraction_{j}")

@@ -261,14 +261,28 @@ def test_old_records_are_unchanged_by_the_new_fields() -> None:
     assert TD3Config.from_dict(json.loads(json.dumps(safe))) == TD3Config(**SAFE_TASK)
 
 
-def test_a_validation_rougher_than_pd_is_not_admissible() -> None:
-    pd = {"hf_fraction_hip": 1e-4, "hf_fraction_knee": 4e-4, "chatter_events": 0}
-    assert admissible({"hf_fraction_hip": 2e-4, "hf_fraction_knee": 8e-4, "chatter_events": 0}, pd)
-    assert not admissible({"hf_fraction_hip": 2.1e-4, "hf_fraction_knee": 1e-4}, pd)
+def test_a_safe_validation_is_kept_only_if_pd_like_and_better_than_pd() -> None:
+    pd = {
+        "hf_fraction_hip": 1e-4,
+        "hf_fraction_knee": 4e-4,
+        "chatter_events": 0,
+        "rmse_sum_deg": 4.0,
+    }
+    ok = {
+        "hf_fraction_hip": 2e-4,
+        "hf_fraction_knee": 8e-4,
+        "chatter_events": 0,
+        "rmse_sum_deg": 3.0,
+    }
+    assert admissible(ok, pd)
+    assert not admissible({**ok, "rmse_sum_deg": 4.0}, pd)  # smooth, but no better than PD
+    assert not admissible({**ok, "hf_fraction_hip": 2.1e-4}, pd)
     assert not admissible(
         {"hf_fraction_hip": 1e-5, "hf_fraction_knee": 1e-5, "chatter_events": 1}, pd
     )
-    assert admissible({"rmse_sum_deg": 1.0}, {"rmse_sum_deg": 2.0})  # the paper's task: no HF
+    # the paper's task has no HF figures: every validation may be kept, as before
+    assert admissible({"rmse_sum_deg": 1.0}, {"rmse_sum_deg": 2.0})
+    assert admissible({"rmse_sum_deg": 3.0}, {"rmse_sum_deg": 2.0})
 
 
 def test_the_shipped_safe_adapters_run_as_trained() -> None:
