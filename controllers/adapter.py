@@ -20,9 +20,12 @@ the demo figures are unchanged):
   previous decision to the new one over the ``hold_steps`` steps, so the adapter itself never
   makes the torque jump (``"hold"``, the default, holds each decision as trained).
 
-:meth:`AdapterConfig.safe` is both together with ``scale_relative`` (the policy's output is a
-fraction of the bound): the safe adapters' task (:mod:`controllers.learning.safe_task`); a
-checkpoint trained on it gets these options from :func:`controllers.registry.td3_adapter`.
+:meth:`AdapterConfig.safe` is the safe adapters' options (:mod:`controllers.learning.safe_task`):
+the bound of each episode's wearer, and ``scale_interpolation="lowpass"`` (every control step the
+scale follows the latest decision through a critically damped 3 Hz filter,
+:class:`ScaleSmoother`); optionally the policy's output as a fraction of the bound
+(``scale_relative``) and the wearer's gravity torque added (``gravity``). A checkpoint trained on
+the safe task gets them from :func:`controllers.registry.td3_adapter`.
 """
 
 from __future__ import annotations
@@ -38,7 +41,7 @@ import torch
 from controllers.base import Controller, gain_pair
 from controllers.learning.checkpoint import load_checkpoint
 from controllers.learning.networks import NumpyScalePolicy, ScalePolicy
-from exo_pin.conventions import PAPER_KD, PAPER_KP, TD3_BOUNDS
+from exo_pin.conventions import CONTROL_RATE, PAPER_KD, PAPER_KP, TD3_BOUNDS
 from exo_pin.exceptions import CheckpointError, ParameterError, ShapeError
 from exo_pin.sim.wrappers import pd_torque
 
@@ -188,7 +191,7 @@ class PDAdapter(Controller):
         self._prev_decision: np.ndarray | None = None
         self._decision: np.ndarray | None = None
         self._calls = 0
-        self._dt = 0.002
+        self._dt = 1.0 / CONTROL_RATE
         self._smoother: ScaleSmoother | None = None
         self._gravity: tuple[Any, Any] | None = None
         self.policy = policy
