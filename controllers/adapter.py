@@ -259,7 +259,7 @@ class PDAdapter(Controller):
 
         model = self.config.stability_model
         if model == "episode":
-            from controllers.learning.safe_task import episode_bound
+            from controllers.stability import episode_bound
 
             bound = episode_bound(env, self.kp, self.kd)
             return bound if self.config.scale_relative else np.minimum(self.bounds[1], bound)

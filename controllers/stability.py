@@ -18,7 +18,7 @@ are in ``docs/stability.md``.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from scipy.linalg import expm
@@ -26,6 +26,9 @@ from scipy.linalg import expm
 from exo_pin.conventions import CONTROL_RATE, JOINTS, N_JOINTS, PAPER_KD, PAPER_KP
 from exo_pin.exceptions import ParameterError
 from exo_pin.model.leg import ExoLegModel
+
+if TYPE_CHECKING:
+    from exo_pin.sim.env import ExoLeaderFollowerEnv
 
 #: Velocity signals the controller may use.
 VELOCITY_SIGNALS = ("measured", "difference")
@@ -285,3 +288,28 @@ def stability_bound(
         delay_steps=loop.delay_steps,
         worst_q=(float(worst[0]), float(worst[1])),
     )
+
+
+#: Bounds computed by :func:`episode_bound`, per wearer and loop (the oldest dropped first).
+_BOUNDS: dict[tuple[Any, ...], tuple[float, float]] = {}
+_BOUNDS_SIZE = 256
+
+
+def episode_bound(env: ExoLeaderFollowerEnv, kp: Any, kd: Any) -> np.ndarray:
+    """The certified per-joint scale bound of the env's current wearer (hip, knee) [-].
+
+    :func:`controllers.stability.stability_bound` of the episode's leg (the model a device has
+    after identifying the wearer), the simulator's loop (no delay, the measured velocity) with
+    the gains ``kp``, ``kd``, :data:`DEFAULT_MARGIN`; as ``controllers.suite_run.condition_bound``
+    computes it. Cached per wearer's parameters.
+    """
+    dt = float(env.config.control_dt)
+    kp_t = (float(kp[0]), float(kp[1]))
+    kd_t = (float(kd[0]), float(kd[1]))
+    key = (env.episode.model.parameters, dt, kp_t, kd_t)
+    if key not in _BOUNDS:
+        if len(_BOUNDS) >= _BOUNDS_SIZE:
+            del _BOUNDS[next(iter(_BOUNDS))]
+        loop = LoopModel.simulator(dt=dt, kp=kp_t, kd=kd_t)
+        _BOUNDS[key] = stability_bound(env.episode.model, loop, DEFAULT_MARGIN).per_joint
+    return np.array(_BOUNDS[key])

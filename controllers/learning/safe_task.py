@@ -48,6 +48,7 @@ from scipy.signal import butter
 
 from controllers.adapter import SCALE_CUTOFF_HZ, ScaleSmoother, gravity_torque
 from controllers.learning.config import CONDITION_SETS, SAFETY_MODES
+from controllers.stability import episode_bound
 from exo_pin.conventions import CONTROL_RATE
 from exo_pin.exceptions import ParameterError, ShapeError
 from exo_pin.sim.env import ExoLeaderFollowerEnv
@@ -65,43 +66,13 @@ __all__ = [
     "HighPass",
     "SafeAdapterWrapper",
     "admissible",
-    "episode_bound",
     "mixture_configs",
     "mixture_validation",
     "task_validation",
 ]
 
-#: Model-error margin of the bound used in the loop (:data:`controllers.stability.DEFAULT_MARGIN`).
-SAFE_MARGIN = 0.2
 #: A validation is admissible when each joint's HF fraction is at most this times PD's.
 HF_ADMISSIBLE_RATIO = 2.0
-
-
-#: Bounds computed by :func:`episode_bound`, per wearer and loop (the oldest dropped first).
-_BOUNDS: dict[tuple[Any, ...], tuple[float, float]] = {}
-_BOUNDS_SIZE = 256
-
-
-def episode_bound(env: ExoLeaderFollowerEnv, kp: Any, kd: Any) -> np.ndarray:
-    """The certified per-joint scale bound of the env's current wearer (hip, knee) [-].
-
-    :func:`controllers.stability.stability_bound` of the episode's leg (the model a device has
-    after identifying the wearer), the simulator's loop (no delay, the measured velocity) with
-    the gains ``kp``, ``kd``, :data:`SAFE_MARGIN`; as ``controllers.suite_run.condition_bound``
-    computes it. Cached per wearer's parameters.
-    """
-    from controllers.stability import LoopModel, stability_bound
-
-    dt = float(env.config.control_dt)
-    kp_t = (float(kp[0]), float(kp[1]))
-    kd_t = (float(kd[0]), float(kd[1]))
-    key = (env.episode.model.parameters, dt, kp_t, kd_t)
-    if key not in _BOUNDS:
-        if len(_BOUNDS) >= _BOUNDS_SIZE:
-            del _BOUNDS[next(iter(_BOUNDS))]
-        loop = LoopModel.simulator(dt=dt, kp=kp_t, kd=kd_t)
-        _BOUNDS[key] = stability_bound(env.episode.model, loop, SAFE_MARGIN).per_joint
-    return np.array(_BOUNDS[key])
 
 
 class HighPass:

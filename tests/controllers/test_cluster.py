@@ -248,8 +248,10 @@ def test_the_study_on_ray_trains_the_sequential_runs_and_gathers_the_same_result
     on_ray, here = (
         json.loads((tmp_path / d / "study" / "results.json").read_text()) for d in ("ray", "here")
     )
-    assert [r["reused"] for r in on_ray["runs"]] == [False] * 3
-    assert [r["reused"] for r in here["runs"]] == [True] * 3
+    from controllers.study import LEARNED
+
+    assert [r["reused"] for r in on_ray["runs"]] == [False] * len(LEARNED)  # one run each
+    assert [r["reused"] for r in here["runs"]] == [True] * len(LEARNED)
     assert on_ray["controllers"] == here["controllers"] and on_ray["config"] == here["config"]
     for row in (*on_ray["rows"].values(), *here["rows"].values()):
         row.pop("inference_us")  # a timing

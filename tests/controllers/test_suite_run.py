@@ -36,7 +36,7 @@ from exo_pin.exceptions import ParameterError
 from exo_pin.gait.leader import leader_motion, read_leader_csv
 from exo_pin.gait.walks import RANGE_SLOPE, REFERENCE_SPEED, speed_of
 from exo_pin.sim.env import ExoLeaderFollowerEnv
-from tools.bench_suite import ADAPTERS, main
+from tools.bench_suite import main
 
 
 def test_suite_conditions_are_registered_with_their_settings() -> None:
@@ -177,14 +177,16 @@ def test_quick_run_json_structure(tmp_path: Path, capsys: pytest.CaptureFixture[
     assert report["quick"] is True and report["episodes"] == 1
     cond = report["conditions"]["45kg_1.50m"]
     rows = cond["controllers"]
-    assert set(rows) - {"best_smooth_const"} == {"pd", "ct", "pdg", *ADAPTERS, "best_const"}
+    adapters = set(report["splits"]["heldout_wearers"]["all_targets_met"])
+    assert {"td3", "td3_bounded", "td3_safe", "td3_safe_dense", "ppo"} == adapters
+    assert set(rows) - {"best_smooth_const"} == {"pd", "ct", "pdg", *adapters, "best_const"}
     assert rows["pd"]["rmse_vs_pd"] == 1.0
     assert cond["episode_duration_s"] == 1.1
     best = rows["best_const"]
     a, b = (float(x) for x in best["spec"].removeprefix("const:").split("/"))
     assert max(a, b) <= cond["bound"]["common"]
     assert best["rmse_sum_deg"] == min(v for v in cond["grid_rmse_sum_deg"].values())
-    assert set(cond["targets"]) - {"best_smooth_const"} == {"ct", "pdg", *ADAPTERS, "best_const"}
+    assert set(cond["targets"]) - {"best_smooth_const"} == {"ct", "pdg", *adapters, "best_const"}
     if "best_smooth_const" in rows:  # a constant whose torque meets the smoothness targets
         smooth = cond["targets"]["best_smooth_const"]
         assert smooth["flip_rate"] and smooth["hf_fraction"] and smooth["no_chatter"]

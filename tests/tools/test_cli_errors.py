@@ -8,6 +8,8 @@ with ``--debug`` or ``EXO_DEBUG=1``).
 
 from __future__ import annotations
 
+import re
+
 import pytest
 from _exo import ROOT, assert_one_line_error
 
@@ -190,9 +192,8 @@ def test_clear_errors_stay_clear(exo, tmp_path):
 
 def _help_commands() -> list[tuple[str, ...]]:
     from tools.cli import SUBCOMMANDS
-    from tools.train import TRAINERS
 
-    return [(name,) for name in SUBCOMMANDS] + [("train", name) for name in TRAINERS]
+    return [(name,) for name in SUBCOMMANDS] + [("train", "td3"), ("train", "ppo")]
 
 
 @pytest.mark.parametrize("command", _help_commands(), ids=" ".join)
@@ -200,4 +201,7 @@ def test_every_command_prints_its_help(exo, command):
     # `exo evaluate --help` raised a TypeError: a scenario's "30 %" read as a format
     result = exo(*command, "--help")
     assert result.rc == 0, result.err
+    if command == ("train",):  # the trainers the parametrisation covers, and no other
+        listed = re.findall(r"^    (\w+) ", result.out, flags=re.MULTILINE)
+        assert listed == ["td3", "ppo"]
     assert "usage: " in result.out and "Traceback" not in result.err

@@ -18,11 +18,10 @@ from controllers.learning.safe_task import (
     HighPass,
     SafeAdapterWrapper,
     admissible,
-    episode_bound,
     mixture_configs,
 )
 from controllers.learning.td3_config import SAFE_TASK, TD3Config
-from controllers.stability import LoopModel, stability_bound
+from controllers.stability import LoopModel, episode_bound, stability_bound
 from controllers.suite import SPLITS
 from exo_pin.exceptions import ParameterError
 from exo_pin.model.leg import load_model

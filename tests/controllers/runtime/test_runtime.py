@@ -176,7 +176,7 @@ def test_evaluate_gains_device_options_that_default_off() -> None:
 def test_the_safe_adapter_runs_on_the_device_inside_its_wearers_bound() -> None:
     """``exo run --controller td3_safe`` raised: the controller was reset on an env without an
     episode, so it had no wearer model for its bound; it now gets the device's wearer."""
-    from controllers.learning.safe_task import episode_bound
+    from controllers.stability import episode_bound
     from exo_pin.sim.env import ExoLeaderFollowerEnv
 
     config = evaluation_config(episode_duration=0.6, subject_file=SUBJECT)
