@@ -301,15 +301,22 @@ def episode_bound(env: ExoLeaderFollowerEnv, kp: Any, kd: Any) -> np.ndarray:
     :func:`controllers.stability.stability_bound` of the episode's leg (the model a device has
     after identifying the wearer), the simulator's loop (no delay, the measured velocity) with
     the gains ``kp``, ``kd``, :data:`DEFAULT_MARGIN`; as ``controllers.suite_run.condition_bound``
-    computes it. Cached per wearer's parameters.
+    computes it. With cuffs (``EnvConfig.cuffs``) the actuators drive the exoskeleton's own links
+    and armature, and at the loop's high frequencies the person's segments hang on soft straps:
+    the bound is the exoskeleton chain's (``episode.cuffed.exo``), far below the rigid leg's (1.21
+    against 1.70 on the default wearer; without it the safe adapter chattered in cuffs). Cached
+    per model.
     """
     dt = float(env.config.control_dt)
     kp_t = (float(kp[0]), float(kp[1]))
     kd_t = (float(kd[0]), float(kd[1]))
-    key = (env.episode.model.parameters, dt, kp_t, kd_t)
+    cuffed = env.episode.cuffed
+    model = env.episode.model if cuffed is None else cuffed.exo
+    armature = tuple(float(a) for a in model.model.armature)
+    key = (cuffed is None, model.parameters, armature, dt, kp_t, kd_t)
     if key not in _BOUNDS:
         if len(_BOUNDS) >= _BOUNDS_SIZE:
             del _BOUNDS[next(iter(_BOUNDS))]
         loop = LoopModel.simulator(dt=dt, kp=kp_t, kd=kd_t)
-        _BOUNDS[key] = stability_bound(env.episode.model, loop, DEFAULT_MARGIN).per_joint
+        _BOUNDS[key] = stability_bound(model, loop, DEFAULT_MARGIN).per_joint
     return np.array(_BOUNDS[key])

@@ -323,3 +323,25 @@ def test_exo_train_td3_safe_starts_from_the_preset_and_set_overrides_it(tmp_path
     assert config["conditions"] == "train" and config["exploration_sigma"] == 0.08
     for key in ("hf_fraction_hip", "hf_fraction_knee", "chatter_events"):
         assert key in record["metrics"]["validation_pd"]
+
+
+def test_in_cuffs_the_bound_is_the_exoskeleton_chains_and_the_safe_adapter_does_not_chatter() -> (
+    None
+):
+    from controllers.evaluation import evaluation_config, evaluation_seed
+    from controllers.registry import make_controller
+    from controllers.smoothness import chatter_events
+    from exo_pin.sim.cuffs import CuffConfig
+
+    config = evaluation_config(episode_duration=1.5, cuffs=CuffConfig(misalignment_m=(0.02, 0.0)))
+    env = ExoLeaderFollowerEnv(config)
+    env.reset(seed=evaluation_seed(0, 0))
+    bound = episode_bound(env, (100.0, 100.0), (50.0, 50.0))
+    exo = stability_bound(env.episode.cuffed.exo, LoopModel.simulator(), margin=0.2).per_joint
+    rigid = stability_bound(env.episode.model, LoopModel.simulator(), margin=0.2).per_joint
+    np.testing.assert_allclose(bound, exo)
+    assert bound.max() < 0.8 * min(rigid)  # the light exo links and armature alone
+    ro = run_episode(env, make_controller("td3_safe"), evaluation_seed(0, 0))
+    assert np.all(ro.scale <= bound + 1e-9)
+    # with the rigid leg's bound (1.70 here) the same adapter chattered at the knee in cuffs
+    assert int(np.sum(chatter_events(ro.tau_applied, config.control_dt))) == 0
