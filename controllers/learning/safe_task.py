@@ -52,7 +52,7 @@ from controllers.stability import episode_bound
 from exo_pin.conventions import CONTROL_RATE
 from exo_pin.exceptions import ParameterError, ShapeError
 from exo_pin.sim.env import ExoLeaderFollowerEnv
-from exo_pin.sim.wrappers import pd_torque
+from exo_pin.sim.wrappers import ScaledPD
 
 if TYPE_CHECKING:
     from controllers.base import Controller
@@ -96,7 +96,7 @@ class HighPass:
         return y
 
 
-class SafeAdapterWrapper(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]):
+class SafeAdapterWrapper(ScaledPD, gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]):
     """The safe adapter task on one env: a decision every ``repeat`` control steps (module doc).
 
     The action ``u`` is in ``Box(low, high, (2,))``; the wrapped env (the leader-follower env in
@@ -123,9 +123,8 @@ class SafeAdapterWrapper(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndar
         from controllers.smoothness import HF_CUTOFF_HZ
 
         config = env.unwrapped.config  # type: ignore[attr-defined]
-        if config.action_mode != "torque":
-            raise ParameterError(f"SafeAdapterWrapper needs action_mode='torque'; got {config!r}")
-        lo, hi = float(bounds[0]), float(bounds[1])
+        self._configure(config, bounds, kp, kd)  # action mode, finite bounds, gains
+        lo, hi = self.bounds
         if not (0.0 <= lo < hi and (hi <= 1.0 or not relative)):
             expected = "0 <= low < high"
             if relative:
@@ -136,8 +135,6 @@ class SafeAdapterWrapper(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndar
         self._gravity: tuple[Any, Any] | None = None
         if not (np.isfinite(smoothness_weight) and smoothness_weight >= 0.0):
             raise ParameterError(f"smoothness_weight={smoothness_weight!r} must be >= 0")
-        self.bounds = (lo, hi)
-        self.kp, self.kd = np.array(kp, dtype=np.float64), np.array(kd, dtype=np.float64)
         self.repeat = int(repeat)
         self.smoothness_weight = float(smoothness_weight)
         self.action_space = spaces.Box(lo, hi, (2,), dtype=np.float32)
@@ -174,15 +171,14 @@ class SafeAdapterWrapper(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndar
         u = np.asarray(action, dtype=np.float64)
         if u.shape != (2,):
             raise ShapeError(f"action has shape {u.shape}; expected (2,) (hip, knee)")
-        lo, hi = self.bounds
-        if not (np.all(np.isfinite(u)) and np.all(u >= lo - 1e-6) and np.all(u <= hi + 1e-6)):
+        if not self._in_bounds(u):
+            lo, hi = self.bounds
             raise ParameterError(f"action={u.tolist()} outside the bounds [{lo}, {hi}]")
         if self._obs is None:
             raise ParameterError("step() before reset()")
         decision = u * self._bound if self.relative else np.minimum(u, self._bound)
         if self._prev is None:
             self._smoother.reset(decision)
-        base = self._base()
         weight = self.smoothness_weight
         total, penalty = 0.0, 0.0
         obs, terminated, truncated = self._obs, False, False
@@ -190,8 +186,7 @@ class SafeAdapterWrapper(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndar
         scale = decision
         for _ in range(self.repeat):
             scale = self._smoother.step(decision)
-            tau_pd = pd_torque(obs.astype(np.float64), base.config.preview_points, self.kp, self.kd)
-            tau = scale * tau_pd
+            tau = scale * self._pd(obs)
             if self._gravity is not None:
                 tau = tau + gravity_torque(*self._gravity, obs[0:2])
             obs, reward, terminated, truncated, info = self.env.step(tau)

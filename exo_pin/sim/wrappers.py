@@ -50,8 +50,10 @@ def _check_gains(name: str, gains: tuple[float, float]) -> np.ndarray:
     return arr
 
 
-class _ScaledPD:
-    """What both adapter wrappers share: checked bounds and gains, eq. (7), the bounds check."""
+class ScaledPD:
+    """What the adapter wrappers share: checked bounds and gains, eq. (7), the bounds check
+    (:class:`PDAdapterWrapper`, :class:`PDAdapterVectorWrapper` and the safe task's
+    ``controllers.learning.safe_task.SafeAdapterWrapper``)."""
 
     bounds: tuple[float, float]
     kp: np.ndarray
@@ -86,7 +88,7 @@ class _ScaledPD:
         )
 
 
-class PDAdapterWrapper(_ScaledPD, gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]):
+class PDAdapterWrapper(ScaledPD, gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]):
     """Turns :class:`~exo_pin.sim.env.ExoLeaderFollowerEnv` into the adapter task.
 
     The action is the per-joint scale ``a`` in ``Box(low, high, (2,))``; the wrapped env receives
@@ -134,7 +136,7 @@ class PDAdapterWrapper(_ScaledPD, gym.Wrapper[np.ndarray, np.ndarray, np.ndarray
         return obs, float(reward), terminated, truncated, info
 
 
-class PDAdapterVectorWrapper(_ScaledPD, VectorWrapper):
+class PDAdapterVectorWrapper(ScaledPD, VectorWrapper):
     """The adapter task on :class:`~exo_pin.sim.vector_env.ExoLeaderFollowerVectorEnv` (batched).
 
     Same arguments and semantics as :class:`PDAdapterWrapper`; the action has shape
