@@ -10,8 +10,9 @@ and the PD baseline with
 disjoint from the training and validation seeds), and writes
 
 * ``DOCS/study.md``: the results table (mean and spread over the seeds, RMSE per joint in
-  degrees, the torque's sign flips, HF fraction, chatter events and saturation), per-seed values, the commands, wall-clock times and the comparison with the paper's
-  claims (generated from the numbers);
+  degrees, the torque's sign flips, HF fraction, chatter events and saturation), per-seed
+  values, the commands, wall-clock times and the comparison with the paper's claims (generated
+  from the numbers);
 * ``DOCS/study/*.png``: Fig. 4 (desired vs actual angle per controller), Fig. 5 (tracking error
   over time and RMSE bars with the spread over seeds), and the learning curves;
 * ``DOCS/study/results.json``: every number.
@@ -47,7 +48,7 @@ from tools.study_report import write_markdown, write_plots
 
 
 def _config(algorithm: str, seed: int, args: argparse.Namespace) -> Any:
-    from tools.train_common import parse_set
+    from tools.train_common import parse_set, with_preset
 
     if algorithm == "ppo":
         from controllers.learning.ppo import PPOConfig
@@ -59,9 +60,7 @@ def _config(algorithm: str, seed: int, args: argparse.Namespace) -> Any:
 
     changes = parse_set(args.td3_set, TD3Config)
     if algorithm.startswith("td3_safe_"):
-        leaves = TD3Config.field_paths()
-        given = {leaves[k] for k in changes}
-        changes = {**{k: v for k, v in SAFE_TASK.items() if leaves[k] not in given}, **changes}
+        changes = with_preset(TD3Config, SAFE_TASK, changes)
     changes.update(seed=seed, total_frames=args.td3_steps, reward=algorithm.split("_")[-1])
     return TD3Config(**changes)
 

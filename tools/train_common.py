@@ -58,6 +58,16 @@ def add_safe_argument(parser: argparse.ArgumentParser, preset: dict[str, object]
     )
 
 
+def with_preset(
+    config_cls: type[TrainingConfig], preset: dict[str, Any], changes: dict[str, Any]
+) -> dict[str, Any]:
+    """``changes`` over ``preset``: a preset field that ``changes`` names (by path or bare name)
+    is left out, so the configuration never gets the same field twice and the change wins."""
+    leaves = config_cls.field_paths()
+    given = {leaves[k] for k in changes}
+    return {**{k: v for k, v in preset.items() if leaves[k] not in given}, **changes}
+
+
 def run_training(
     args: argparse.Namespace,
     algorithm: str,
@@ -78,9 +88,7 @@ def run_training(
         changes = parse_set(args.set, config_cls)
         preset = getattr(args, "safe_preset", None) if getattr(args, "safe", False) else None
         if preset is not None:
-            leaves = config_cls.field_paths()
-            given = {leaves[k] for k in changes}
-            changes = {**{k: v for k, v in preset.items() if leaves[k] not in given}, **changes}
+            changes = with_preset(config_cls, preset, changes)
         changes.update({"reward": args.reward, "seed": args.seed})
         if args.steps is not None:
             changes["total_frames"] = args.steps
