@@ -10,6 +10,7 @@ Examples::
 
     exo train ppo --seed 0 --steps 140800 --out runs/ppo
     exo train ppo --reward dense --set collector.num_envs=32 --set optim.lr=0.001 --out runs/dense
+    exo train ppo --safe --seed 0 --out runs/ppo_safe   # the safe task: OUT/ppo_safe_sparse.pt
 """
 
 from __future__ import annotations
@@ -19,19 +20,27 @@ import sys
 
 from tools.arguments import Parser
 from tools.errors import main_for
-from tools.train_common import add_arguments, run_training
+from tools.train_common import add_arguments, add_safe_argument, run_training
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
     parser = parser or Parser(prog="exo train ppo", description=__doc__.splitlines()[0])
-    steps_help = "control steps over all sub-envs (total_frames)"
-    return add_arguments(parser, "PPOConfig", steps_help, "collector.num_envs=32")
+    steps_help = (
+        "decisions over all sub-envs (total_frames): control steps on the paper's task, one "
+        "per 10 control steps with --safe"
+    )
+    from controllers.learning.ppo_config import SAFE_PPO
+
+    add_arguments(parser, "PPOConfig", steps_help, "collector.num_envs=32")
+    add_safe_argument(parser, SAFE_PPO)
+    parser.set_defaults(safe_preset=SAFE_PPO)
+    return parser
 
 
 def run(args: argparse.Namespace) -> int:
-    from controllers.learning.ppo import CHECKPOINT_NAME, PPOConfig, train_ppo
+    from controllers.learning.ppo import PPOConfig, checkpoint_name, train_ppo
 
-    return run_training(args, "ppo", PPOConfig, train_ppo, lambda config: CHECKPOINT_NAME)
+    return run_training(args, "ppo", PPOConfig, train_ppo, checkpoint_name)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -341,11 +341,17 @@ class TrainingConfig:
         out: dict[str, Any] = {}
         for name, value in asdict(self).items():
             out.update(_jsonable(value) if isinstance(value, dict) else {name: _jsonable(value)})
-        leaves = type(self).field_paths()
-        for name, default in OMITTED_AT_DEFAULT.items():
-            if name in leaves and out.get(name) == default:
+        for name, default in type(self).omitted_at_default().items():
+            if out.get(name) == default:
                 del out[name]
         return out
+
+    @classmethod
+    def omitted_at_default(cls) -> dict[str, Any]:
+        """This configuration's fields of :data:`OMITTED_AT_DEFAULT` (a trainer may add its
+        own) -> the value every older record means."""
+        leaves = cls.field_paths()
+        return {k: v for k, v in OMITTED_AT_DEFAULT.items() if k in leaves}
 
     @classmethod
     def flatten(cls, data: Mapping[str, Any]) -> dict[str, Any]:
@@ -365,8 +371,7 @@ class TrainingConfig:
 
         A field of :data:`OMITTED_AT_DEFAULT` missing on either side is its default value.
         """
-        leaves = type(self).field_paths()
-        omitted = {k: v for k, v in OMITTED_AT_DEFAULT.items() if k in leaves}
+        omitted = type(self).omitted_at_default()
         mine = {**omitted, **self.as_dict()}
         theirs = {**omitted, **type(self).flatten(recorded)}
         return sorted(k for k in mine if _jsonable(theirs.get(k)) != mine[k])

@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any, Unpack, cast
 
 import torch
+from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule
 from torchrl.envs.utils import ExplorationType
@@ -37,7 +38,7 @@ from torchrl.modules import ProbabilisticActor, ValueOperator
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
-from controllers.evaluation import validation_metrics
+from controllers.adapter import AdapterConfig
 from controllers.learning.beta import ScaledBeta
 from controllers.learning.ppo_config import PPOConfig
 from controllers.learning.ppo_policy import (
@@ -55,6 +56,7 @@ from controllers.learning.ppo_rollout import (
     collect,
 )
 from controllers.learning.run import Metrics, RunOptions, TrainedPolicy, TrainingRun, Unit
+from controllers.learning.safe_task import safe_env, task_validation
 from exo_pin.sim.vector_env import ExoLeaderFollowerVectorEnv
 from exo_pin.sim.wrappers import PDAdapterVectorWrapper
 
@@ -66,6 +68,8 @@ __all__ = [
     "PPOUpdate",
     "RolloutState",
     "SynchronisedCollector",
+    "adapter_config",
+    "checkpoint_name",
     "collect",
     "make_actor",
     "make_collector",
@@ -86,11 +90,42 @@ PPO_RUN = Unit("ppo", "iteration", "iterations")
 
 # --- factories ----------------------------------------------------------------------------------
 def make_env(config: PPOConfig) -> FrameStackVectorWrapper:
-    """The batched adapter task with stacked frames (``num_envs`` sub-envs)."""
+    """The adapter task with stacked frames (``num_envs`` sub-envs).
+
+    The paper's task: the batched vector env (one physics step for every sub-env at once). The
+    safe task: ``num_envs`` :class:`~controllers.learning.safe_task.SafeAdapterWrapper` envs
+    (each on the task's conditions, a decision every ``action_repeat`` control steps), as
+    TD3's safe task builds its one env, in gymnasium's ``SyncVectorEnv`` (``NEXT_STEP``
+    autoreset, as the batched env's).
+    """
     task = config.task
-    base = ExoLeaderFollowerVectorEnv(config.collector.num_envs, config.env_config())
-    adapter = PDAdapterVectorWrapper(base, bounds=task.bounds, kp=task.kp, kd=task.kd)
-    return FrameStackVectorWrapper(adapter, config.network.frames)
+    if task.safety == "none":
+        base = ExoLeaderFollowerVectorEnv(config.collector.num_envs, config.env_config())
+        adapter = PDAdapterVectorWrapper(base, bounds=task.bounds, kp=task.kp, kd=task.kd)
+        return FrameStackVectorWrapper(adapter, config.network.frames)
+    envs = SyncVectorEnv(
+        [partial(safe_env, task, config.collector.action_repeat)] * config.collector.num_envs,
+        autoreset_mode=AutoresetMode.NEXT_STEP,
+    )
+    return FrameStackVectorWrapper(envs, config.network.frames)
+
+
+def adapter_config(config: PPOConfig) -> AdapterConfig | None:
+    """The deployed adapter's safety options for the run's task (``None``: the paper's)."""
+    task = config.task
+    if task.safety == "none":
+        return None
+    return AdapterConfig.safe(task.safety == "fraction", gravity=task.base == "pdg")
+
+
+def checkpoint_name(config: PPOConfig) -> str:
+    """The finished policy's file name: ``ppo.pt`` (``ppo_safe_<reward>.pt`` on the safe task,
+    ``ppo_safe_pdg_<reward>.pt`` on its model-aware base)."""
+    task = config.task
+    if task.safety == "none":
+        return CHECKPOINT_NAME
+    base = "" if task.base == "pd" else f"{task.base}_"
+    return f"ppo_safe_{base}{task.reward}.pt"
 
 
 def policy_architecture(config: PPOConfig) -> dict[str, Any]:
@@ -105,6 +140,7 @@ def policy_architecture(config: PPOConfig) -> dict[str, Any]:
         config.task.kp,
         config.task.kd,
         tuple(float(x) for x in env_config.device.torque_limit),
+        hold_steps=config.collector.action_repeat,
     )
 
 
@@ -153,10 +189,17 @@ def make_loss(
 
 
 def validate(actor: ProbabilisticActor, config: PPOConfig, episodes: int) -> dict[str, float]:
-    """RMSE of the deterministic (Beta mean) adapter on the validation episodes [deg]."""
+    """RMSE of the deterministic (Beta mean) adapter on the validation episodes [deg] (on the
+    safe task over its conditions, with the HF and chatter figures:
+    :func:`~controllers.learning.safe_task.task_validation`)."""
     net: BetaActorNet = actor.module[0].module
-    controller = PPOAdapter(StackedMeanPolicy(net, config.network.frames), name="ppo")
-    metrics = validation_metrics(controller, config.env_config(), episodes)
+    controller = PPOAdapter(
+        StackedMeanPolicy(net, config.network.frames),
+        name="ppo",
+        hold_steps=config.collector.action_repeat,
+        config=adapter_config(config),
+    )
+    metrics = task_validation(controller, config.task, episodes)
     net.train()
     return metrics
 
@@ -179,6 +222,7 @@ def make_collector(
         config.collector.rollout_steps,
         config.iterations_per_episode,
         (first, first + episodes),
+        config.optim.reward_multiplier,
     )
 
 
@@ -266,7 +310,7 @@ def train_ppo(config: PPOConfig, out_dir: str | Path, **options: Unpack[PPOOptio
         net,
         partial(validate, actor, config, config.evaluation.eval_episodes),
         policy_architecture(config),
-        CHECKPOINT_NAME,
+        checkpoint_name(config),
     )
     update = PPOUpdate(config, loss, gae, optimizer)
     return run.train(collector, update, trained, validate_untrained=True)

@@ -8,12 +8,19 @@ Adam settings (:class:`PPOOptimConfig`). Names: :mod:`controllers.learning.confi
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 from controllers.learning.config import EvaluationConfig, TaskConfig, TrainingConfig, check_ints
 from exo_pin.conventions import CONTROL_RATE, PPO_BOUNDS
 from exo_pin.exceptions import ParameterError
 
-__all__ = ["PPOCollectorConfig", "PPOConfig", "PPONetworkConfig", "PPOOptimConfig"]
+__all__ = [
+    "SAFE_PPO",
+    "PPOCollectorConfig",
+    "PPOConfig",
+    "PPONetworkConfig",
+    "PPOOptimConfig",
+]
 
 
 @dataclass(frozen=True)
@@ -21,18 +28,24 @@ class PPOCollectorConfig:
     """What is collected per iteration.
 
     Attributes:
-        total_frames: Control steps (over all sub-envs) of the run, rounded up to whole
-            synchronised episodes (``num_envs * steps_per_episode``).
-        num_envs: Sub-environments stepped together (batched physics).
-        rollout_steps: Steps of every sub-env per PPO iteration; must divide the episode's steps.
+        total_frames: Decisions (over all sub-envs) of the run, rounded up to whole
+            synchronised episodes (``num_envs * steps_per_episode``); a decision is a control
+            step on the paper's task.
+        num_envs: Sub-environments stepped together (batched physics on the paper's task; one
+            safe-task env each on the safe task).
+        rollout_steps: Decisions of every sub-env per PPO iteration; must divide the episode's.
+        action_repeat: Control steps per decision (the paper's task: 1, a decision every control
+            step; the safe task: as TD3's, 10, a decision per leader sample, the scale
+            low-passed in between).
     """
 
     total_frames: int = 140_800
     num_envs: int = 16
     rollout_steps: int = 275
+    action_repeat: int = 1
 
     def __post_init__(self) -> None:
-        check_ints(self, ("total_frames", "num_envs", "rollout_steps"))
+        check_ints(self, ("total_frames", "num_envs", "rollout_steps", "action_repeat"))
 
 
 @dataclass(frozen=True)
@@ -78,7 +91,12 @@ class PPOOptimConfig:
         critic_loss: ``ClipPPOLoss``'s ``loss_critic_type``: ``"l2"`` (the value must explain
             almost all of the return's variance for the per-action signal to show; Huber's
             linear tail learns that slowly), ``"smooth_l1"`` or ``"l1"``.
-        max_grad_norm: Gradient-norm clip per step.
+        max_grad_norm: Gradient-norm clip per step (over the actor's and the critic's
+            parameters together).
+        reward_multiplier: Factor on the env's rewards as the loss sees them (TD3's field of
+            the same name). The paper's task keeps 1; the safe task's rewards are sums over
+            10 control steps, and with 1 the value loss (hundreds) dominated the joint
+            gradient clip, scaling the actor's step down with it.
     """
 
     gamma: float = 0.95
@@ -91,13 +109,14 @@ class PPOOptimConfig:
     critic_coeff: float = 0.5
     critic_loss: str = "l2"
     max_grad_norm: float = 1.0
+    reward_multiplier: float = 1.0
 
     def __post_init__(self) -> None:
         check_ints(self, ("epochs", "minibatch_size"))
         for name in ("gamma", "lmbda"):
             if not 0.0 < getattr(self, name) <= 1.0:
                 raise ParameterError(f"{name}={getattr(self, name)!r} must be in (0, 1]")
-        for name in ("lr", "clip_epsilon", "max_grad_norm"):
+        for name in ("lr", "clip_epsilon", "max_grad_norm", "reward_multiplier"):
             if not getattr(self, name) > 0.0:
                 raise ParameterError(f"{name}={getattr(self, name)!r} must be > 0")
         for name in ("entropy_coeff", "critic_coeff"):
@@ -132,25 +151,40 @@ class PPOConfig(TrainingConfig):
     evaluation: EvaluationConfig = EvaluationConfig(eval_every=8, eval_episodes=4)
 
     def __post_init__(self) -> None:
-        if self.task.safety != "none" or self.task.conditions:
+        task, repeat = self.task, self.collector.action_repeat
+        if task.safety == "none" and (task.conditions or repeat != 1):
             raise ParameterError(
-                f"safety={self.task.safety!r}, conditions={self.task.conditions!r}: PPO trains "
-                "the paper's task on one env only; the safe task is TD3's (exo train td3 --safe)"
+                f"conditions={task.conditions!r}, action_repeat={repeat}: the paper's PPO task "
+                "decides every control step on one env configuration; a condition set or a "
+                "decision every action_repeat steps is the safe task's (exo train ppo --safe)"
             )
         super().__post_init__()
         if not 0 <= self.seed < 1000:
             raise ParameterError(f"seed={self.seed!r} must be in [0, 1000)")
+        control = int(round(self.task.episode_duration * CONTROL_RATE))
+        if control % repeat != 0:
+            raise ParameterError(
+                f"action_repeat={repeat} must divide the {control} control steps of a "
+                f"{self.task.episode_duration} s episode"
+            )
         steps, rollout = self.steps_per_episode, self.collector.rollout_steps
         if steps % rollout != 0:
             raise ParameterError(
-                f"rollout_steps={rollout} must divide the {steps} control steps of a "
+                f"rollout_steps={rollout} must divide the {steps} decisions of a "
                 f"{self.task.episode_duration} s episode"
             )
 
+    @classmethod
+    def omitted_at_default(cls) -> dict[str, Any]:
+        """Also ``action_repeat`` and ``reward_multiplier`` at 1 (the shipped PPO adapter's
+        record predates them)."""
+        return {**super().omitted_at_default(), "action_repeat": 1, "reward_multiplier": 1.0}
+
     @property
     def steps_per_episode(self) -> int:
-        """Control steps of one training episode."""
-        return int(round(self.task.episode_duration * CONTROL_RATE))
+        """Decisions of one training episode (control steps / ``action_repeat``)."""
+        control = int(round(self.task.episode_duration * CONTROL_RATE))
+        return control // self.collector.action_repeat
 
     @property
     def iterations_per_episode(self) -> int:
@@ -172,3 +206,22 @@ class PPOConfig(TrainingConfig):
     def total_batches(self) -> int:
         """PPO iterations of the run."""
         return self.episodes * self.iterations_per_episode
+
+
+#: ``exo train ppo --safe``: the safe-adaptation task (:mod:`controllers.learning.safe_task`), as
+#: ``exo train td3 --safe`` trains it: the scale in ``[0.3, 2]`` clipped to the episode wearer's
+#: certified bound and low-passed, the smoothness penalty, the suite's training split; one
+#: decision per 10 control steps (the leader's 50 Hz), so 50 frames are the last second. A
+#: 4.4 s episode is 220 decisions: one iteration per synchronised episode of 16 envs.
+SAFE_PPO: dict[str, object] = {
+    "task.safety": "bound",
+    "task.bounds": (0.3, 2.0),
+    "task.conditions": "train",
+    "task.smoothness_weight": 1.0,
+    "collector.action_repeat": 10,
+    "collector.rollout_steps": 220,
+    "collector.total_frames": 66_000,
+    "optim.reward_multiplier": 0.01,
+    "evaluation.eval_every": 2,
+    "evaluation.eval_episodes": 10,
+}

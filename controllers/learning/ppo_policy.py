@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING, Any
 import torch
 from torch import nn
 
-from controllers.adapter import PDAdapter
+from controllers.adapter import AdapterConfig, PDAdapter
 from controllers.learning.beta import ScaledBeta, concentration_from_raw, raw_for_concentration
 from controllers.learning.checkpoint import load_checkpoint
 from controllers.learning.networks import ObservationFeatures
@@ -57,10 +57,13 @@ def architecture(
     kp: Sequence[float] = PAPER_KP,
     kd: Sequence[float] = PAPER_KD,
     torque_limit: Sequence[float] | None = None,
+    hold_steps: int = 1,
 ) -> dict[str, Any]:
     """The JSON record that rebuilds the networks (stored in every PPO checkpoint).
 
-    ``torque_limit`` [N m] defaults to the device's (``DeviceParameters().torque_limit``).
+    ``torque_limit`` [N m] defaults to the device's (``DeviceParameters().torque_limit``);
+    ``hold_steps``, the control steps per decision, is recorded only when above 1 (the paper's
+    task decides every step; its records predate the entry).
     """
     limit = DeviceParameters().torque_limit if torque_limit is None else torque_limit
     if not isinstance(frames, int) or frames < 1:
@@ -75,7 +78,7 @@ def architecture(
         "kp": [float(x) for x in kp],
         "kd": [float(x) for x in kd],
         "torque_limit": [float(x) for x in limit],
-    }
+    } | ({"hold_steps": int(hold_steps)} if hold_steps != 1 else {})
 
 
 class FrameEncoder(nn.Module):
@@ -203,13 +206,32 @@ class StackedMeanPolicy(nn.Module):
 
 
 class PPOAdapter(PDAdapter):
-    """The PD adapter driven by a PPO policy: clears the frame history at every ``reset``."""
+    """The PD adapter driven by a PPO policy: clears the frame history at every ``reset``.
+
+    ``hold_steps`` and ``config`` as :class:`~controllers.adapter.PDAdapter`'s (a safe-task
+    checkpoint: a decision every 10 steps, :meth:`~controllers.adapter.AdapterConfig.safe`); the
+    history holds one frame per decision, as the policy was trained.
+    """
 
     policy: StackedMeanPolicy
 
-    def __init__(self, policy: StackedMeanPolicy, name: str = "ppo") -> None:
+    def __init__(
+        self,
+        policy: StackedMeanPolicy,
+        name: str = "ppo",
+        hold_steps: int = 1,
+        config: AdapterConfig | None = None,
+    ) -> None:
         arch = policy.actor.arch
-        super().__init__(policy, policy.bounds, tuple(arch["kp"]), tuple(arch["kd"]), name=name)
+        super().__init__(
+            policy,
+            policy.bounds,
+            tuple(arch["kp"]),
+            tuple(arch["kd"]),
+            name=name,
+            hold_steps=hold_steps,
+            config=config,
+        )
 
     def reset(self, env: ExoLeaderFollowerEnv) -> None:
         self.policy.reset_history()
@@ -249,9 +271,18 @@ def ppo_policy_from_checkpoint(path: str | Path) -> tuple[StackedMeanPolicy, dic
 
 
 def load_ppo_adapter(path: str | Path, name: str = "ppo") -> PPOAdapter:
-    """The :class:`PPOAdapter` of a checkpoint."""
-    policy, _ = ppo_policy_from_checkpoint(path)
-    return PPOAdapter(policy, name=name)
+    """The :class:`PPOAdapter` of a checkpoint, run as it was trained: its decision period
+    and, for a safe-task checkpoint, :meth:`~controllers.adapter.AdapterConfig.safe`."""
+    policy, meta = ppo_policy_from_checkpoint(path)
+    cfg = meta["config"]
+    safety = cfg.get("safety", "none")
+    config = None
+    if safety != "none":
+        config = AdapterConfig.safe(
+            relative=safety == "fraction", gravity=cfg.get("base", "pd") == "pdg"
+        )
+    hold = int(policy.actor.arch.get("hold_steps", 1))
+    return PPOAdapter(policy, name=name, hold_steps=hold, config=config)
 
 
 def _ppo(arg: str | None) -> PPOAdapter:

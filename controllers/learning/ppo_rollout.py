@@ -87,9 +87,14 @@ class RolloutState:
 
 
 def collect(
-    env: FrameStackVectorWrapper, actor: ProbabilisticActor, state: RolloutState, steps: int
+    env: FrameStackVectorWrapper,
+    actor: ProbabilisticActor,
+    state: RolloutState,
+    steps: int,
+    reward_multiplier: float = 1.0,
 ) -> tuple[TensorDict, RolloutState]:
-    """``steps`` steps of every sub-env with actions sampled from the Beta policy.
+    """``steps`` steps of every sub-env with actions sampled from the Beta policy (the rewards
+    times ``reward_multiplier``).
 
     Returns:
         A tensordict of batch ``[num_envs, steps]`` (time last) with ``observation``,
@@ -117,6 +122,8 @@ def collect(
             observation[t], next_observation[t] = current, torch.from_numpy(obs)
             action[t], log_prob[t] = act, out[LOG_PROB_KEY]
             reward[t, :, 0] = torch.from_numpy(np.asarray(rew, dtype=np.float32))
+            if reward_multiplier != 1.0:
+                reward[t, :, 0] *= reward_multiplier
             terminated[t, :, 0] = torch.from_numpy(term)
             truncated[t, :, 0] = torch.from_numpy(trunc)
             valid[t] = torch.from_numpy(~restart)
@@ -157,6 +164,7 @@ class SynchronisedCollector:
         rollout_steps: Steps of every sub-env per batch.
         iterations_per_episode: Batches per synchronised episode.
         episodes: ``(first, stop)`` indices of the episodes to collect.
+        reward_multiplier: Factor on the rewards (:func:`collect`).
     """
 
     def __init__(
@@ -167,8 +175,10 @@ class SynchronisedCollector:
         rollout_steps: int,
         iterations_per_episode: int,
         episodes: tuple[int, int],
+        reward_multiplier: float = 1.0,
     ) -> None:
         self.env, self.actor, self.run_seed = env, actor, run_seed
+        self.reward_multiplier = float(reward_multiplier)
         self.rollout_steps, self.boundary = rollout_steps, iterations_per_episode
         self.first, self.stop = episodes
         self.episodes_done = self.first
@@ -180,7 +190,9 @@ class SynchronisedCollector:
             obs, _ = self.env.reset(seed=seeds)
             state = RolloutState(obs, np.zeros(n, dtype=bool))
             for iteration in range(self.boundary):
-                data, state = collect(self.env, self.actor, state, self.rollout_steps)
+                data, state = collect(
+                    self.env, self.actor, state, self.rollout_steps, self.reward_multiplier
+                )
                 if iteration == self.boundary - 1:
                     self.episodes_done = episode + 1
                 yield data

@@ -68,6 +68,8 @@ __all__ = [
     "admissible",
     "mixture_configs",
     "mixture_validation",
+    "safe_env",
+    "task_env",
     "task_validation",
 ]
 
@@ -201,6 +203,32 @@ class SafeAdapterWrapper(ScaledPD, gym.Wrapper[np.ndarray, np.ndarray, np.ndarra
         info["scale"] = scale
         info["smoothness_penalty"] = penalty
         return obs, total, terminated, truncated, info
+
+
+def task_env(task: TaskConfig) -> gym.Env[np.ndarray, np.ndarray]:
+    """The task's env before the adapter: a :class:`ConditionMixture` over its conditions, or
+    its own env in a ``TimeLimit``."""
+    if task.conditions:
+        return ConditionMixture(mixture_configs(task))
+    config = task.env_config()
+    return gym.wrappers.TimeLimit(
+        ExoLeaderFollowerEnv(config), max_episode_steps=config.max_episode_steps
+    )
+
+
+def safe_env(task: TaskConfig, repeat: int) -> SafeAdapterWrapper:
+    """The safe task on one env (:func:`task_env` in :class:`SafeAdapterWrapper`), a decision
+    every ``repeat`` control steps: what TD3 and PPO train on."""
+    return SafeAdapterWrapper(
+        task_env(task),
+        task.bounds,
+        task.kp,
+        task.kd,
+        repeat,
+        task.smoothness_weight,
+        relative=task.safety == "fraction",
+        gravity=task.base == "pdg",
+    )
 
 
 def mixture_configs(task: TaskConfig) -> list[tuple[str, EnvConfig]]:

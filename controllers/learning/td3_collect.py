@@ -24,9 +24,8 @@ from torchrl.collectors import Collector
 from torchrl.envs import Compose, GymWrapper, InitTracker, RewardScaling, TransformedEnv
 
 from controllers.evaluation import training_seed
-from controllers.learning.safe_task import ConditionMixture, SafeAdapterWrapper, mixture_configs
+from controllers.learning.safe_task import safe_env, task_env
 from controllers.learning.td3_config import TD3Config
-from exo_pin.sim.env import ExoLeaderFollowerEnv
 from exo_pin.sim.wrappers import PDAdapterWrapper
 
 if TYPE_CHECKING:
@@ -112,28 +111,13 @@ class TensorWriter(TensorDictModule):
 
 def make_env(config: TD3Config) -> tuple[TransformedEnv, EpisodeSeeder]:
     """The adapter task as a torchrl env (``GymWrapper`` + ``InitTracker``) and its seeder."""
-    env_config, task = config.env_config(), config.task
-    limited: gym.Env[np.ndarray, np.ndarray]
-    if task.conditions:
-        limited = ConditionMixture(mixture_configs(task))
-    else:
-        base = ExoLeaderFollowerEnv(env_config)
-        limited = gym.wrappers.TimeLimit(base, max_episode_steps=env_config.max_episode_steps)
+    task = config.task
     repeat = config.collector.action_repeat
     held: gym.Env[np.ndarray, np.ndarray]
     if task.safety != "none":
-        held = SafeAdapterWrapper(
-            limited,
-            task.bounds,
-            task.kp,
-            task.kd,
-            repeat,
-            task.smoothness_weight,
-            relative=task.safety == "fraction",
-            gravity=task.base == "pdg",
-        )
+        held = safe_env(task, repeat)
     else:
-        adapter = PDAdapterWrapper(limited, bounds=task.bounds, kp=task.kp, kd=task.kd)
+        adapter = PDAdapterWrapper(task_env(task), bounds=task.bounds, kp=task.kp, kd=task.kd)
         held = HoldScale(adapter, repeat) if repeat > 1 else adapter
     seeder = EpisodeSeeder(held, config.seed)
     env = TransformedEnv(

@@ -39,7 +39,8 @@ def test_every_name_is_documented_and_unique() -> None:
         leaves = [n.split(".")[-1] for n in names]
         assert len(set(leaves)) == len(leaves)
         # the record leaves out a field added later while it holds its old meaning (delay)
-        assert set(leaves) == set(cls().as_dict()) | set(OMITTED_AT_DEFAULT)
+        assert set(leaves) == set(cls().as_dict()) | set(cls.omitted_at_default())
+        assert set(OMITTED_AT_DEFAULT) <= set(cls.omitted_at_default())
         assert "optim.gamma" in names and "task.reward" in names and "seed" in names
 
 

@@ -12,7 +12,7 @@ from scipy.signal import sosfilt
 from controllers.adapter import AdapterConfig, PDAdapter
 from controllers.evaluation import run_episode
 from controllers.learning.config import TaskConfig
-from controllers.learning.ppo_config import PPOConfig
+from controllers.learning.ppo_config import SAFE_PPO, PPOConfig
 from controllers.learning.safe_task import (
     ConditionMixture,
     HighPass,
@@ -244,8 +244,14 @@ def test_bad_safe_task_settings_are_refused() -> None:
         TaskConfig(bounds=(0.0, 2.0), conditions="all")
     with pytest.raises(ParameterError, match=r"the conditions set each episode's wearer"):
         TaskConfig(bounds=(0.0, 2.0), conditions="train", scenario="intent_mild")
-    with pytest.raises(ParameterError, match=r"PPO trains the paper's task on one env only"):
-        PPOConfig(**{"task.safety": "bound", "task.bounds": (0.0, 1.0)})
+    with pytest.raises(ParameterError, match=r"a condition set or a decision every action_repeat"):
+        PPOConfig(**{"task.conditions": "train"})
+    with pytest.raises(ParameterError, match=r"action_repeat=10: the paper's PPO task decides"):
+        PPOConfig(**{"collector.action_repeat": 10})
+    with pytest.raises(ParameterError, match=r"action_repeat=7 must divide the 2200 control"):
+        PPOConfig(**{**SAFE_PPO, "collector.action_repeat": 7})
+    with pytest.raises(ParameterError, match=r"rollout_steps=275 must divide the 220 decisions"):
+        PPOConfig(**{**SAFE_PPO, "collector.rollout_steps": 275})
     with pytest.raises(ParameterError, match=r"scale_relative=True needs stability_bound"):
         AdapterConfig(scale_relative=True)
     with pytest.raises(ParameterError, match=r"stability_model='truth': expected 'episode'"):
