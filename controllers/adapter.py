@@ -56,6 +56,10 @@ BOUND_TOLERANCE = 1e-5
 SCALE_INTERPOLATIONS = ("hold", "linear", "lowpass")
 #: Cut-off of the ``"lowpass"`` scale filter [Hz]: well below the 25 Hz the HF metric counts.
 SCALE_CUTOFF_HZ = 3.0
+#: Cut-off of the residual adapter's torque filter [Hz] (:attr:`AdapterConfig.residual`): above
+#: the gait's main harmonics (a 1.1 s stride's first five are below 4.6 Hz), a 50 Hz decision
+#: ripple attenuated about 40 times.
+RESIDUAL_CUTOFF_HZ = 8.0
 #: Loops the stability bound may be computed for (:class:`controllers.stability.LoopModel`).
 STABILITY_LOOPS = ("device", "simulator")
 
@@ -83,6 +87,12 @@ class AdapterConfig:
         scale_relative: The policy's output is a fraction of the bound, not the scale: the
             scale is ``u * b_j`` (the safe task, :mod:`controllers.learning.safe_task`); needs
             ``stability_bound``.
+        residual: The policy's output ``u`` (within the bounds, a sub-range of ``[-1, 1]``) is a
+            residual torque, ``u_j`` times joint ``j``'s torque limit, added to the PD torque at
+            the scale ``min(1, b_j)`` (PD itself, or its certified bound where that is lower):
+            ``tau = min(1, b) tau_PD [+ G(q)] + r``, ``r`` the decisions through a critically
+            damped :data:`RESIDUAL_CUTOFF_HZ` low-pass (issue 17's bounded, rate-limited
+            residual); needs ``stability_bound`` and the ``"lowpass"`` interpolation.
 
     ``stability_model="episode"`` takes each episode's wearer as an identification would return
     it (``exo identify`` recovers the parameters within 0.1 %, ``docs/identification.md``), as
@@ -97,14 +107,26 @@ class AdapterConfig:
     scale_relative: bool = False
     scale_cutoff_hz: float = SCALE_CUTOFF_HZ
     gravity: bool = False
+    residual: bool = False
 
     @classmethod
-    def safe(cls, relative: bool = False, gravity: bool = False) -> AdapterConfig:
+    def for_task(cls, safety: str, base: str = "pd") -> AdapterConfig | None:
+        """The options a run with ``task.safety = safety`` and ``task.base = base`` trains
+        with (``None``: the paper's task); what every loader of a checkpoint or an export
+        runs it with."""
+        if safety == "none":
+            return None
+        return cls.safe(safety == "fraction", gravity=base == "pdg", residual=safety == "residual")
+
+    @classmethod
+    def safe(
+        cls, relative: bool = False, gravity: bool = False, residual: bool = False
+    ) -> AdapterConfig:
         """The options the safe task trains with: the bound of each episode's wearer in the
         simulator's loop, 20 % margin, the 3 Hz low-pass scale filter; the policy's output the
         scale, clipped to the bound (``task.safety="bound"``), or with ``relative`` a fraction
-        of the bound (``task.safety="fraction"``); with ``gravity`` plus ``G(q)``
-        (``task.base="pdg"``)."""
+        of the bound (``task.safety="fraction"``), or with ``residual`` a residual torque over
+        PD (``task.safety="residual"``); with ``gravity`` plus ``G(q)`` (``task.base="pdg"``)."""
         return cls(
             stability_bound=True,
             stability_margin=0.2,
@@ -113,6 +135,7 @@ class AdapterConfig:
             scale_interpolation="lowpass",
             scale_relative=relative,
             gravity=gravity,
+            residual=residual,
         )
 
     def __post_init__(self) -> None:
@@ -131,6 +154,13 @@ class AdapterConfig:
             )
         if self.scale_relative and not self.stability_bound:
             raise ParameterError("scale_relative=True needs stability_bound=True")
+        if self.residual and (
+            not self.stability_bound or self.scale_relative or self.scale_interpolation != "lowpass"
+        ):
+            raise ParameterError(
+                "residual=True needs stability_bound=True, scale_relative=False and "
+                "scale_interpolation='lowpass'"
+            )
         if self.stability_model == "episode" and (
             self.stability_loop != "simulator" or self.stability_margin != 0.2
         ):
@@ -186,7 +216,13 @@ class PDAdapter(Controller):
             raise ParameterError(f"hold_steps={hold_steps!r} must be an integer >= 1")
         self.hold_steps = hold_steps
         self.config = config if config is not None else AdapterConfig()
+        if self.config.residual and not -1.0 <= lo < hi <= 1.0:
+            raise ParameterError(
+                f"bounds={bounds!r}: a residual is a fraction of the torque limit, within [-1, 1]"
+            )
         self.scale_high: np.ndarray | None = None
+        self.last_residual: np.ndarray | None = None
+        self._limit = np.ones(2)
         self._bounds_cache: dict[Any, np.ndarray] = {}
         self._prev_decision: np.ndarray | None = None
         self._decision: np.ndarray | None = None
@@ -222,6 +258,8 @@ class PDAdapter(Controller):
         if self.config.gravity:
             model = env.episode.model.model  # the wearer as identified (AdapterConfig)
             self._gravity = (model, model.createData())
+        self._limit = np.asarray(env.config.device.torque_limit, dtype=np.float64)
+        self.last_residual = None
         features = getattr(self.policy, "features", None)
         needed = getattr(features, "preview_points", None)
         if needed is not None and needed != self.preview_points:
@@ -253,6 +291,11 @@ class PDAdapter(Controller):
             )
         return scale
 
+    @property
+    def _raw_bound(self) -> bool:
+        """The bound itself is kept (the output is a fraction of it, or a residual over PD)."""
+        return self.config.scale_relative or self.config.residual
+
     def _stability_high(self, env: ExoLeaderFollowerEnv) -> np.ndarray:
         """``min(high, b_j)`` per joint for this episode's nominal model (cached per model)."""
         from controllers.stability import LoopModel, stability_bound
@@ -262,7 +305,7 @@ class PDAdapter(Controller):
             from controllers.stability import episode_bound
 
             bound = episode_bound(env, self.kp, self.kd)
-            return bound if self.config.scale_relative else np.minimum(self.bounds[1], bound)
+            return bound if self._raw_bound else np.minimum(self.bounds[1], bound)
         if model is None:
             model = nominal_model(env)
         leg = getattr(model, "parameters", model)
@@ -278,10 +321,12 @@ class PDAdapter(Controller):
             certified = stability_bound(exo, loop, self.config.stability_margin)
             self._bounds_cache[key] = np.array(certified.per_joint)
         bound = self._bounds_cache[key]
-        return bound if self.config.scale_relative else np.minimum(self.bounds[1], bound)
+        return bound if self._raw_bound else np.minimum(self.bounds[1], bound)
 
     def _decide(self, obs: np.ndarray) -> np.ndarray:
         scale = self.scale(obs)
+        if self.config.residual:
+            return scale * self._limit  # the residual torque the policy asks for [N m]
         if self.config.scale_relative and self.scale_high is not None:
             return scale * self.scale_high  # a fraction of the certified bound
         if self.scale_high is not None:
@@ -295,7 +340,14 @@ class PDAdapter(Controller):
             self._prev_decision = self._decision
             self._decision = self._decide(obs)
         mode = self.config.scale_interpolation
-        if mode == "lowpass":
+        if self.config.residual:
+            if self._smoother is None or self._calls == 0:
+                self._smoother = ScaleSmoother(RESIDUAL_CUTOFF_HZ, self._dt)
+                self._smoother.reset(np.zeros(2))  # no residual before the first decision
+            self.last_residual = self._smoother.step(self._decision)
+            assert self.scale_high is not None
+            self.last_scale = np.minimum(1.0, self.scale_high)
+        elif mode == "lowpass":
             if self._smoother is None or self._calls == 0:
                 self._smoother = ScaleSmoother(self.config.scale_cutoff_hz, self._dt)
                 self._smoother.reset(self._decision)
@@ -310,6 +362,8 @@ class PDAdapter(Controller):
         tau = scale * pd_torque(arr, self.preview_points, self.kp, self.kd)
         if self._gravity is not None:
             tau = tau + gravity_torque(*self._gravity, arr[0:2])
+        if self.last_residual is not None:
+            tau = tau + self.last_residual
         return tau
 
 

@@ -127,9 +127,7 @@ def td3_adapter(
     cfg = meta["config"]
     safety = cfg.get("safety", "none")
     if safety != "none":
-        safe = AdapterConfig.safe(
-            relative=safety == "fraction", gravity=cfg.get("base", "pd") == "pdg"
-        )
+        safe = AdapterConfig.for_task(safety, cfg.get("base", "pd"))
         if config is not None and config != safe:
             raise ParameterError(
                 f"checkpoint {str(path)!r} was trained on the safe task (safety={safety!r}); "

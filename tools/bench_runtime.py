@@ -3,7 +3,8 @@
 ``python -m tools.bench_runtime`` runs, in one process:
 
 1. a bare sleep-then-spin loop (no work) for ``--bare`` seconds: the machine's own jitter;
-2. PD and the exported TD3 adapter (``exo export`` into a temporary folder) for ``--duration``
+2. PD and the exported adapter (``exo export --controller ADAPTER``, default the shipped safe
+   adapter ``td3_safe``, into a temporary folder) for ``--duration``
    seconds each on the simulated device, supervised: loop period, jitter, compute per cycle
    (reference, controller, supervisor, encode/decode), overruns; their tracking RMSE beside
    ``exo evaluate``'s on the same episode, latency and quantisation, unsupervised too (the
@@ -139,6 +140,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--latency", type=float, default=0.002, help="bus latency [s]")
     parser.add_argument("--encoder-bits", type=int, default=14, help="encoder bits")
     parser.add_argument("--realtime", type=int, default=None, help="SCHED_FIFO priority")
+    parser.add_argument(
+        "--adapter",
+        default="td3_safe",
+        help="the adapter exported and run (exo export --controller), default td3_safe",
+    )
     return parser
 
 
@@ -147,7 +153,7 @@ def main(argv: list[str] | None = None) -> int:
     with realtime(args.realtime):
         bare = bare_loop(args.bare, 500.0)
     with tempfile.TemporaryDirectory() as folder:
-        export_policy("td3", folder)
+        export_policy(args.adapter, folder)
         exported = f"exported:{folder}"
         runs = {
             name: _tracking(

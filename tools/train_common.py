@@ -86,12 +86,12 @@ def run_training(
     """
     try:
         changes = parse_set(args.set, config_cls)
-        preset = getattr(args, "safe_preset", None) if getattr(args, "safe", False) else None
-        if preset is not None:
-            changes = with_preset(config_cls, preset, changes)
         changes.update({"reward": args.reward, "seed": args.seed})
         if args.steps is not None:
             changes["total_frames"] = args.steps
+        preset = getattr(args, "safe_preset", None) if getattr(args, "safe", False) else None
+        if preset is not None:  # --steps, like --set, wins over the preset's budget
+            changes = with_preset(config_cls, preset, changes)
         config = config_cls(**changes)
         check_output_folder(args.out, what="--out")
         argv = ["exo", "train", algorithm, "--reward", args.reward, "--seed", str(args.seed)]

@@ -52,9 +52,9 @@ OMITTED_AT_DEFAULT: dict[str, Any] = {
 }
 
 
-#: ``task.safety`` values: ``"none"`` (the paper's task), ``"bound"`` or ``"fraction"`` (the
-#: safe task, :mod:`controllers.learning.safe_task`).
-SAFETY_MODES = ("none", "bound", "fraction")
+#: ``task.safety`` values: ``"none"`` (the paper's task), ``"bound"``, ``"fraction"`` or
+#: ``"residual"`` (the safe task, :mod:`controllers.learning.safe_task`).
+SAFETY_MODES = ("none", "bound", "fraction", "residual")
 #: ``task.conditions`` values: ``""`` (the task's own env) or a split of the benchmark suite.
 CONDITION_SETS = ("", "train")
 #: ``task.base`` values: the torque the scale multiplies (``"pdg"`` adds the model's gravity).
@@ -99,7 +99,9 @@ class TaskConfig:
             (:mod:`controllers.learning.safe_task`: the action is the scale, clipped to the
             episode wearer's certified stability bound and low-passed, with the smoothness
             penalty; ``bounds`` must have ``low >= 0``) or ``"fraction"`` (the same, the action
-            a fraction of the bound; ``bounds`` within ``[0, 1]``).
+            a fraction of the bound; ``bounds`` within ``[0, 1]``) or ``"residual"`` (PD at
+            ``min(1, b)`` plus a residual torque, the action times the torque limit, low-passed;
+            ``bounds`` within ``[-1, 1]``; :attr:`controllers.adapter.AdapterConfig.residual`).
         smoothness_weight: Reward per (N m)^2 of applied torque above 25 Hz, per control step
             (``safety="bound"`` only; :class:`~controllers.learning.safe_task.SafeAdapterWrapper`).
         conditions: ``""`` (this task's own env) or ``"train"``: each episode draws a
@@ -137,13 +139,18 @@ class TaskConfig:
             raise ParameterError(f"smoothness_weight={weight!r} must be a number >= 0")
         if self.safety == "none" and weight != 0.0:
             raise ParameterError(
-                f"smoothness_weight={weight!r} needs safety='bound' or 'fraction' (the penalty "
-                "is part of the safe task)"
+                f"smoothness_weight={weight!r} needs safety='bound', 'fraction' or 'residual' "
+                "(the penalty is part of the safe task)"
             )
         if self.safety == "fraction" and not 0.0 <= self.bounds[0] < self.bounds[1] <= 1.0:
             raise ParameterError(
                 f"bounds={self.bounds!r}: with safety='fraction' the action is a fraction of "
                 "the certified bound; expected 0 <= low < high <= 1"
+            )
+        if self.safety == "residual" and not -1.0 <= self.bounds[0] < self.bounds[1] <= 1.0:
+            raise ParameterError(
+                f"bounds={self.bounds!r}: with safety='residual' the action is a residual torque "
+                "as a fraction of the torque limit; expected -1 <= low < high <= 1"
             )
         if self.safety == "bound" and not self.bounds[0] >= 0.0:
             raise ParameterError(
@@ -154,8 +161,8 @@ class TaskConfig:
             raise ParameterError(f"base={self.base!r} must be one of {BASES}")
         if self.base != "pd" and self.safety == "none":
             raise ParameterError(
-                f"base={self.base!r} needs safety='bound' or 'fraction' (the model-aware base "
-                "is trained on the safe task)"
+                f"base={self.base!r} needs safety='bound', 'fraction' or 'residual' (the "
+                "model-aware base is trained on the safe task)"
             )
         if self.conditions and self.scenario != DEFAULT_SCENARIO:
             raise ParameterError(

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from controllers.adapter import AdapterConfig, scale_policy_from_checkpoint
+from controllers.adapter import RESIDUAL_CUTOFF_HZ, AdapterConfig, scale_policy_from_checkpoint
 from controllers.learning.checkpoint import sidecar_path
 from controllers.learning.networks import (
     ACCELERATION_SCALE,
@@ -220,12 +220,18 @@ def export_policy(spec: str, out: str | Path) -> dict[str, Any]:
     }
     safety = config.get("safety", "none")
     if safety != "none":  # the safe task's adapter (docs/safe_adaptation.md)
-        safe = AdapterConfig.safe(
-            relative=safety == "fraction", gravity=config.get("base", "pd") == "pdg"
-        )
+        safe = AdapterConfig.for_task(safety, config.get("base", "pd"))
+        assert safe is not None
+        if safe.residual:
+            scale = (
+                "tau = min(1, b) tau_PD [+ G] + r; r: the output times torque_limit, through the "
+                "filter below at residual_cutoff_hz, from rest at 0"
+            )
+        else:
+            scale = "scale * b" if safe.scale_relative else "min(scale, b)"
         contract["safety"] = {
             "mode": safety,
-            "scale": "scale * b" if safe.scale_relative else "min(scale, b)",
+            "scale": scale,
             "gravity": safe.gravity,
             "bound": "b: the certified per-joint bound of the wearer's identified model "
             "(controllers.stability.stability_bound), the simulator's loop (no delay), margin "
@@ -234,6 +240,7 @@ def export_policy(spec: str, out: str | Path) -> dict[str, Any]:
             "stability_margin": safe.stability_margin,
             "scale_interpolation": safe.scale_interpolation,
             "scale_cutoff_hz": safe.scale_cutoff_hz,
+            **({"residual_cutoff_hz": RESIDUAL_CUTOFF_HZ} if safe.residual else {}),
             "filter": "y1 += alpha (target - y1); y2 += alpha (y1 - y2) every control step, "
             "alpha = 1 - exp(-2 pi f_c / control_hz), at rest at the first decision",
         }

@@ -112,10 +112,7 @@ def make_env(config: PPOConfig) -> FrameStackVectorWrapper:
 
 def adapter_config(config: PPOConfig) -> AdapterConfig | None:
     """The deployed adapter's safety options for the run's task (``None``: the paper's)."""
-    task = config.task
-    if task.safety == "none":
-        return None
-    return AdapterConfig.safe(task.safety == "fraction", gravity=task.base == "pdg")
+    return AdapterConfig.for_task(config.task.safety, config.task.base)
 
 
 def checkpoint_name(config: PPOConfig) -> str:
@@ -124,8 +121,9 @@ def checkpoint_name(config: PPOConfig) -> str:
     task = config.task
     if task.safety == "none":
         return CHECKPOINT_NAME
+    kind = "residual" if task.safety == "residual" else "safe"
     base = "" if task.base == "pd" else f"{task.base}_"
-    return f"ppo_safe_{base}{task.reward}.pt"
+    return f"ppo_{kind}_{base}{task.reward}.pt"
 
 
 def policy_architecture(config: PPOConfig) -> dict[str, Any]:

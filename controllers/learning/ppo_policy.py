@@ -276,11 +276,7 @@ def load_ppo_adapter(path: str | Path, name: str = "ppo") -> PPOAdapter:
     policy, meta = ppo_policy_from_checkpoint(path)
     cfg = meta["config"]
     safety = cfg.get("safety", "none")
-    config = None
-    if safety != "none":
-        config = AdapterConfig.safe(
-            relative=safety == "fraction", gravity=cfg.get("base", "pd") == "pdg"
-        )
+    config = AdapterConfig.for_task(safety, cfg.get("base", "pd"))
     hold = int(policy.actor.arch.get("hold_steps", 1))
     return PPOAdapter(policy, name=name, hold_steps=hold, config=config)
 

@@ -46,7 +46,12 @@ import numpy as np
 from gymnasium import spaces
 from scipy.signal import butter
 
-from controllers.adapter import SCALE_CUTOFF_HZ, ScaleSmoother, gravity_torque
+from controllers.adapter import (
+    RESIDUAL_CUTOFF_HZ,
+    SCALE_CUTOFF_HZ,
+    ScaleSmoother,
+    gravity_torque,
+)
 from controllers.learning.config import CONDITION_SETS, SAFETY_MODES
 from controllers.stability import episode_bound
 from exo_pin.conventions import CONTROL_RATE
@@ -120,6 +125,7 @@ class SafeAdapterWrapper(ScaledPD, gym.Wrapper[np.ndarray, np.ndarray, np.ndarra
         smoothness_weight: float,
         relative: bool = False,
         gravity: bool = False,
+        residual: bool = False,
     ) -> None:
         super().__init__(env)
         from controllers.smoothness import HF_CUTOFF_HZ
@@ -127,12 +133,18 @@ class SafeAdapterWrapper(ScaledPD, gym.Wrapper[np.ndarray, np.ndarray, np.ndarra
         config = env.unwrapped.config  # type: ignore[attr-defined]
         self._configure(config, bounds, kp, kd)  # action mode, finite bounds, gains
         lo, hi = self.bounds
-        if not (0.0 <= lo < hi and (hi <= 1.0 or not relative)):
-            expected = "0 <= low < high"
-            if relative:
-                expected += " <= 1 (a fraction of the bound)"
+        if relative and residual:
+            raise ParameterError("relative and residual exclude each other")
+        if residual:
+            ok, expected = -1.0 <= lo < hi <= 1.0, "-1 <= low < high <= 1 (a fraction of the limit)"
+        else:
+            ok = 0.0 <= lo < hi and (hi <= 1.0 or not relative)
+            expected = "0 <= low < high" + (" <= 1 (a fraction of the bound)" if relative else "")
+        if not ok:
             raise ParameterError(f"bounds={bounds!r}: expected {expected}")
         self.relative = bool(relative)
+        self.residual = bool(residual)
+        self._limit = np.asarray(config.device.torque_limit, dtype=np.float64)
         self.gravity = bool(gravity)
         self._gravity: tuple[Any, Any] | None = None
         if not (np.isfinite(smoothness_weight) and smoothness_weight >= 0.0):
@@ -141,7 +153,8 @@ class SafeAdapterWrapper(ScaledPD, gym.Wrapper[np.ndarray, np.ndarray, np.ndarra
         self.smoothness_weight = float(smoothness_weight)
         self.action_space = spaces.Box(lo, hi, (2,), dtype=np.float32)
         self._highpass = HighPass(HF_CUTOFF_HZ, float(config.control_dt))
-        self._smoother = ScaleSmoother(SCALE_CUTOFF_HZ, float(config.control_dt))
+        cutoff = RESIDUAL_CUTOFF_HZ if residual else SCALE_CUTOFF_HZ
+        self._smoother = ScaleSmoother(cutoff, float(config.control_dt))
         self._bound = np.ones(2)
         self._prev: np.ndarray | None = None
         self._obs: np.ndarray | None = None
@@ -178,19 +191,26 @@ class SafeAdapterWrapper(ScaledPD, gym.Wrapper[np.ndarray, np.ndarray, np.ndarra
             raise ParameterError(f"action={u.tolist()} outside the bounds [{lo}, {hi}]")
         if self._obs is None:
             raise ParameterError("step() before reset()")
-        decision = u * self._bound if self.relative else np.minimum(u, self._bound)
+        if self.residual:
+            decision = u * self._limit  # the residual torque [N m]
+        else:
+            decision = u * self._bound if self.relative else np.minimum(u, self._bound)
         if self._prev is None:
-            self._smoother.reset(decision)
+            self._smoother.reset(np.zeros(2) if self.residual else decision)
         weight = self.smoothness_weight
         total, penalty = 0.0, 0.0
         obs, terminated, truncated = self._obs, False, False
         info: dict[str, Any] = {}
         scale = decision
+        pd_scale = np.minimum(1.0, self._bound)
         for _ in range(self.repeat):
-            scale = self._smoother.step(decision)
+            residual = self._smoother.step(decision) if self.residual else None
+            scale = pd_scale if residual is not None else self._smoother.step(decision)
             tau = scale * self._pd(obs)
             if self._gravity is not None:
                 tau = tau + gravity_torque(*self._gravity, obs[0:2])
+            if residual is not None:
+                tau = tau + residual
             obs, reward, terminated, truncated, info = self.env.step(tau)
             high = self._highpass(np.asarray(info.get("tau_applied", tau)))
             cost = weight * float(high @ high)
@@ -228,6 +248,7 @@ def safe_env(task: TaskConfig, repeat: int) -> SafeAdapterWrapper:
         task.smoothness_weight,
         relative=task.safety == "fraction",
         gravity=task.base == "pdg",
+        residual=task.safety == "residual",
     )
 
 

@@ -184,17 +184,17 @@ def validate(policy: ScalePolicy, config: TD3Config, episodes: int) -> dict[str,
         task.kd,
         name="td3",
         hold_steps=config.collector.action_repeat,
-        config=None
-        if task.safety == "none"
-        else AdapterConfig.safe(task.safety == "fraction", gravity=task.base == "pdg"),
+        config=AdapterConfig.for_task(task.safety, task.base),
     )
     return task_validation(controller, task, episodes)
 
 
 def checkpoint_name(config: TD3Config) -> str:
     """The finished policy's file name: ``td3_<reward>.pt`` (``td3_safe_<reward>.pt`` safe,
-    ``td3_safe_pdg_<reward>.pt`` on the model-aware base)."""
-    safe = "" if config.task.safety == "none" else "safe_"
+    ``td3_safe_pdg_<reward>.pt`` on the model-aware base, ``td3_residual_<reward>.pt`` the
+    residual adapter)."""
+    safety = config.task.safety
+    safe = {"none": "", "residual": "residual_"}.get(safety, "safe_")
     if config.task.base != "pd":
         safe += f"{config.task.base}_"
     return f"td3_{safe}{config.task.reward}.pt"

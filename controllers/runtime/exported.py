@@ -9,7 +9,7 @@ prefix through :data:`controllers.registry.PLUGINS`.
 
 from __future__ import annotations
 
-from controllers.adapter import AdapterConfig, PDAdapter
+from controllers.adapter import RESIDUAL_CUTOFF_HZ, AdapterConfig, PDAdapter
 from controllers.base import Controller
 from controllers.registry import register_controller
 from exo_pin.device.policy import ExportedPolicy
@@ -23,9 +23,16 @@ def exported_adapter(folder: str, backend: str = "numpy") -> PDAdapter:
     safety = policy.contract.get("safety")
     config = None
     if safety is not None:  # a safe adapter: its bound and scale filter, as trained
-        config = AdapterConfig.safe(
-            relative=safety["mode"] == "fraction", gravity=bool(safety.get("gravity", False))
+        config = AdapterConfig.for_task(
+            safety["mode"], "pdg" if bool(safety.get("gravity", False)) else "pd"
         )
+        assert config is not None
+        residual = safety.get("residual_cutoff_hz", RESIDUAL_CUTOFF_HZ)
+        if config.residual and residual != RESIDUAL_CUTOFF_HZ:
+            raise ParameterError(
+                f"{folder}: contract residual_cutoff_hz={residual!r}; this runtime's residual "
+                f"adapter filters at {RESIDUAL_CUTOFF_HZ} Hz"
+            )
         if config.scale_cutoff_hz != safety["scale_cutoff_hz"]:
             raise ParameterError(
                 f"{folder}: contract scale_cutoff_hz={safety['scale_cutoff_hz']!r}; this "

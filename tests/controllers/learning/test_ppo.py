@@ -304,3 +304,103 @@ def test_shipped_checkpoint_loads_and_acts() -> None:
         assert controller.last_scale is not None
         assert np.all((controller.last_scale >= 0.0) & (controller.last_scale <= 2.0))
         obs, _, _, _, info = env.step(torque)
+
+
+# --- the safe task -------------------------------------------------------------------------------
+SAFE_TINY = {
+    "task.safety": "bound",
+    "task.bounds": (0.3, 2.0),
+    "task.smoothness_weight": 1.0,
+    "task.episode_duration": 0.4,
+    "collector.action_repeat": 10,
+    "collector.rollout_steps": 20,
+    "collector.num_envs": 2,
+    "optim.reward_multiplier": 0.01,
+    "frames": 4,
+    "channels": (4, 4),
+    "dilations": (1, 2),
+    "epochs": 1,
+    "minibatch_size": 20,
+    "eval_episodes": 1,
+}
+
+
+def test_the_safe_training_env_and_the_deployed_adapter_decide_alike() -> None:
+    """The frames the policy reads at each decision, and so its decisions and the applied torque,
+    are the same in the training env (stacked decisions of SafeAdapterWrapper) and in the
+    deployed adapter (a history of the observations at its decision steps)."""
+    from controllers.evaluation import run_episode
+    from controllers.learning.ppo import adapter_config, make_env, policy_architecture
+
+    config = PPOConfig(**SAFE_TINY)
+    torch.manual_seed(3)
+    net = BetaActorNet(policy_architecture(config), config.task.bounds, 3.0)
+    for p in net.parameters():  # a policy far from the constant initial one
+        p.data.add_(0.3 * torch.randn_like(p))
+    net.eval()
+    env = make_env(config)
+    seed = 17
+    obs, _ = env.reset(seed=[seed, seed + 1])
+    trained = []
+    for _ in range(config.steps_per_episode):
+        with torch.no_grad():
+            u = net.mean_scale(torch.from_numpy(obs[0]).float()).numpy().astype(np.float64)
+        trained.append(u)
+        obs, _, term, trunc, _ = env.step(np.stack([u, u]))
+        if term[0] or trunc[0]:
+            break
+    seen = []
+
+    class Recording(StackedMeanPolicy):
+        def forward(self, o: torch.Tensor) -> torch.Tensor:
+            out = super().forward(o)
+            seen.append(out.numpy().astype(np.float64))
+            return out
+
+    adapter = PPOAdapter(Recording(net, 4), hold_steps=10, config=adapter_config(config))
+    rollout = run_episode(ExoLeaderFollowerEnv(config.env_config()), adapter, seed)
+    assert len(seen) == len(trained) == 20
+    np.testing.assert_allclose(np.array(seen), np.array(trained), rtol=1e-6, atol=1e-6)
+    assert len(set(np.round(np.array(trained)[:, 0], 4))) > 5  # the decisions do change
+    assert np.all(rollout.scale >= 0.3 - 1e-9)
+
+
+def test_exo_train_ppo_safe_writes_a_safe_checkpoint_that_runs_as_trained(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from controllers.adapter import AdapterConfig
+    from controllers.stability import episode_bound
+
+    sets = [
+        f"--set={k}={json.dumps(list(v) if isinstance(v, tuple) else v)}"
+        for k, v in SAFE_TINY.items()
+        if k.split(".")[-1] not in ("safety", "bounds", "smoothness_weight", "action_repeat")
+    ]
+    out = tmp_path / "run"
+    argv = ["--safe", "--steps", "40", "--out", str(out), "--no-progress", *sets]
+    assert train_main([*argv, "--set", "rollout_steps=20"]) == 0
+    text = capsys.readouterr().out
+    summary = json.loads(text[text.index("{\n") :])
+    assert summary["checkpoint"].endswith("ppo_safe_sparse.pt")
+    record = json.loads((out / "ppo_safe_sparse.json").read_text())
+    cfg = record["config"]
+    assert cfg["safety"] == "bound" and cfg["conditions"] == "train"  # the preset
+    assert cfg["action_repeat"] == 10 and cfg["reward_multiplier"] == 0.01
+    assert cfg["policy"]["hold_steps"] == 10
+    assert "hf_fraction_hip" in record["metrics"]["validation_pd"]
+    adapter = make_controller(f"ppo:{out / 'ppo_safe_sparse.pt'}")
+    assert isinstance(adapter, PPOAdapter) and adapter.hold_steps == 10
+    assert adapter.config == AdapterConfig.safe()
+    assert adapter.bounds == pytest.approx((0.3, 2.0))
+    env = ExoLeaderFollowerEnv(EnvConfig(episode_duration=0.4))
+    from controllers.evaluation import run_episode
+
+    rollout = run_episode(env, adapter, 5)
+    bound = episode_bound(env, (100.0, 100.0), (50.0, 50.0))
+    assert np.all(rollout.scale <= bound + 1e-9) and np.all(rollout.scale >= 0.3 - 1e-9)
+    # the paper's PPO record is unchanged by the new fields
+    assert "action_repeat" not in PPOConfig().as_dict()
+    assert (
+        "hold_steps"
+        not in json.loads(Path("controllers/checkpoints/ppo.json").read_text())["config"]["policy"]
+    )

@@ -61,17 +61,25 @@ def _schedule(n: int) -> list[np.ndarray]:
     return [rng.uniform(0.3, 1.0, 2) for _ in range(n)]
 
 
-@pytest.mark.parametrize(("relative", "gravity"), [(False, False), (True, False), (False, True)])
+@pytest.mark.parametrize(
+    ("relative", "gravity", "residual"),
+    [(False, False, False), (True, False, False), (False, True, False), (False, False, True),
+     (False, True, True)],
+)  # fmt: skip
 def test_the_training_wrapper_and_the_deployed_adapter_apply_the_same_torque(
-    relative: bool, gravity: bool
+    relative: bool, gravity: bool, residual: bool
 ) -> None:
     config = EnvConfig(subject=LIGHT, episode_duration=0.6)
     high = 1.0 if relative else 2.0
     decisions = [u * high for u in _schedule(40)]
+    bounds = (0.3, high)
+    if residual:  # residuals of -30 % to +30 % of the torque limit
+        decisions = [(u - 0.65) / 0.35 * 0.3 for u in _schedule(40)]
+        bounds = (-0.3, 0.3)
     env = gym.wrappers.TimeLimit(ExoLeaderFollowerEnv(config), config.max_episode_steps)
     recorder = _Recorder(env)
     wrapper = SafeAdapterWrapper(
-        recorder, (0.3, high), (100.0, 100.0), (50.0, 50.0), 10, 0.0, relative, gravity
+        recorder, bounds, (100.0, 100.0), (50.0, 50.0), 10, 0.0, relative, gravity, residual
     )
     wrapper.reset(seed=11)
     trained = []
@@ -81,8 +89,8 @@ def test_the_training_wrapper_and_the_deployed_adapter_apply_the_same_torque(
         if term or trunc:
             break
     it = iter(decisions)
-    safe = AdapterConfig.safe(relative, gravity=gravity)
-    adapter = PDAdapter(lambda obs: next(it), (0.3, high), hold_steps=10, config=safe)
+    safe = AdapterConfig.safe(relative, gravity=gravity, residual=residual)
+    adapter = PDAdapter(lambda obs: next(it), bounds, hold_steps=10, config=safe)
     ro = run_episode(ExoLeaderFollowerEnv(config), adapter, 11)
     # the deployed adapter's scale at the last step of each decision is the wrapper's, and so
     # is the torque it applies at every step
@@ -105,7 +113,7 @@ def test_the_model_aware_base_adds_the_wearers_gravity_unscaled() -> None:
     assert np.abs(env.episode.model.gravity(obs[0:2])).max() > 1.0  # a term that matters
     with pytest.raises(ParameterError, match="gravity=True needs stability_model='episode'"):
         AdapterConfig(gravity=True)
-    with pytest.raises(ParameterError, match="base='pdg' needs safety='bound' or 'fraction'"):
+    with pytest.raises(ParameterError, match="base='pdg' needs safety='bound', 'fraction' or 'residual'"):
         TaskConfig(bounds=(0.0, 2.0), base="pdg")
 
 
@@ -236,7 +244,7 @@ def test_bad_safe_task_settings_are_refused() -> None:
         TaskConfig(bounds=(-0.1, 2.0), safety="bound")
     with pytest.raises(ParameterError, match=r"with safety='fraction' the action is a fraction"):
         TaskConfig(bounds=(0.3, 2.0), safety="fraction")
-    with pytest.raises(ParameterError, match=r"smoothness_weight=1.0 needs safety='bound'"):
+    with pytest.raises(ParameterError, match=r"smoothness_weight=1.0 needs safety='bound', 'fraction' or 'residual'"):
         TaskConfig(bounds=(0.0, 2.0), smoothness_weight=1.0)
     with pytest.raises(ParameterError, match=r"smoothness_weight=-1.0 must be a number >= 0"):
         TaskConfig(bounds=(0.3, 1.0), safety="bound", smoothness_weight=-1.0)
@@ -351,3 +359,40 @@ def test_in_cuffs_the_bound_is_the_exoskeleton_chains_and_the_safe_adapter_does_
     assert np.all(ro.scale <= bound + 1e-9)
     # with the rigid leg's bound (1.70 here) the same adapter chattered at the knee in cuffs
     assert int(np.sum(chatter_events(ro.tau_applied, config.control_dt))) == 0
+
+
+def test_a_residual_never_exceeds_its_bound_nor_steps() -> None:
+    """Issue 17: the residual adapter's added torque stays within its fraction of the limit and
+    changes at most at the filter's proven rate, however the decisions jump; PD runs at
+    min(1, b)."""
+    env = ExoLeaderFollowerEnv(EnvConfig(subject=LIGHT, episode_duration=0.6))
+    flip = iter(np.tile([[0.3, -0.3], [-0.3, 0.3]], (100, 1)))  # bang-bang every decision
+    adapter = PDAdapter(
+        lambda o: next(flip), (-0.3, 0.3), hold_steps=10, config=AdapterConfig.safe(residual=True)
+    )
+    ro = run_episode(env, adapter, 4)
+    limit = np.asarray(env.config.device.torque_limit)
+    bound = episode_bound(env, (100.0, 100.0), (50.0, 50.0))
+    np.testing.assert_allclose(ro.scale, np.broadcast_to(np.minimum(1.0, bound), ro.scale.shape))
+    residual = []
+    adapter.reset(env)
+    obs, _ = env.reset(seed=4)
+    flip = iter(np.tile([[0.3, -0.3], [-0.3, 0.3]], (100, 1)))
+    for k in range(300):
+        obs, *_ = env.step(adapter(obs, {"step": k}))
+        residual.append(adapter.last_residual)
+    r = np.array(residual)
+    assert np.all(np.abs(r) <= 0.3 * limit + 1e-12)
+    assert np.abs(r).max() > 0.1 * limit.min()  # it does act
+    # the filter's step response rises at most (2 pi f_c / e) x the jump per second
+    from controllers.adapter import RESIDUAL_CUTOFF_HZ
+
+    jump = 0.6 * limit
+    rate = np.abs(np.diff(r, axis=0)) / env.config.control_dt
+    assert np.all(rate <= 2 * np.pi * RESIDUAL_CUTOFF_HZ / np.e * jump + 1e-9)
+    with pytest.raises(ParameterError, match=r"a residual is a fraction of the torque limit"):
+        PDAdapter(lambda o: o, (0.3, 2.0), config=AdapterConfig.safe(residual=True))
+    with pytest.raises(ParameterError, match=r"residual=True needs stability_bound=True"):
+        AdapterConfig(residual=True)
+    with pytest.raises(ParameterError, match=r"with safety='residual' the action is a residual"):
+        TaskConfig(bounds=(0.3, 2.0), safety="residual")
