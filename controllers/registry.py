@@ -28,12 +28,16 @@ SHIPPED_SAFE = {
     variant: Path(__file__).resolve().parent / "checkpoints" / f"td3_safe_{variant}.pt"
     for variant in ("sparse", "dense")
 }
+#: The shipped residual adapter (``td3_residual``: PD plus a bounded, filtered residual torque,
+#: ``docs/safe_adaptation.md``).
+SHIPPED_RESIDUAL = Path(__file__).resolve().parent / "checkpoints" / "td3_residual_sparse.pt"
 
 
 _FACTORIES: dict[str, Callable[[str | None], Controller]] = {}
 #: Prefixes whose factory is registered by importing a module (imported on first use).
 PLUGINS: dict[str, str] = {
     "ppo": "controllers.learning.ppo_policy",
+    "ppo_safe": "controllers.learning.ppo_policy",
     "floor": "controllers.optimal.floor",
     "mpc": "controllers.optimal.mpc",
     "exported": "controllers.runtime.exported",
@@ -145,6 +149,15 @@ def td3_adapter(
     )
 
 
+def _td3_residual(arg: str | None) -> Controller:
+    if arg is not None:
+        raise ParameterError(
+            f"'td3_residual:{arg}': expected td3_residual (the shipped residual adapter); "
+            "another residual checkpoint runs as td3:PATH"
+        )
+    return td3_adapter(SHIPPED_RESIDUAL, name="td3_residual")
+
+
 def _td3_safe(arg: str | None) -> Controller:
     variant = arg or "sparse"
     if variant not in SHIPPED_SAFE:
@@ -203,6 +216,7 @@ for _prefix, _factory in (
     ("pdg", _pdg),
     ("td3", _td3),
     ("td3_safe", _td3_safe),
+    ("td3_residual", _td3_residual),
     ("const", _constant),
     ("transparent", _transparent),
     ("guarded", _guarded),
@@ -220,9 +234,10 @@ def make_controller(spec: str) -> Controller:
     ``td3:PATH`` (a checkpoint; one trained on the safe task runs with
     :meth:`~controllers.adapter.AdapterConfig.safe`), ``td3_safe`` / ``td3_safe:dense`` (the
     shipped safe adapters, trained on the benchmark suite's training split with the certified
-    bound and smoothness in the loop), ``const:A`` or ``const:A_HIP/A_KNEE`` (PD with a constant
-    scale), ``guarded:SPEC`` (``SPEC`` with the oscillation guard,
-    :class:`controllers.guard.GuardedController`), and any prefix added with
+    bound and smoothness in the loop), ``td3_residual`` (the shipped residual adapter: PD plus a
+    bounded, low-passed residual torque), ``ppo_safe`` (the PPO safe adapter), ``const:A`` or
+    ``const:A_HIP/A_KNEE`` (PD with a constant scale), ``guarded:SPEC`` (``SPEC`` with the
+    oscillation guard, :class:`controllers.guard.GuardedController`), and any prefix added with
     :func:`register_controller` (e.g. ``ppo``).
 
     Raises:

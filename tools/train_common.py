@@ -48,14 +48,29 @@ def add_arguments(
     return parser
 
 
-def add_safe_argument(parser: argparse.ArgumentParser, preset: dict[str, object]) -> None:
-    """``--safe``: start from ``preset`` (the safe task); ``--set`` still overrides it."""
+def add_safe_argument(
+    parser: argparse.ArgumentParser,
+    preset: dict[str, object],
+    residual: dict[str, object] | None = None,
+) -> None:
+    """``--safe``: start from ``preset`` (the safe task); with ``residual``, ``--residual`` starts
+    from it (the residual adapter's task); ``--set`` still overrides either."""
     names = ", ".join(f"{k}={v}" for k, v in preset.items())
-    parser.add_argument(
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument(
         "--safe",
         action="store_true",
         help=f"train the safe adapter (docs/safe_adaptation.md): {names}",
     )
+    parser.set_defaults(safe_preset=preset, residual=False)
+    if residual is not None:
+        extra = ", ".join(f"{k}={v}" for k, v in residual.items() if preset.get(k) != v)
+        group.add_argument(
+            "--residual",
+            action="store_true",
+            help=f"train the residual adapter (docs/safe_adaptation.md): --safe with {extra}",
+        )
+        parser.set_defaults(residual_preset=residual)
 
 
 def with_preset(
@@ -89,14 +104,18 @@ def run_training(
         changes.update({"reward": args.reward, "seed": args.seed})
         if args.steps is not None:
             changes["total_frames"] = args.steps
-        preset = getattr(args, "safe_preset", None) if getattr(args, "safe", False) else None
+        flag, preset = None, None
+        if getattr(args, "safe", False):
+            flag, preset = "--safe", args.safe_preset
+        elif getattr(args, "residual", False):
+            flag, preset = "--residual", args.residual_preset
         if preset is not None:  # --steps, like --set, wins over the preset's budget
             changes = with_preset(config_cls, preset, changes)
         config = config_cls(**changes)
         check_output_folder(args.out, what="--out")
         argv = ["exo", "train", algorithm, "--reward", args.reward, "--seed", str(args.seed)]
-        if preset is not None:
-            argv.append("--safe")
+        if flag is not None:
+            argv.append(flag)
         if args.steps is not None:
             argv += ["--steps", str(args.steps)]
         for item in args.set:

@@ -33,7 +33,6 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
 
     add_arguments(parser, "PPOConfig", steps_help, "collector.num_envs=32")
     add_safe_argument(parser, SAFE_PPO)
-    parser.set_defaults(safe_preset=SAFE_PPO)
     return parser
 
 

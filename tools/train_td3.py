@@ -24,11 +24,10 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         "policy decisions (transitions) to collect, each held for action_repeat (10) "
         "control steps; default 33000 (150 episodes)"
     )
-    from controllers.learning.td3_config import SAFE_TASK
+    from controllers.learning.td3_config import RESIDUAL_TASK, SAFE_TASK
 
     add_arguments(parser, "TD3Config", steps_help, "optim.gamma=0.99")
-    add_safe_argument(parser, SAFE_TASK)
-    parser.set_defaults(safe_preset=SAFE_TASK)
+    add_safe_argument(parser, SAFE_TASK, RESIDUAL_TASK)
     return parser
 
 

@@ -44,6 +44,8 @@ if TYPE_CHECKING:
 
 #: The shipped PPO adapter (``exo study`` / ``exo train ppo`` output copied here).
 SHIPPED_PPO = Path(__file__).resolve().parents[1] / "checkpoints" / "ppo.pt"
+#: The shipped PPO safe adapter (``exo train ppo --safe``, ``docs/safe_adaptation.md``).
+SHIPPED_PPO_SAFE = Path(__file__).resolve().parents[1] / "checkpoints" / "ppo_safe_sparse.pt"
 #: Frames the paper's PPO adapter reads.
 PAPER_FRAMES = 50
 
@@ -293,4 +295,19 @@ def _ppo(arg: str | None) -> PPOAdapter:
     return load_ppo_adapter(path, name=f"ppo:{path.stem}")
 
 
+def _ppo_safe(arg: str | None) -> PPOAdapter:
+    if arg is not None:
+        raise ParameterError(
+            f"'ppo_safe:{arg}': expected ppo_safe (the shipped PPO safe adapter); another PPO "
+            "checkpoint runs as ppo:PATH"
+        )
+    if not SHIPPED_PPO_SAFE.is_file():
+        raise CheckpointError(
+            f"no shipped PPO safe adapter at {str(SHIPPED_PPO_SAFE)!r}; train one with "
+            "'exo train ppo --safe --out DIR' and pass ppo:DIR/ppo_safe_sparse.pt"
+        )
+    return load_ppo_adapter(SHIPPED_PPO_SAFE, name="ppo_safe")
+
+
 register_controller("ppo", _ppo)
+register_controller("ppo_safe", _ppo_safe)

@@ -15,7 +15,14 @@ from controllers.learning.config import EvaluationConfig, TaskConfig, TrainingCo
 from exo_pin.conventions import TD3_BOUNDS
 from exo_pin.exceptions import ParameterError
 
-__all__ = ["SAFE_TASK", "TD3CollectorConfig", "TD3Config", "TD3NetworkConfig", "TD3OptimConfig"]
+__all__ = [
+    "RESIDUAL_TASK",
+    "SAFE_TASK",
+    "TD3CollectorConfig",
+    "TD3Config",
+    "TD3NetworkConfig",
+    "TD3OptimConfig",
+]
 
 
 @dataclass(frozen=True)
@@ -157,4 +164,18 @@ SAFE_TASK: dict[str, object] = {
     "optim.policy_noise": 0.16,
     "optim.noise_clip": 0.4,
     "evaluation.eval_episodes": 10,
+}
+
+#: ``exo train td3 --residual``: the residual adapter (``task.safety = "residual"``,
+#: :attr:`controllers.adapter.AdapterConfig.residual`) on the safe task: PD at ``min(1, b)``
+#: plus a residual torque, the action in ``[-0.3, 0.3]`` times the torque limit, through an 8 Hz
+#: critically damped filter. The action range is 0.35 of ``--safe``'s, and so are the noises
+#: (rounded): exploration 0.04, target smoothing 0.08, clipped at 0.2.
+RESIDUAL_TASK: dict[str, object] = {
+    **SAFE_TASK,
+    "task.safety": "residual",
+    "task.bounds": (-0.3, 0.3),
+    "collector.exploration_sigma": 0.04,
+    "optim.policy_noise": 0.08,
+    "optim.noise_clip": 0.2,
 }

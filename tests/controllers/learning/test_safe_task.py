@@ -113,7 +113,8 @@ def test_the_model_aware_base_adds_the_wearers_gravity_unscaled() -> None:
     assert np.abs(env.episode.model.gravity(obs[0:2])).max() > 1.0  # a term that matters
     with pytest.raises(ParameterError, match="gravity=True needs stability_model='episode'"):
         AdapterConfig(gravity=True)
-    with pytest.raises(ParameterError, match="base='pdg' needs safety='bound', 'fraction' or 'residual'"):
+    expected = "base='pdg' needs safety='bound', 'fraction' or 'residual'"
+    with pytest.raises(ParameterError, match=expected):
         TaskConfig(bounds=(0.0, 2.0), base="pdg")
 
 
@@ -244,7 +245,8 @@ def test_bad_safe_task_settings_are_refused() -> None:
         TaskConfig(bounds=(-0.1, 2.0), safety="bound")
     with pytest.raises(ParameterError, match=r"with safety='fraction' the action is a fraction"):
         TaskConfig(bounds=(0.3, 2.0), safety="fraction")
-    with pytest.raises(ParameterError, match=r"smoothness_weight=1.0 needs safety='bound', 'fraction' or 'residual'"):
+    expected = r"smoothness_weight=1.0 needs safety='bound', 'fraction' or 'residual'"
+    with pytest.raises(ParameterError, match=expected):
         TaskConfig(bounds=(0.0, 2.0), smoothness_weight=1.0)
     with pytest.raises(ParameterError, match=r"smoothness_weight=-1.0 must be a number >= 0"):
         TaskConfig(bounds=(0.3, 1.0), safety="bound", smoothness_weight=-1.0)
@@ -375,8 +377,8 @@ def test_a_residual_never_exceeds_its_bound_nor_steps() -> None:
     bound = episode_bound(env, (100.0, 100.0), (50.0, 50.0))
     np.testing.assert_allclose(ro.scale, np.broadcast_to(np.minimum(1.0, bound), ro.scale.shape))
     residual = []
-    adapter.reset(env)
     obs, _ = env.reset(seed=4)
+    adapter.reset(env)
     flip = iter(np.tile([[0.3, -0.3], [-0.3, 0.3]], (100, 1)))
     for k in range(300):
         obs, *_ = env.step(adapter(obs, {"step": k}))
@@ -396,3 +398,41 @@ def test_a_residual_never_exceeds_its_bound_nor_steps() -> None:
         AdapterConfig(residual=True)
     with pytest.raises(ParameterError, match=r"with safety='residual' the action is a residual"):
         TaskConfig(bounds=(0.3, 2.0), safety="residual")
+
+
+def test_the_shipped_residual_adapter_is_the_residual_preset_and_runs_as_trained() -> None:
+    from controllers.learning.td3_config import RESIDUAL_TASK
+    from controllers.registry import SHIPPED_RESIDUAL, make_controller
+
+    record = json.loads(SHIPPED_RESIDUAL.with_suffix(".json").read_text())
+    # exo train td3 --residual --seed 0 --steps 66000 trains exactly the shipped configuration
+    preset = TD3Config(**{**RESIDUAL_TASK, "seed": 0, "total_frames": 66_000})
+    assert preset.differing_fields(record["config"]) == []
+    adapter = make_controller("td3_residual")
+    assert isinstance(adapter, PDAdapter) and adapter.name == "td3_residual"
+    assert adapter.config == AdapterConfig.safe(residual=True) and adapter.hold_steps == 10
+    env = ExoLeaderFollowerEnv(EnvConfig(subject=LIGHT, episode_duration=0.4))
+    obs, _ = env.reset(seed=2)
+    adapter.reset(env)
+    limit = np.asarray(env.config.device.torque_limit)
+    for k in range(200):
+        obs, *_ = env.step(adapter(obs, {"step": k}))
+        assert np.all(np.abs(adapter.last_residual) <= 0.3 * limit + 1e-9)
+    with pytest.raises(ParameterError, match=r"'td3_residual:x': expected td3_residual"):
+        make_controller("td3_residual:x")
+
+
+def test_exo_train_td3_residual_starts_from_the_residual_preset(tmp_path, capsys) -> None:
+    from tools.train import main
+
+    out = tmp_path / "run"
+    argv = ["td3", "--residual", "--steps", "230", "--out", str(out), "--no-progress"]
+    assert main([*argv, "--set", "eval_episodes=2"]) == 0
+    text = capsys.readouterr().out
+    assert json.loads(text[text.index("{\n") :])["checkpoint"].endswith("td3_residual_sparse.pt")
+    config = json.loads((out / "td3_residual_sparse.json").read_text())["config"]
+    assert config["safety"] == "residual" and config["bounds"] == [-0.3, 0.3]
+    assert config["exploration_sigma"] == 0.04 and config["conditions"] == "train"
+    assert config["command"].startswith("exo train td3 --reward sparse --seed 0 --residual")
+    with pytest.raises(SystemExit):
+        main(["td3", "--safe", "--residual", "--out", str(tmp_path / "x")])
