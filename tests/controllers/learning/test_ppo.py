@@ -404,3 +404,24 @@ def test_exo_train_ppo_safe_writes_a_safe_checkpoint_that_runs_as_trained(
         "hold_steps"
         not in json.loads(Path("controllers/checkpoints/ppo.json").read_text())["config"]["policy"]
     )
+
+
+def test_the_shipped_ppo_safe_adapter_is_the_safe_preset_and_runs_as_trained() -> None:
+    from controllers.adapter import AdapterConfig
+    from controllers.learning.ppo_config import SAFE_PPO
+    from controllers.learning.ppo_policy import SHIPPED_PPO_SAFE
+
+    record = json.loads(SHIPPED_PPO_SAFE.with_suffix(".json").read_text())
+    # exo train ppo --safe --seed 0 --steps 198000 trains exactly the shipped configuration
+    preset = PPOConfig(**{**SAFE_PPO, "seed": 0, "total_frames": 198_000})
+    assert preset.differing_fields(record["config"]) == []
+    adapter = make_controller("ppo_safe")
+    assert isinstance(adapter, PPOAdapter) and adapter.name == "ppo_safe"
+    assert adapter.config == AdapterConfig.safe() and adapter.hold_steps == 10
+    # better than PD on the validation, with PD-like torque (the model-selection rule)
+    metrics = record["metrics"]
+    final, pd = metrics["final"], metrics["validation_pd"]
+    assert final["rmse_sum_deg"] < 0.85 * pd["rmse_sum_deg"] and final["chatter_events"] == 0
+    assert final["hf_fraction_hip"] <= 2 * pd["hf_fraction_hip"]
+    with pytest.raises(ParameterError, match=r"'ppo_safe:x': expected ppo_safe"):
+        make_controller("ppo_safe:x")
