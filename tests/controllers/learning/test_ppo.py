@@ -413,7 +413,7 @@ def test_the_shipped_ppo_safe_adapter_is_the_safe_preset_and_runs_as_trained() -
 
     record = json.loads(SHIPPED_PPO_SAFE.with_suffix(".json").read_text())
     # exo train ppo --safe --seed 0 --steps 198000 trains exactly the shipped configuration
-    preset = PPOConfig(**{**SAFE_PPO, "seed": 0, "total_frames": 198_000})
+    preset = PPOConfig(**{**SAFE_PPO, "seed": 0, "collector.total_frames": 198_000})
     assert preset.differing_fields(record["config"]) == []
     adapter = make_controller("ppo_safe")
     assert isinstance(adapter, PPOAdapter) and adapter.name == "ppo_safe"

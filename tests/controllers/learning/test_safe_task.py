@@ -406,7 +406,7 @@ def test_the_shipped_residual_adapter_is_the_residual_preset_and_runs_as_trained
 
     record = json.loads(SHIPPED_RESIDUAL.with_suffix(".json").read_text())
     # exo train td3 --residual --seed 0 --steps 66000 trains exactly the shipped configuration
-    preset = TD3Config(**{**RESIDUAL_TASK, "seed": 0, "total_frames": 66_000})
+    preset = TD3Config(**{**RESIDUAL_TASK, "seed": 0, "collector.total_frames": 66_000})
     assert preset.differing_fields(record["config"]) == []
     adapter = make_controller("td3_residual")
     assert isinstance(adapter, PDAdapter) and adapter.name == "td3_residual"
