@@ -11,6 +11,7 @@ Examples::
     exo train ppo --seed 0 --steps 140800 --out runs/ppo
     exo train ppo --reward dense --set collector.num_envs=32 --set optim.lr=0.001 --out runs/dense
     exo train ppo --safe --seed 0 --out runs/ppo_safe   # the safe task: OUT/ppo_safe_sparse.pt
+    exo train ppo --residual --seed 0 --out runs/ppo_residual   # OUT/ppo_residual_sparse.pt
 """
 
 from __future__ import annotations
@@ -29,10 +30,10 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         "decisions over all sub-envs (total_frames): control steps on the paper's task, one "
         "per 10 control steps with --safe"
     )
-    from controllers.learning.ppo_config import SAFE_PPO
+    from controllers.learning.ppo_config import RESIDUAL_PPO, SAFE_PPO
 
     add_arguments(parser, "PPOConfig", steps_help, "collector.num_envs=32")
-    add_safe_argument(parser, SAFE_PPO)
+    add_safe_argument(parser, SAFE_PPO, RESIDUAL_PPO)
     return parser
 
 

@@ -15,6 +15,7 @@ from exo_pin.conventions import CONTROL_RATE, PPO_BOUNDS
 from exo_pin.exceptions import ParameterError
 
 __all__ = [
+    "RESIDUAL_PPO",
     "SAFE_PPO",
     "PPOCollectorConfig",
     "PPOConfig",
@@ -224,4 +225,14 @@ SAFE_PPO: dict[str, object] = {
     "optim.reward_multiplier": 0.01,
     "evaluation.eval_every": 2,
     "evaluation.eval_episodes": 10,
+}
+
+#: ``exo train ppo --residual``: the residual adapter (``task.safety = "residual"``) on the safe
+#: task, as ``exo train td3 --residual``: PD at ``min(1, b)`` plus the action in ``[-0.3, 0.3]``
+#: times the torque limit, through an 8 Hz critically damped filter (the Beta's initial mean, 0,
+#: is PD itself).
+RESIDUAL_PPO: dict[str, object] = {
+    **SAFE_PPO,
+    "task.safety": "residual",
+    "task.bounds": (-0.3, 0.3),
 }
