@@ -25,7 +25,10 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     parser.add_argument(
         "--controller",
         default="td3",
-        help="td3 (the shipped adapter), td3_safe[:dense] (the safe ones) or td3:CHECKPOINT",
+        help=(
+            "td3 (the shipped adapter), td3_safe[:dense] (the safe ones), td3_residual (the "
+            "residual one) or td3:CHECKPOINT"
+        ),
     )
     parser.add_argument("--out", type=Path, required=True, help="folder to write (created)")
     return parser

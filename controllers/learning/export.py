@@ -56,10 +56,13 @@ UNITS = {"q": "rad", "v": "rad/s", "a": "rad/s^2", "q_des": "rad", "v_des": "rad
 
 
 def checkpoint_of(spec: str) -> Path:
-    """The checkpoint a ``td3[:CKPT]`` or ``td3_safe[:REWARD]`` specification names."""
-    from controllers.registry import SHIPPED_SAFE
+    """The checkpoint a ``td3[:CKPT]``, ``td3_safe[:REWARD]`` or ``td3_residual``
+    specification names."""
+    from controllers.registry import SHIPPED_RESIDUAL, SHIPPED_SAFE
 
     prefix, sep, arg = spec.strip().partition(":")
+    if prefix == "td3_residual" and not sep:
+        return SHIPPED_RESIDUAL
     if prefix == "td3_safe":
         if arg and arg not in SHIPPED_SAFE:
             raise ParameterError(
@@ -68,7 +71,8 @@ def checkpoint_of(spec: str) -> Path:
         return SHIPPED_SAFE[arg or "sparse"]
     if prefix != "td3":
         raise ParameterError(
-            f"controller {spec!r}: only td3[:CKPT] and td3_safe[:REWARD] adapters can be exported"
+            f"controller {spec!r}: only td3[:CKPT], td3_safe[:REWARD] and td3_residual adapters "
+            "can be exported"
         )
     return Path(arg) if sep and arg else SHIPPED_TD3
 

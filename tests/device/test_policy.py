@@ -140,7 +140,7 @@ def test_exported_runs_as_a_controller_like_td3(exported: Path) -> None:
     assert ours.hold_steps == td3.hold_steps and ours.bounds == td3.bounds  # type: ignore[attr-defined]
     with pytest.raises(ParameterError, match="'exported' needs a folder"):
         make_controller("exported")
-    with pytest.raises(ParameterError, match=r"only td3\[:CKPT\] and td3_safe"):
+    with pytest.raises(ParameterError, match=r"only td3\[:CKPT\], td3_safe\[:REWARD\] and td3_"):
         export_policy("ppo", exported.parent / "x")
     assert json.loads((exported / "contract.json").read_text())["controller"] == "td3"
 
@@ -154,7 +154,8 @@ def test_exo_export_writes_the_folder(tmp_path: Path, capsys: pytest.CaptureFixt
     assert "exported td3" in capsys.readouterr().out
     assert main(["export", "--controller", "pd", "--out", str(out)]) == 2
     assert (
-        "only td3[:CKPT] and td3_safe[:REWARD] adapters can be exported" in capsys.readouterr().err
+        "only td3[:CKPT], td3_safe[:REWARD] and td3_residual adapters can be exported"
+        in capsys.readouterr().err
     )
 
 
@@ -176,3 +177,26 @@ def test_an_exported_safe_adapter_runs_with_its_bound_and_filter(tmp_path: Path)
     np.testing.assert_allclose(ours.scale, theirs.scale, atol=1e-5)
     with pytest.raises(ParameterError, match="expected td3_safe, td3_safe:sparse"):
         export_policy("td3_safe:fast", tmp_path / "x")
+
+
+def test_an_exported_residual_adapter_applies_the_same_torque(tmp_path: Path) -> None:
+    from controllers.adapter import AdapterConfig
+    from controllers.evaluation import run_episode
+    from exo_pin.sim.config import EnvConfig
+    from exo_pin.sim.env import ExoLeaderFollowerEnv
+
+    contract = export_policy("td3_residual", tmp_path / "residual")
+    safety = contract["safety"]
+    assert safety["mode"] == "residual" and safety["residual_cutoff_hz"] == 8.0
+    assert safety["scale"].startswith("tau = min(1, b) tau_PD [+ G] + r")
+    exported = make_controller(f"exported:{tmp_path / 'residual'}")
+    assert exported.config == AdapterConfig.safe(residual=True)  # type: ignore[attr-defined]
+    env = ExoLeaderFollowerEnv(EnvConfig(episode_duration=0.6))
+    ours = run_episode(env, exported, 3)
+    theirs = run_episode(env, make_controller("td3_residual"), 3)
+    # float32 weights in both: the torques agree to the policy's 1e-5 parity times the limit
+    np.testing.assert_allclose(ours.tau_applied, theirs.tau_applied, atol=1e-3)
+    assert (
+        np.abs(theirs.tau_applied - run_episode(env, make_controller("pd"), 3).tau_applied).max()
+        > 1.0
+    )
