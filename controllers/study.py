@@ -23,9 +23,12 @@ LEARNED = {
     "td3_sparse": "TD3 sparse",
     "td3_safe_dense": "TD3 safe dense",
     "td3_safe_sparse": "TD3 safe sparse",
+    "td3_residual_sparse": "TD3 residual sparse",
+    "ppo_safe": "PPO safe",
 }
 #: The paper's algorithms (its claims are about these); the others are the safe adapters
-#: (``exo train td3 --safe``, ``docs/safe_adaptation.md``), not in the paper.
+#: (``exo train td3 --safe``, ``--residual``, ``exo train ppo --safe``,
+#: ``docs/safe_adaptation.md``), not in the paper.
 PAPER = ("ppo", "td3_dense", "td3_sparse")
 #: Smoothness figures per group: mean over the seeds of each seed's pooled value, per joint.
 SMOOTHNESS = ("torque_sign_flip_rate", "torque_hf_fraction", "saturation_fraction")

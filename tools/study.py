@@ -1,10 +1,12 @@
-"""``exo study``: the paper's comparison over seeds: PD, PPO, TD3 dense/sparse and the safe TD3.
+"""``exo study``: the paper's comparison over seeds: PD, PPO, TD3 dense/sparse and the safe ones.
 
 For every seed it trains (or loads, when the run folder already holds a finished checkpoint with
 the same configuration; or resumes a killed run) the PPO adapter (:func:`controllers.learning.ppo.
 train_ppo`), the TD3 adapter with dense and with sparse reward (:func:`controllers.learning.td3.
-train_td3`) and the safe TD3 adapters (``td3_safe_dense``, ``td3_safe_sparse``: ``exo train td3
---safe``, docs/safe_adaptation.md; ``--algorithms`` picks a subset), then evaluates every policy
+train_td3`), the safe TD3 adapters (``td3_safe_dense``, ``td3_safe_sparse``: ``exo train td3
+--safe``), the residual one (``td3_residual_sparse``: ``exo train td3 --residual``) and PPO on the
+safe task (``ppo_safe``: ``exo train ppo --safe``; docs/safe_adaptation.md; ``--algorithms``
+picks a subset), then evaluates every policy
 and the PD baseline with
 :func:`controllers.evaluation.evaluate` on the same randomised subjects (evaluation seeds,
 disjoint from the training and validation seeds), and writes
@@ -47,29 +49,59 @@ from tools.ray_options import add_ray_arguments, ray_options
 from tools.study_report import write_markdown, write_plots
 
 
+def _trainer(algorithm: str) -> str:
+    """``ppo`` or ``td3``: the ``exo train`` command of a study algorithm."""
+    return "ppo" if algorithm.startswith("ppo") else "td3"
+
+
+def _preset_flag(algorithm: str) -> str | None:
+    """The ``exo train`` preset of a study algorithm: ``--safe``, ``--residual`` or none."""
+    if algorithm.startswith(("td3_safe_", "ppo_safe")):
+        return "--safe"
+    if algorithm.startswith("td3_residual_"):
+        return "--residual"
+    return None
+
+
 def _config(algorithm: str, seed: int, args: argparse.Namespace) -> Any:
     from tools.train_common import parse_set, with_preset
 
-    if algorithm == "ppo":
+    flag = _preset_flag(algorithm)
+    if _trainer(algorithm) == "ppo":
         from controllers.learning.ppo import PPOConfig
+        from controllers.learning.ppo_config import SAFE_PPO
 
         changes = parse_set(args.ppo_set, PPOConfig)
         changes.update(seed=seed, total_frames=args.ppo_steps, reward=args.ppo_reward)
+        if flag is not None:
+            changes = with_preset(PPOConfig, SAFE_PPO, changes)
         return PPOConfig(**changes)
-    from controllers.learning.td3_config import SAFE_TASK, TD3Config
+    from controllers.learning.td3_config import RESIDUAL_TASK, SAFE_TASK, TD3Config
 
     changes = parse_set(args.td3_set, TD3Config)
-    if algorithm.startswith("td3_safe_"):
-        changes = with_preset(TD3Config, SAFE_TASK, changes)
     changes.update(seed=seed, total_frames=args.td3_steps, reward=algorithm.split("_")[-1])
+    if flag is not None:
+        changes = with_preset(TD3Config, SAFE_TASK if flag == "--safe" else RESIDUAL_TASK, changes)
     return TD3Config(**changes)
 
 
+def _checkpoint(algorithm: str, config: Any) -> str:
+    """The finished policy's file name of a study run."""
+    if _trainer(algorithm) == "ppo":
+        from controllers.learning.ppo import checkpoint_name as ppo_name
+
+        return ppo_name(config)
+    from controllers.learning.td3 import checkpoint_name
+
+    return checkpoint_name(config)
+
+
 def _command(algorithm: str, config: Any, folder: Path, sets: list[str]) -> str:
-    name = "ppo" if algorithm == "ppo" else "td3"
+    name = _trainer(algorithm)
     argv = ["exo", "train", name, "--reward", config.reward, "--seed", str(config.seed)]
-    if algorithm.startswith("td3_safe_"):
-        argv.append("--safe")
+    flag = _preset_flag(algorithm)
+    if flag is not None:
+        argv.append(flag)
     argv += ["--steps", str(config.total_frames)]
     for item in sets:
         argv += ["--set", item]
@@ -80,7 +112,7 @@ def _planned(algorithm: str, seed: int, args: argparse.Namespace) -> tuple[Any, 
     """One run's configuration, folder (under ``--out``) and ``exo train`` command."""
     config = _config(algorithm, seed, args)
     folder = args.out / algorithm / f"seed{seed}"
-    sets = args.ppo_set if algorithm == "ppo" else args.td3_set
+    sets = args.ppo_set if _trainer(algorithm) == "ppo" else args.td3_set
     return config, folder, _command(algorithm, config, folder, sets)
 
 
@@ -90,7 +122,7 @@ def train_or_load(algorithm: str, seed: int, args: argparse.Namespace) -> Run:
     from controllers.learning.resume import has_resume_state
 
     config, folder, command = _planned(algorithm, seed, args)
-    path = folder / ("ppo.pt" if algorithm == "ppo" else f"{algorithm}.pt")
+    path = folder / _checkpoint(algorithm, config)
     finished = finished_metrics(path, config)
     if finished is not None:
         return Run(algorithm, seed, path, finished, command, True, config.as_dict())
@@ -98,7 +130,7 @@ def train_or_load(algorithm: str, seed: int, args: argparse.Namespace) -> Run:
         raise CheckpointError(f"--skip-train: {str(path)!r} does not exist; train it first")
     resume = has_resume_state(folder)
     print(f"[study] {'resuming' if resume else 'training'} {algorithm} seed {seed}: {command}")
-    if algorithm == "ppo":
+    if _trainer(algorithm) == "ppo":
         from controllers.learning.ppo import train_ppo
 
         metrics = train_ppo(config, folder, resume=resume, progress=args.progress, command=command)
@@ -141,7 +173,7 @@ def _on_ray(args: argparse.Namespace) -> tuple[list[Run], dict[str, Any]]:
     specs, tasks = [], []
     for algorithm, seed in pairs:
         config, _, command = _planned(algorithm, seed, args)
-        name = "ppo" if algorithm == "ppo" else "td3"
+        name = _trainer(algorithm)
         folder = storage / algorithm / f"seed{seed}"
         specs.append(RunSpec(f"{algorithm}/s{seed}", name, config.as_dict(), folder, command))
     if args.skip_train:
@@ -228,7 +260,11 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         "--docs", type=Path, default=Path("docs"), help="where study.md and study/*.png go"
     )
     parser.add_argument(
-        "--ppo-steps", type=STEPS, default=105_600, help="PPO control steps per run (all sub-envs)"
+        "--ppo-steps",
+        type=STEPS,
+        default=105_600,
+        help="PPO decisions per run (all sub-envs; one per control step for ppo, one per 10 "
+        "for ppo_safe)",
     )
     parser.add_argument(
         "--ppo-reward",

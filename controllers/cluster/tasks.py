@@ -110,9 +110,9 @@ class RunSpec:
             from controllers.learning.td3 import checkpoint_name
 
             return self.folder / checkpoint_name(config)  # type: ignore[arg-type]
-        from controllers.learning.ppo import CHECKPOINT_NAME
+        from controllers.learning.ppo import checkpoint_name as ppo_checkpoint
 
-        return self.folder / CHECKPOINT_NAME
+        return self.folder / ppo_checkpoint(config)  # type: ignore[arg-type]
 
 
 def finished_metrics(path: Path, config: TrainingConfig) -> dict[str, Any] | None:
@@ -208,8 +208,9 @@ def _trainer(algorithm: str) -> Callable[..., dict[str, Any]]:
 
 
 def learned_controller(algorithm: str, checkpoint: str | Path, name: str) -> Controller:
-    """The controller of a checkpoint (``ppo``, or ``td3`` / ``td3_<reward>``), named ``name``."""
-    if algorithm == "ppo":
+    """The controller of a checkpoint (``ppo`` / ``ppo_safe``, or ``td3`` / ``td3_<...>``), named
+    ``name``; each runs with the options its run trained with."""
+    if algorithm.startswith("ppo"):
         from controllers.learning.ppo_policy import load_ppo_adapter
 
         return load_ppo_adapter(Path(checkpoint), name=name)
