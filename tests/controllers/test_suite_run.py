@@ -179,7 +179,13 @@ def test_quick_run_json_structure(tmp_path: Path, capsys: pytest.CaptureFixture[
     rows = cond["controllers"]
     adapters = set(report["splits"]["heldout_wearers"]["all_targets_met"])
     assert {
-        "td3", "td3_bounded", "td3_safe", "td3_safe_dense", "td3_residual", "ppo", "ppo_safe"
+        "td3",
+        "td3_bounded",
+        "td3_safe",
+        "td3_safe_dense",
+        "td3_residual",
+        "ppo",
+        "ppo_safe",
     } == adapters
     assert set(rows) - {"best_smooth_const"} == {"pd", "ct", "pdg", *adapters, "best_const"}
     assert rows["pd"]["rmse_vs_pd"] == 1.0
