@@ -38,6 +38,7 @@ _FACTORIES: dict[str, Callable[[str | None], Controller]] = {}
 PLUGINS: dict[str, str] = {
     "ppo": "controllers.learning.ppo_policy",
     "ppo_safe": "controllers.learning.ppo_policy",
+    "ppo_residual": "controllers.learning.ppo_policy",
     "floor": "controllers.optimal.floor",
     "mpc": "controllers.optimal.mpc",
     "exported": "controllers.runtime.exported",
@@ -235,7 +236,7 @@ def make_controller(spec: str) -> Controller:
     :meth:`~controllers.adapter.AdapterConfig.safe`), ``td3_safe`` / ``td3_safe:dense`` (the
     shipped safe adapters, trained on the benchmark suite's training split with the certified
     bound and smoothness in the loop), ``td3_residual`` (the shipped residual adapter: PD plus a
-    bounded, low-passed residual torque), ``ppo_safe`` (the PPO safe adapter), ``const:A`` or
+    bounded, low-passed residual torque), ``ppo_safe`` / ``ppo_residual`` (PPO's), ``const:A`` or
     ``const:A_HIP/A_KNEE`` (PD with a constant scale), ``guarded:SPEC`` (``SPEC`` with the
     oscillation guard, :class:`controllers.guard.GuardedController`), and any prefix added with
     :func:`register_controller` (e.g. ``ppo``).

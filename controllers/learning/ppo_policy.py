@@ -22,7 +22,7 @@ draws the PD scale from a Beta distribution. Here:
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -46,6 +46,10 @@ if TYPE_CHECKING:
 SHIPPED_PPO = Path(__file__).resolve().parents[1] / "checkpoints" / "ppo.pt"
 #: The shipped PPO safe adapter (``exo train ppo --safe``, ``docs/safe_adaptation.md``).
 SHIPPED_PPO_SAFE = Path(__file__).resolve().parents[1] / "checkpoints" / "ppo_safe_sparse.pt"
+#: The shipped PPO residual adapter (``exo train ppo --residual``).
+SHIPPED_PPO_RESIDUAL = (
+    Path(__file__).resolve().parents[1] / "checkpoints" / "ppo_residual_sparse.pt"
+)
 #: Frames the paper's PPO adapter reads.
 PAPER_FRAMES = 50
 
@@ -295,19 +299,26 @@ def _ppo(arg: str | None) -> PPOAdapter:
     return load_ppo_adapter(path, name=f"ppo:{path.stem}")
 
 
-def _ppo_safe(arg: str | None) -> PPOAdapter:
-    if arg is not None:
-        raise ParameterError(
-            f"'ppo_safe:{arg}': expected ppo_safe (the shipped PPO safe adapter); another PPO "
-            "checkpoint runs as ppo:PATH"
-        )
-    if not SHIPPED_PPO_SAFE.is_file():
-        raise CheckpointError(
-            f"no shipped PPO safe adapter at {str(SHIPPED_PPO_SAFE)!r}; train one with "
-            "'exo train ppo --safe --out DIR' and pass ppo:DIR/ppo_safe_sparse.pt"
-        )
-    return load_ppo_adapter(SHIPPED_PPO_SAFE, name="ppo_safe")
+def _shipped(kind: str, path: Path) -> Callable[[str | None], PPOAdapter]:
+    """The factory of the shipped ``ppo_<kind>`` adapter (``exo train ppo --<kind>``)."""
+
+    def factory(arg: str | None) -> PPOAdapter:
+        name = f"ppo_{kind}"
+        if arg is not None:
+            raise ParameterError(
+                f"'{name}:{arg}': expected {name} (the shipped PPO {kind} adapter); another PPO "
+                "checkpoint runs as ppo:PATH"
+            )
+        if not path.is_file():
+            raise CheckpointError(
+                f"no shipped PPO {kind} adapter at {str(path)!r}; train one with "
+                f"'exo train ppo --{kind} --out DIR' and pass ppo:DIR/{path.name}"
+            )
+        return load_ppo_adapter(path, name=name)
+
+    return factory
 
 
 register_controller("ppo", _ppo)
-register_controller("ppo_safe", _ppo_safe)
+register_controller("ppo_safe", _shipped("safe", SHIPPED_PPO_SAFE))
+register_controller("ppo_residual", _shipped("residual", SHIPPED_PPO_RESIDUAL))

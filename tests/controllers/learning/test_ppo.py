@@ -425,3 +425,27 @@ def test_the_shipped_ppo_safe_adapter_is_the_safe_preset_and_runs_as_trained() -
     assert final["hf_fraction_hip"] <= 2 * pd["hf_fraction_hip"]
     with pytest.raises(ParameterError, match=r"'ppo_safe:x': expected ppo_safe"):
         make_controller("ppo_safe:x")
+
+
+def test_the_shipped_ppo_residual_adapter_runs_as_trained() -> None:
+    from controllers.adapter import AdapterConfig
+    from controllers.learning.ppo_config import RESIDUAL_PPO
+    from controllers.learning.ppo_policy import SHIPPED_PPO_RESIDUAL
+
+    record = json.loads(SHIPPED_PPO_RESIDUAL.with_suffix(".json").read_text())
+    preset = PPOConfig(**{**RESIDUAL_PPO, "seed": 0, "collector.total_frames": 198_000})
+    assert preset.differing_fields(record["config"]) == []
+    adapter = make_controller("ppo_residual")
+    assert isinstance(adapter, PPOAdapter) and adapter.name == "ppo_residual"
+    assert adapter.config == AdapterConfig.safe(residual=True) and adapter.hold_steps == 10
+    env = ExoLeaderFollowerEnv(EnvConfig(episode_duration=0.4))
+    obs, _ = env.reset(seed=1)
+    adapter.reset(env)
+    limit = np.asarray(env.config.device.torque_limit)
+    for k in range(200):
+        obs, *_ = env.step(adapter(obs, {"step": k}))
+        assert np.all(np.abs(adapter.last_residual) <= 0.3 * limit + 1e-9)
+    final, pd = record["metrics"]["final"], record["metrics"]["validation_pd"]
+    assert final["rmse_sum_deg"] < 0.7 * pd["rmse_sum_deg"] and final["chatter_events"] == 0
+    with pytest.raises(ParameterError, match=r"'ppo_residual:x': expected ppo_residual"):
+        make_controller("ppo_residual:x")
