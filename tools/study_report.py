@@ -16,6 +16,16 @@ from controllers.study import LEARNED, claims, failed_groups
 from exo_pin.conventions import JOINTS
 from exo_pin.io import atomic_path, atomic_write_text
 
+#: The learning curves' colour of each learned algorithm (built at import: a new algorithm in
+#: ``LEARNED`` without a colour fails every import of this module, not the end of a study).
+COLOURS = dict(
+    zip(
+        LEARNED,
+        ("tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:olive"),
+        strict=True,
+    )
+)
+
 if TYPE_CHECKING:
     from controllers.study import Run
 
@@ -90,8 +100,7 @@ def write_plots(
     paths.append(folder / "fig5_tracking_error.png")
 
     fig, ax = plt.subplots(figsize=(8, 4))
-    palette = ("tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
-    colours = dict(zip(LEARNED, palette, strict=True))
+    colours = COLOURS
     for run in runs:
         hist = [h for h in run.metrics.get("history", []) if "val_rmse_sum_deg" in h]
         if hist:
