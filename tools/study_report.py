@@ -231,9 +231,9 @@ def write_markdown(
         "torque, mean over the seeds): sign flips per control step, HF fraction (power above "
         "25 Hz) relative to PD's, chatter events (0.5 s windows over the thresholds, summed over "
         "seeds and joints) and the share of saturated steps. The safe adapters (`exo train td3 "
-        "--safe`, `docs/safe_adaptation.md`) are trained on the benchmark suite's training split, "
-        "not on the default condition alone, with the same TD3 budget; the paper's claims are "
-        "about the other three.",
+        "--safe`, the residual one `--residual`, `docs/safe_adaptation.md`) are trained on the "
+        "benchmark suite's training split, not on the default condition alone, with the same TD3 "
+        "budget; the paper's claims are about the other three.",
         "",
         "## Results",
         "",
