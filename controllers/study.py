@@ -26,6 +26,18 @@ LEARNED = {
     "td3_residual_sparse": "TD3 residual sparse",
     "ppo_safe": "PPO safe",
 }
+#: What ``exo study`` trains unless ``--algorithms`` says otherwise: all but ``ppo_safe``, whose
+#: run steps the physics ten times per decision (a decision per 10 control steps), about ten
+#: times a paper's PPO run at the same ``--ppo-steps``.
+DEFAULT_ALGORITHMS = tuple(a for a in LEARNED if a != "ppo_safe")
+#: The learning curves' colour of each learned algorithm.
+COLOURS = dict(
+    zip(
+        LEARNED,
+        ("tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:olive"),
+        strict=True,
+    )
+)
 #: The paper's algorithms (its claims are about these); the others are the safe adapters
 #: (``exo train td3 --safe``, ``--residual``, ``exo train ppo --safe``,
 #: ``docs/safe_adaptation.md``), not in the paper.

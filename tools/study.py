@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from controllers.study import LEARNED, Run, summarize
+from controllers.study import DEFAULT_ALGORITHMS, LEARNED, Run, summarize
 from exo_pin.exceptions import CheckpointError, ExoPinError, ParameterError
 from exo_pin.io import atomic_write_text, check_output, check_output_folder
 from tools.arguments import MAX_SUBJECTS, MAX_TRAIN_STEPS, Parser, bounded_int
@@ -251,9 +251,10 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     parser.add_argument(
         "--algorithms",
         type=_algorithms,
-        default=list(LEARNED),
-        help=f"comma-separated subset of {','.join(LEARNED)} (default: all; the paper's claims "
-        "need ppo, td3_dense and td3_sparse)",
+        default=list(DEFAULT_ALGORITHMS),
+        help=f"comma-separated subset of {','.join(LEARNED)} (default: all but ppo_safe, "
+        "whose run is about ten times a paper's PPO run; the paper's claims need ppo, td3_dense "
+        "and td3_sparse)",
     )
     parser.add_argument("--out", type=Path, default=Path("out/study"), help="run folders")
     parser.add_argument(
@@ -312,7 +313,11 @@ def _argv(args: argparse.Namespace) -> str:
         "study",
         "--seeds",
         ",".join(str(s) for s in args.seeds),
-        *([] if args.algorithms == list(LEARNED) else ["--algorithms", ",".join(args.algorithms)]),
+        *(
+            []
+            if args.algorithms == list(DEFAULT_ALGORITHMS)
+            else ["--algorithms", ",".join(args.algorithms)]
+        ),
         "--ppo-steps",
         str(args.ppo_steps),
         "--ppo-reward",

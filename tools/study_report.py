@@ -12,19 +12,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from controllers.study import LEARNED, claims, failed_groups
+from controllers.study import COLOURS, LEARNED, claims, failed_groups
 from exo_pin.conventions import JOINTS
 from exo_pin.io import atomic_path, atomic_write_text
-
-#: The learning curves' colour of each learned algorithm (built at import: a new algorithm in
-#: ``LEARNED`` without a colour fails every import of this module, not the end of a study).
-COLOURS = dict(
-    zip(
-        LEARNED,
-        ("tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:olive"),
-        strict=True,
-    )
-)
 
 if TYPE_CHECKING:
     from controllers.study import Run

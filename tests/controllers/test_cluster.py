@@ -248,10 +248,11 @@ def test_the_study_on_ray_trains_the_sequential_runs_and_gathers_the_same_result
     on_ray, here = (
         json.loads((tmp_path / d / "study" / "results.json").read_text()) for d in ("ray", "here")
     )
-    from controllers.study import LEARNED
+    from controllers.study import DEFAULT_ALGORITHMS
 
-    assert [r["reused"] for r in on_ray["runs"]] == [False] * len(LEARNED)  # one run each
-    assert [r["reused"] for r in here["runs"]] == [True] * len(LEARNED)
+    runs = len(DEFAULT_ALGORITHMS)  # one run each
+    assert [r["reused"] for r in on_ray["runs"]] == [False] * runs
+    assert [r["reused"] for r in here["runs"]] == [True] * runs
     assert on_ray["controllers"] == here["controllers"] and on_ray["config"] == here["config"]
     for row in (*on_ray["rows"].values(), *here["rows"].values()):
         row.pop("inference_us")  # a timing

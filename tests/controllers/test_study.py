@@ -93,8 +93,7 @@ def test_the_study_reports_the_torque_beside_the_rmse() -> None:
 def test_every_learned_algorithm_has_a_curve_colour() -> None:
     """The study's learning-curve figure failed at the end of a study (after every run) when
     ``LEARNED`` gained algorithms its palette did not cover."""
-    from controllers.study import LEARNED
-    from tools.study_report import COLOURS
+    from controllers.study import COLOURS, LEARNED
 
     assert list(COLOURS) == list(LEARNED)
     assert len(set(COLOURS.values())) == len(COLOURS)
