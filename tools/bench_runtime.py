@@ -3,8 +3,9 @@
 ``python -m tools.bench_runtime`` runs, in one process:
 
 1. a bare sleep-then-spin loop (no work) for ``--bare`` seconds: the machine's own jitter;
-2. PD and the exported adapter (``exo export --controller ADAPTER``, default the shipped safe
-   adapter ``td3_safe``, into a temporary folder) for ``--duration``
+2. PD and the exported adapter (``exo export --controller ADAPTER``, default the shipped residual
+   adapter ``td3_residual``, into a temporary folder; ``td3_safe``'s bound is the simulator
+   loop's, and with the device's one period of delay it oscillates until the supervisor faults) for ``--duration``
    seconds each on the simulated device, supervised: loop period, jitter, compute per cycle
    (reference, controller, supervisor, encode/decode), overruns; their tracking RMSE beside
    ``exo evaluate``'s on the same episode, latency and quantisation, unsupervised too (the
@@ -142,8 +143,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--realtime", type=int, default=None, help="SCHED_FIFO priority")
     parser.add_argument(
         "--adapter",
-        default="td3_safe",
-        help="the adapter exported and run (exo export --controller), default td3_safe",
+        default="td3_residual",
+        help="the adapter exported and run (exo export --controller), default td3_residual",
     )
     return parser
 
