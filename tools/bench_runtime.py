@@ -6,10 +6,10 @@
 2. PD and the exported adapter (``exo export --controller ADAPTER``, default the shipped residual
    adapter ``td3_residual``, into a temporary folder; ``td3_safe``'s bound is the simulator
    loop's, and with the device's one period of delay it oscillates until the supervisor faults)
-   for ``--duration`` seconds each on the simulated device, supervised: loop period, jitter, compute per cycle
-   (reference, controller, supervisor, encode/decode), overruns; their tracking RMSE beside
-   ``exo evaluate``'s on the same episode, latency and quantisation, unsupervised too (the
-   pipeline alone) over ``--pipeline`` seconds;
+   for ``--duration`` seconds each on the simulated device, supervised: loop period, jitter,
+   compute per cycle (reference, controller, supervisor, encode/decode), overruns; their tracking
+   RMSE beside ``exo evaluate``'s on the same episode, latency and quantisation, unsupervised too
+   (the pipeline alone) over ``--pipeline`` seconds;
 3. each fault kind injected once (``--fault-duration`` s runs): detected within its deadline,
    no torque over the supervisor's limits.
 
