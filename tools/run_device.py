@@ -157,6 +157,8 @@ def run(args: argparse.Namespace) -> int:
             f"({event['reason']})",
             file=stream,
         )
+    for warning in result["warnings"]:
+        print(f"warning: {warning}", file=sys.stderr)
     if args.json is not None:
         write_text_output(args.json, json.dumps(json_ready(result), indent=2) + "\n")
         if not is_stdout(args.json):

@@ -117,6 +117,31 @@ def _goodbye(transport: CanTransport, device: SimulatedDevice, t: float) -> list
     return [a > b + 1 for a, b in zip(transport.motors.replies, before, strict=True)]
 
 
+def loop_warnings(controller: Controller, latency: float, dt: float) -> list[str]:
+    """What a run should say about its controller and this loop before anyone trusts it.
+
+    A safe *scale* adapter's bound (:meth:`~controllers.adapter.AdapterConfig.safe`) is certified
+    for the simulator's loop, which has no delay; with a bus latency of a control period or more
+    the loop's own bound is about half (``docs/stability.md``), and ``td3_safe`` oscillates there
+    (``docs/device.md``). The residual adapter runs PD's gain and is not flagged.
+    """
+    from controllers.adapter import PDAdapter
+
+    if not isinstance(controller, PDAdapter):
+        return []
+    cfg = controller.config
+    if not (cfg.stability_bound and cfg.stability_loop == "simulator") or cfg.residual:
+        return []
+    if latency < dt - 1e-12:
+        return []
+    return [
+        f"{controller.name}: its scale is clipped to the stability bound of the simulator's loop "
+        f"(no delay); with {latency * 1e3:g} ms of bus latency this loop's bound is about half, "
+        "and the adapter may oscillate until the supervisor falls back or faults (docs/device.md; "
+        "the residual adapter, td3_residual, runs PD's gain)"
+    ]
+
+
 def run_virtual(
     controller: str | Controller,
     env_config: EnvConfig,
@@ -246,6 +271,7 @@ def run_virtual(
                 },
                 "rollout": rollout,
                 "model": device.env.episode.model,
+                "warnings": loop_warnings(ctrl, latency, env_config.control_dt),
             }
         )
         return result

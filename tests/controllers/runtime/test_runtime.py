@@ -188,3 +188,24 @@ def test_the_safe_adapter_runs_on_the_device_inside_its_wearers_bound() -> None:
     scale = run["rollout"].scale
     assert np.all(scale[np.isfinite(scale)] <= bound.max() + 1e-9)
     assert run["controllers"]["td3_safe"]["rmse_deg"] is not None
+
+
+def test_a_scale_adapter_certified_without_delay_is_flagged_on_a_delayed_loop(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """``td3_safe``'s bound is the simulator loop's (no delay): with a control period of bus
+    latency it oscillates (docs/device.md), and the run says so; PD and the residual adapter,
+    which run PD's gain, and a run without latency are not flagged."""
+    from controllers.registry import make_controller
+    from controllers.runtime.session import loop_warnings
+
+    dt = 0.002
+    (warning,) = loop_warnings(make_controller("td3_safe"), 0.002, dt)
+    assert warning.startswith("td3_safe: its scale is clipped to the stability bound of the")
+    assert "2 ms of bus latency" in warning and "td3_residual" in warning
+    assert loop_warnings(make_controller("td3_safe"), 0.0, dt) == []
+    assert loop_warnings(make_controller("td3_residual"), 0.002, dt) == []
+    assert loop_warnings(make_controller("pd"), 0.002, dt) == []
+    args = ["run", "--controller", "td3_safe", "--latency", "0.002", "--duration", "0.2"]
+    assert main([*args, "--subject", str(SUBJECT)]) == 0
+    assert "warning: td3_safe: its scale is clipped" in capsys.readouterr().err
