@@ -97,12 +97,16 @@ def run_episode(
     steps = n
     ended_early = False
     extras = {key: np.zeros((n, *np.shape(info[key]))) for key in CUFF_SIGNALS if key in info}
+    residual = np.full((n, 2), np.nan)  # the residual adapter's added torque [N m]
     for k in range(n):
         rec["q_des"][k], rec["v_des"][k] = info["q_des"], info["v_des"]
         rec["q"][k], rec["v"][k], rec["a"][k] = info["q"], info["v"], info["a"]
         torque = controller(obs, info)
         if controller.last_scale is not None:
             scale[k] = controller.last_scale
+        added = getattr(controller, "last_residual", None)
+        if added is not None:
+            residual[k] = added
         obs, r, terminated, truncated, info = env.step(torque)
         for key in ("tau_cmd", "tau_applied", "tau_human", "tau_dist"):
             rec[key][k] = info[key]
@@ -137,6 +141,8 @@ def run_episode(
         },
     )
     rollout.extras.update({key: arr[s] for key, arr in extras.items()})
+    if np.isfinite(residual[s]).any():
+        rollout.extras["residual"] = residual[s]
     return rollout
 
 

@@ -13,6 +13,7 @@ which keeps the cost of a recording low. Several controllers sit side by side, e
     /controllers/<name>/<joint>/torque            [tau_cmd, tau_applied, tau_human, tau_dist] [N m]
     /controllers/<name>/<joint>/torque/limited    markers at tau_applied where it is not tau_cmd
     /controllers/<name>/<joint>/scale             adapter scale a (finite samples only)
+    /controllers/<name>/<joint>/residual          the residual adapter's added torque r [N m]
     /controllers/<name>/error                     q_des - q, [hip, knee] [rad]
     /controllers/<name>/reward                    reward
     /controllers/<name>/events                    text log: ROM exits, velocity-clip onsets
@@ -270,6 +271,21 @@ def _log_scale(tree: _Subtree, j: int) -> None:
     _scalars(tree.rec, path, tree.times(finite), scale[finite])
 
 
+def _log_residual(tree: _Subtree, j: int) -> None:
+    """``<joint>/residual``: the residual adapter's added torque (a rollout's ``residual`` extra,
+    ``controllers.adapter.AdapterConfig.residual``) at its finite samples; none for others."""
+    residual = tree.rollout.extras.get("residual")
+    if residual is None:
+        return
+    values = np.asarray(residual, dtype=np.float64)[:, j]
+    finite = np.isfinite(values)
+    if not finite.any():
+        return
+    path = f"{tree.base}/{JOINTS[j]}/residual"
+    _style(tree.rec, path, [f"{tree.name} {JOINTS[j]} r"], [tree.color], [2.0])
+    _scalars(tree.rec, path, tree.times(finite), values[finite])
+
+
 def _log_limit_markers(tree: _Subtree, j: int, limited: np.ndarray) -> None:
     """``angle/rom_exit``, ``velocity/clip``, ``torque/limited``: markers where a limit acted."""
     ro = tree.rollout
@@ -299,6 +315,7 @@ def _log_joints(tree: _Subtree) -> None:
         _log_angle_velocity(tree, j)
         _log_torque(tree, j)
         _log_scale(tree, j)
+        _log_residual(tree, j)
         _log_limit_markers(tree, j, limited)
 
 

@@ -282,3 +282,28 @@ def test_truncated_or_foreign_rrd_gives_a_clear_error(tmp_path, recording) -> No
         read_time_series(other)
     with pytest.raises(CheckpointError, match="does not exist"):
         read_time_series(tmp_path / "nothing.rrd")
+
+
+def test_the_residual_adapters_added_torque_is_recorded_and_read_back(tmp_path, model) -> None:
+    """``exo evaluate --rrd`` of the residual adapter: its residual torque ``r`` (the rollout's
+    ``residual`` extra) under ``<joint>/residual``, equal to what the adapter added; PD has none."""
+    from controllers.evaluation import run_episode
+    from controllers.registry import make_controller
+    from exo_pin.sim.config import EnvConfig
+    from exo_pin.sim.env import ExoLeaderFollowerEnv
+
+    env = ExoLeaderFollowerEnv(EnvConfig(episode_duration=0.4))
+    residual = run_episode(env, make_controller("td3_residual"), 3)
+    pd = run_episode(env, make_controller("pd"), 3)
+    r = residual.extras["residual"]
+    assert r.shape == (len(residual), 2) and "residual" not in pd.extras
+    limit = np.asarray(env.config.device.torque_limit)
+    assert np.all(np.abs(r) <= 0.3 * limit + 1e-9) and np.abs(r).max() > 0.1
+    path = tmp_path / "residual.rrd"
+    record_rollouts({"td3_residual": residual, "pd": pd}, path, model=model)
+    series = read_time_series(path)
+    for j, joint in enumerate(JOINTS):
+        times, values = series[f"{ROOT}/td3_residual/{joint}/residual"]
+        assert np.array_equal(times, time_ns(residual))
+        np.testing.assert_allclose(values[:, 0], r[:, j], rtol=1e-6, atol=1e-6)
+        assert f"{ROOT}/pd/{joint}/residual" not in series
