@@ -96,7 +96,11 @@ class AdapterConfig:
 
     ``stability_model="episode"`` takes each episode's wearer as an identification would return
     it (``exo identify`` recovers the parameters within 0.1 %, ``docs/identification.md``), as
-    the safe task trains with; the margin covers the model error.
+    the safe task trains with; the margin covers the model error. Its bound is that of the loop
+    the adapter runs in: ``stability_loop`` names the loop it was trained in (the simulator's,
+    no delay), and the adapter's :attr:`~controllers.base.Controller.measurement_delay` (``exo
+    evaluate --latency``, the runtime's bus latency) adds the read-compute-write delay, which
+    about halves it (0.93 against 1.86 on the default wearer).
     """
 
     stability_bound: bool = False
@@ -304,7 +308,7 @@ class PDAdapter(Controller):
         if model == "episode":
             from controllers.stability import episode_bound
 
-            bound = episode_bound(env, self.kp, self.kd)
+            bound = episode_bound(env, self.kp, self.kd, self.measurement_delay)
             return bound if self._raw_bound else np.minimum(self.bounds[1], bound)
         if model is None:
             model = nominal_model(env)

@@ -47,6 +47,18 @@ class Controller(ABC):
 
     name: str = "controller"
     last_scale: np.ndarray | None = None
+    #: Control periods between a measurement and the torque computed from it acting (0 in the
+    #: simulator; the bus latency on a device): :meth:`set_measurement_delay`.
+    measurement_delay: int = 0
+
+    def set_measurement_delay(self, steps: int) -> None:
+        """Tell the controller that its measured state arrives ``steps`` control periods late
+        (``controllers.delayed.Delayed``, ``exo evaluate --latency``, the runtime on a bus with
+        latency); a controller whose safety depends on the loop (the safe adapters' certified
+        bound) takes it into account from its next :meth:`reset`. Wrappers pass it on."""
+        if isinstance(steps, bool) or not isinstance(steps, int) or not 0 <= steps <= 10:
+            raise ParameterError(f"measurement delay steps={steps!r} must be an integer in [0, 10]")
+        self.measurement_delay = steps
 
     def reset(self, env: ExoLeaderFollowerEnv) -> None:
         """Prepare for a new episode (called after ``env.reset``).

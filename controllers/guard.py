@@ -319,6 +319,11 @@ class GuardedController(Controller):
         self.last_scale = None
         self.last_weight = 0.0
 
+    def set_measurement_delay(self, steps: int) -> None:
+        super().set_measurement_delay(steps)
+        self.inner.set_measurement_delay(steps)
+        self.fallback.set_measurement_delay(steps)
+
     def reset(self, env: ExoLeaderFollowerEnv) -> None:
         super().reset(env)
         self.inner.reset(env)

@@ -295,7 +295,7 @@ _BOUNDS: dict[tuple[Any, ...], tuple[float, float]] = {}
 _BOUNDS_SIZE = 256
 
 
-def episode_bound(env: ExoLeaderFollowerEnv, kp: Any, kd: Any) -> np.ndarray:
+def episode_bound(env: ExoLeaderFollowerEnv, kp: Any, kd: Any, delay_steps: int = 0) -> np.ndarray:
     """The certified per-joint scale bound of the env's current wearer (hip, knee) [-].
 
     :func:`controllers.stability.stability_bound` of the episode's leg (the model a device has
@@ -304,8 +304,10 @@ def episode_bound(env: ExoLeaderFollowerEnv, kp: Any, kd: Any) -> np.ndarray:
     computes it. With cuffs (``EnvConfig.cuffs``) the actuators drive the exoskeleton's own links
     and armature, and at the loop's high frequencies the person's segments hang on soft straps:
     the bound is the exoskeleton chain's (``episode.cuffed.exo``), far below the rigid leg's (1.21
-    against 1.70 on the default wearer; without it the safe adapter chattered in cuffs). Cached
-    per model.
+    against 1.70 on the default wearer; without it the safe adapter chattered in cuffs). With
+    ``delay_steps`` the loop's read-compute-write delay (a device's bus latency, 1 on a real
+    device): about half the delay-free bound (0.93 against 1.86 on the default wearer). Cached
+    per model and delay.
     """
     dt = float(env.config.control_dt)
     kp_t = (float(kp[0]), float(kp[1]))
@@ -313,10 +315,10 @@ def episode_bound(env: ExoLeaderFollowerEnv, kp: Any, kd: Any) -> np.ndarray:
     cuffed = env.episode.cuffed
     model = env.episode.model if cuffed is None else cuffed.exo
     armature = tuple(float(a) for a in model.model.armature)
-    key = (cuffed is None, model.parameters, armature, dt, kp_t, kd_t)
+    key = (cuffed is None, model.parameters, armature, dt, kp_t, kd_t, int(delay_steps))
     if key not in _BOUNDS:
         if len(_BOUNDS) >= _BOUNDS_SIZE:
             del _BOUNDS[next(iter(_BOUNDS))]
-        loop = LoopModel.simulator(dt=dt, kp=kp_t, kd=kd_t)
+        loop = LoopModel(dt=dt, kp=kp_t, kd=kd_t, delay_steps=int(delay_steps))
         _BOUNDS[key] = stability_bound(model, loop, DEFAULT_MARGIN).per_joint
     return np.array(_BOUNDS[key])

@@ -120,25 +120,27 @@ def _goodbye(transport: CanTransport, device: SimulatedDevice, t: float) -> list
 def loop_warnings(controller: Controller, latency: float, dt: float) -> list[str]:
     """What a run should say about its controller and this loop before anyone trusts it.
 
-    A safe *scale* adapter's bound (:meth:`~controllers.adapter.AdapterConfig.safe`) is certified
-    for the simulator's loop, which has no delay; with a bus latency of a control period or more
-    the loop's own bound is about half (``docs/stability.md``), and ``td3_safe`` oscillates there
-    (``docs/device.md``). The residual adapter runs PD's gain and is not flagged.
+    The safe adapters (:meth:`~controllers.adapter.AdapterConfig.safe`: the bound of the
+    episode's wearer) certify their bound for the loop they run in (their
+    :attr:`~controllers.base.Controller.measurement_delay`, the bus latency here). An adapter
+    clipped to a bound computed for a *fixed* loop without delay (``AdapterConfig(
+    stability_bound=True, stability_loop="simulator")`` on a fixed model, as ``td3_bounded``)
+    does not: with a control period of latency or more the loop's own bound is about half
+    (``docs/stability.md``), and it may oscillate until the supervisor falls back or faults.
     """
     from controllers.adapter import PDAdapter
 
-    if not isinstance(controller, PDAdapter):
+    if not isinstance(controller, PDAdapter) or latency < dt - 1e-12:
         return []
     cfg = controller.config
-    if not (cfg.stability_bound and cfg.stability_loop == "simulator") or cfg.residual:
+    if not cfg.stability_bound or cfg.stability_loop != "simulator":
         return []
-    if latency < dt - 1e-12:
-        return []
+    if cfg.stability_model == "episode":
+        return []  # its bound follows the delay it is told
     return [
-        f"{controller.name}: its scale is clipped to the stability bound of the simulator's loop "
-        f"(no delay); with {latency * 1e3:g} ms of bus latency this loop's bound is about half, "
-        "and the adapter may oscillate until the supervisor falls back or faults (docs/device.md; "
-        "the residual adapter, td3_residual, runs PD's gain)"
+        f"{controller.name}: its scale is clipped to the stability bound of a loop without "
+        f"delay; with {latency * 1e3:g} ms of bus latency this loop's bound is about half, and "
+        "the adapter may oscillate until the supervisor falls back or faults (docs/device.md)"
     ]
 
 
@@ -205,6 +207,9 @@ def run_virtual(
         # reads it), never the device's simulation state
         own = ExoLeaderFollowerEnv(env_config)
         own.reset(seed=seed, options=None if subject is None else {"subject": subject})
+        # the replies arrive device.latency_steps periods late: a safe adapter certifies its
+        # bound for that loop, not the delay-free simulator's
+        ctrl.set_measurement_delay(device.latency_steps)
         ctrl.reset(own)
         safety = (
             None

@@ -436,3 +436,36 @@ def test_exo_train_td3_residual_starts_from_the_residual_preset(tmp_path, capsys
     assert config["command"].startswith("exo train td3 --reward sparse --seed 0 --residual")
     with pytest.raises(SystemExit):
         main(["td3", "--safe", "--residual", "--out", str(tmp_path / "x")])
+
+
+def test_told_a_delay_the_safe_adapters_bound_is_the_delayed_loops() -> None:
+    """``exo evaluate --latency`` (``Delayed``) and the runtime tell a controller its measurement
+    delay; the safe adapters' certified bound is then the delayed loop's (the scale adapter's
+    clip, the residual adapter's PD scale), through any wrapper."""
+    from controllers.delayed import Delayed
+    from controllers.guard import GuardedController
+    from controllers.registry import make_controller
+
+    env = ExoLeaderFollowerEnv(EnvConfig(subject=LIGHT, episode_duration=0.2))
+    env.reset(seed=0)
+    gains = ((100.0, 100.0), (50.0, 50.0))
+    free, delayed = episode_bound(env, *gains), episode_bound(env, *gains, delay_steps=1)
+    loop = stability_bound(
+        load_model(env.episode.model.parameters),
+        LoopModel(dt=0.002, kp=gains[0], kd=gains[1], delay_steps=1),
+        0.2,
+    )
+    np.testing.assert_allclose(delayed, loop.per_joint)
+    assert np.all(delayed < 0.6 * free)
+    scale = make_controller("td3_safe")
+    Delayed(scale, 1).reset(env)
+    np.testing.assert_allclose(scale.scale_high, np.minimum(2.0, delayed))  # type: ignore[attr-defined]
+    residual = make_controller("td3_residual")
+    GuardedController(residual).set_measurement_delay(1)
+    residual.reset(env)
+    np.testing.assert_allclose(residual.scale_high, delayed)  # type: ignore[attr-defined]
+    undelayed = make_controller("td3_safe")
+    undelayed.reset(env)
+    np.testing.assert_allclose(undelayed.scale_high, np.minimum(2.0, free))  # type: ignore[attr-defined]
+    with pytest.raises(ParameterError, match=r"measurement delay steps=-1 must be an integer"):
+        scale.set_measurement_delay(-1)

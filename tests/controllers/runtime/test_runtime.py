@@ -190,22 +190,44 @@ def test_the_safe_adapter_runs_on_the_device_inside_its_wearers_bound() -> None:
     assert run["controllers"]["td3_safe"]["rmse_deg"] is not None
 
 
-def test_a_scale_adapter_certified_without_delay_is_flagged_on_a_delayed_loop(
+def test_on_a_delayed_loop_the_safe_adapters_bound_is_that_loops(
     capsys: pytest.CaptureFixture[str],
 ) -> None:
-    """``td3_safe``'s bound is the simulator loop's (no delay): with a control period of bus
-    latency it oscillates (docs/device.md), and the run says so; PD and the residual adapter,
-    which run PD's gain, and a run without latency are not flagged."""
+    """With a control period of bus latency ``td3_safe`` chattered (its bound was the delay-free
+    loop's, 1.70 on this wearer): the runtime now tells it the delay and its bound is the delayed
+    loop's (about half), so it runs through without a supervisor fault. An adapter clipped to a
+    fixed delay-free bound is flagged instead."""
+    from controllers.adapter import AdapterConfig, PDAdapter
     from controllers.registry import make_controller
     from controllers.runtime.session import loop_warnings
+    from controllers.stability import episode_bound
+    from exo_pin.sim.env import ExoLeaderFollowerEnv
 
+    config = evaluation_config(episode_duration=0.6, subject_file=SUBJECT)
+    run = run_virtual(
+        "td3_safe", config, evaluation_seed(0, 0), latency=0.002, supervisor=standard_supervisor
+    )
+    assert [e["to"] for e in run["supervisor_events"]] == ["enable", "assist", "stopped"]
+    env = ExoLeaderFollowerEnv(config)
+    env.reset(seed=evaluation_seed(0, 0))
+    delayed = episode_bound(env, (100.0, 100.0), (50.0, 50.0), delay_steps=1)
+    free = episode_bound(env, (100.0, 100.0), (50.0, 50.0))
+    assert np.all(delayed < 0.6 * free)
+    scale = run["rollout"].scale
+    assert np.all(scale[np.isfinite(scale)] <= delayed.max() + 1e-9)
+    assert run["warnings"] == []
     dt = 0.002
-    (warning,) = loop_warnings(make_controller("td3_safe"), 0.002, dt)
-    assert warning.startswith("td3_safe: its scale is clipped to the stability bound of the")
-    assert "2 ms of bus latency" in warning and "td3_residual" in warning
-    assert loop_warnings(make_controller("td3_safe"), 0.0, dt) == []
-    assert loop_warnings(make_controller("td3_residual"), 0.002, dt) == []
-    assert loop_warnings(make_controller("pd"), 0.002, dt) == []
+    fixed = PDAdapter(
+        lambda o: np.ones(2),
+        config=AdapterConfig(stability_bound=True, stability_loop="simulator"),
+        name="bounded",
+    )
+    (warning,) = loop_warnings(fixed, 0.002, dt)
+    assert warning.startswith("bounded: its scale is clipped to the stability bound of a loop")
+    assert "2 ms of bus latency" in warning
+    assert loop_warnings(fixed, 0.0, dt) == []
+    for spec in ("td3_safe", "td3_residual", "pd"):
+        assert loop_warnings(make_controller(spec), 0.002, dt) == []
     args = ["run", "--controller", "td3_safe", "--latency", "0.002", "--duration", "0.2"]
     assert main([*args, "--subject", str(SUBJECT)]) == 0
-    assert "warning: td3_safe: its scale is clipped" in capsys.readouterr().err
+    assert "warning:" not in capsys.readouterr().err
