@@ -60,6 +60,9 @@ SCALE_CUTOFF_HZ = 3.0
 #: the gait's main harmonics (a 1.1 s stride's first five are below 4.6 Hz), a 50 Hz decision
 #: ripple attenuated about 40 times.
 RESIDUAL_CUTOFF_HZ = 8.0
+#: The longest measurement delay [control periods] the stability certificate covers
+#: (:attr:`controllers.stability.LoopModel.delay_steps`).
+MAX_CERTIFIED_DELAY = 10
 #: Loops the stability bound may be computed for (:class:`controllers.stability.LoopModel`).
 STABILITY_LOOPS = ("device", "simulator")
 
@@ -308,7 +311,14 @@ class PDAdapter(Controller):
         if model == "episode":
             from controllers.stability import episode_bound
 
-            bound = episode_bound(env, self.kp, self.kd, self.measurement_delay)
+            delay = self.measurement_delay
+            if delay > MAX_CERTIFIED_DELAY:
+                raise ParameterError(
+                    f"{self.name}: no certified stability bound for a loop whose measurements "
+                    f"arrive {delay} control periods late (the certificate covers 0-"
+                    f"{MAX_CERTIFIED_DELAY}); lower the latency or run a controller without one"
+                )
+            bound = episode_bound(env, self.kp, self.kd, delay)
             return bound if self._raw_bound else np.minimum(self.bounds[1], bound)
         if model is None:
             model = nominal_model(env)

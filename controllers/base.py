@@ -56,8 +56,8 @@ class Controller(ABC):
         (``controllers.delayed.Delayed``, ``exo evaluate --latency``, the runtime on a bus with
         latency); a controller whose safety depends on the loop (the safe adapters' certified
         bound) takes it into account from its next :meth:`reset`. Wrappers pass it on."""
-        if isinstance(steps, bool) or not isinstance(steps, int) or not 0 <= steps <= 10:
-            raise ParameterError(f"measurement delay steps={steps!r} must be an integer in [0, 10]")
+        if isinstance(steps, bool) or not isinstance(steps, int) or steps < 0:
+            raise ParameterError(f"measurement delay steps={steps!r} must be an integer >= 0")
         self.measurement_delay = steps
 
     def reset(self, env: ExoLeaderFollowerEnv) -> None:

@@ -467,5 +467,13 @@ def test_told_a_delay_the_safe_adapters_bound_is_the_delayed_loops() -> None:
     undelayed = make_controller("td3_safe")
     undelayed.reset(env)
     np.testing.assert_allclose(undelayed.scale_high, np.minimum(2.0, free))  # type: ignore[attr-defined]
-    with pytest.raises(ParameterError, match=r"measurement delay steps=-1 must be an integer"):
+    with pytest.raises(ParameterError, match=r"measurement delay steps=-1 must be an integer >= 0"):
         scale.set_measurement_delay(-1)
+    # a delay the certificate does not cover is refused by the adapter that needs it, not by PD
+    late = make_controller("td3_safe")
+    late.set_measurement_delay(25)
+    with pytest.raises(ParameterError, match=r"td3_safe: no certified stability bound for a loop"):
+        late.reset(env)
+    pd = make_controller("pd")
+    pd.set_measurement_delay(25)
+    pd.reset(env)
