@@ -11,8 +11,8 @@ evaluation episodes (the same seeds for every controller): ``pd``; ``best_const`
 the bound and linear interpolation, ``controllers.adapter.AdapterConfig``), ``td3_safe`` and
 ``td3_safe_dense`` (the safe adapters trained on the training split with the bound and
 smoothness in the loop, ``docs/safe_adaptation.md``), ``td3_residual`` (PD plus a bounded,
-low-passed residual torque, trained the same way), ``ppo`` (shipped) and ``ppo_safe`` (PPO on the
-safe task); and, unless
+low-passed residual torque, trained the same way), ``ppo`` (shipped), ``ppo_safe`` (PPO on the
+safe task) and ``ppo_residual`` (PPO's residual adapter); and, unless
 ``--no-floor``, the optimal-control ``floor`` on the first episode of the ``--floor-conditions``
 (cached under ``--cache`` by ``Condition.key``). Metrics per controller: RMSE per joint and
 summed, its ratio to PD's, sign-flip rate, HF fraction, chatter events, saturation, ROM exits;
@@ -55,10 +55,13 @@ from tools.errors import main_for
 #: Controllers every condition runs (``best_const`` and ``floor`` besides).
 BASE = (
     "pd", "ct", "pdg", "td3", "td3_bounded", "td3_safe", "td3_safe_dense", "td3_residual", "ppo",
-    "ppo_safe",
+    "ppo_safe", "ppo_residual",
 )  # fmt: skip
 #: Adapters whose targets the report counts.
-ADAPTERS = ("td3", "td3_bounded", "td3_safe", "td3_safe_dense", "td3_residual", "ppo", "ppo_safe")
+ADAPTERS = (
+    "td3", "td3_bounded", "td3_safe", "td3_safe_dense", "td3_residual", "ppo", "ppo_safe",
+    "ppo_residual",
+)  # fmt: skip
 #: Column order of the reports.
 COLUMNS = ("pd", "best_const", "best_smooth_const", "ct", "pdg", *ADAPTERS, "floor")
 #: Registry specifications of the keys that are not one.
