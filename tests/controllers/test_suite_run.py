@@ -186,6 +186,7 @@ def test_quick_run_json_structure(tmp_path: Path, capsys: pytest.CaptureFixture[
         "td3_residual",
         "ppo",
         "ppo_safe",
+        "ppo_residual",
     } == adapters
     assert set(rows) - {"best_smooth_const"} == {"pd", "ct", "pdg", *adapters, "best_const"}
     assert rows["pd"]["rmse_vs_pd"] == 1.0
