@@ -32,7 +32,9 @@ __all__ = [
     "BASES",
     "CONDITION_SETS",
     "OMITTED_AT_DEFAULT",
+    "RESIDUAL_FIELDS",
     "SAFETY_MODES",
+    "SAFE_TASK_FIELDS",
     "EvaluationConfig",
     "TaskConfig",
     "TrainingConfig",
@@ -51,6 +53,20 @@ OMITTED_AT_DEFAULT: dict[str, Any] = {
     "base": "pd",
 }
 
+
+#: The safe task's fields, the same for every trainer (``exo train td3 --safe``, ``exo train ppo
+#: --safe``; :mod:`controllers.learning.safe_task`): the scale in ``[0.3, 2]`` clipped to the
+#: episode wearer's certified bound and low-passed, the smoothness penalty, the suite's training
+#: split. Each trainer's preset adds its own noises, rates and validation.
+SAFE_TASK_FIELDS: dict[str, object] = {
+    "task.safety": "bound",
+    "task.bounds": (0.3, 2.0),
+    "task.conditions": "train",
+    "task.smoothness_weight": 1.0,
+}
+#: What ``--residual`` changes in the safe task: the action a residual torque in ``[-0.3, 0.3]``
+#: of the torque limit over PD (:attr:`controllers.adapter.AdapterConfig.residual`).
+RESIDUAL_FIELDS: dict[str, object] = {"task.safety": "residual", "task.bounds": (-0.3, 0.3)}
 
 #: ``task.safety`` values: ``"none"`` (the paper's task), ``"bound"``, ``"fraction"`` or
 #: ``"residual"`` (the safe task, :mod:`controllers.learning.safe_task`).

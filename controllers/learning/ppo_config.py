@@ -10,7 +10,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from controllers.learning.config import EvaluationConfig, TaskConfig, TrainingConfig, check_ints
+from controllers.learning.config import (
+    RESIDUAL_FIELDS,
+    SAFE_TASK_FIELDS,
+    EvaluationConfig,
+    TaskConfig,
+    TrainingConfig,
+    check_ints,
+)
 from exo_pin.conventions import CONTROL_RATE, PPO_BOUNDS
 from exo_pin.exceptions import ParameterError
 
@@ -215,10 +222,7 @@ class PPOConfig(TrainingConfig):
 #: decision per 10 control steps (the leader's 50 Hz), so 50 frames are the last second. A
 #: 4.4 s episode is 220 decisions: one iteration per synchronised episode of 16 envs.
 SAFE_PPO: dict[str, object] = {
-    "task.safety": "bound",
-    "task.bounds": (0.3, 2.0),
-    "task.conditions": "train",
-    "task.smoothness_weight": 1.0,
+    **SAFE_TASK_FIELDS,
     "collector.action_repeat": 10,
     "collector.rollout_steps": 220,
     "collector.total_frames": 66_000,
@@ -231,8 +235,4 @@ SAFE_PPO: dict[str, object] = {
 #: task, as ``exo train td3 --residual``: PD at ``min(1, b)`` plus the action in ``[-0.3, 0.3]``
 #: times the torque limit, through an 8 Hz critically damped filter (the Beta's initial mean, 0,
 #: is PD itself).
-RESIDUAL_PPO: dict[str, object] = {
-    **SAFE_PPO,
-    "task.safety": "residual",
-    "task.bounds": (-0.3, 0.3),
-}
+RESIDUAL_PPO: dict[str, object] = {**SAFE_PPO, **RESIDUAL_FIELDS}

@@ -11,7 +11,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from controllers.learning.config import EvaluationConfig, TaskConfig, TrainingConfig, check_ints
+from controllers.learning.config import (
+    RESIDUAL_FIELDS,
+    SAFE_TASK_FIELDS,
+    EvaluationConfig,
+    TaskConfig,
+    TrainingConfig,
+    check_ints,
+)
 from exo_pin.conventions import TD3_BOUNDS
 from exo_pin.exceptions import ParameterError
 
@@ -156,10 +163,7 @@ class TD3Config(TrainingConfig):
 #: wearer's certified bound (a range 0.8 of the paper's ``[-0.1, 2]``, so the exploration and
 #: target-smoothing noises are 0.8 of theirs).
 SAFE_TASK: dict[str, object] = {
-    "task.safety": "bound",
-    "task.bounds": (0.3, 2.0),
-    "task.conditions": "train",
-    "task.smoothness_weight": 1.0,
+    **SAFE_TASK_FIELDS,
     "collector.exploration_sigma": 0.08,
     "optim.policy_noise": 0.16,
     "optim.noise_clip": 0.4,
@@ -173,8 +177,7 @@ SAFE_TASK: dict[str, object] = {
 #: (rounded): exploration 0.04, target smoothing 0.08, clipped at 0.2.
 RESIDUAL_TASK: dict[str, object] = {
     **SAFE_TASK,
-    "task.safety": "residual",
-    "task.bounds": (-0.3, 0.3),
+    **RESIDUAL_FIELDS,
     "collector.exploration_sigma": 0.04,
     "optim.policy_noise": 0.08,
     "optim.noise_clip": 0.2,
