@@ -260,30 +260,26 @@ def _log_torque(tree: _Subtree, j: int) -> None:
     _scalars(tree.rec, path, tree.index, torques)
 
 
+def _log_finite(tree: _Subtree, j: int, entity: str, symbol: str, values: np.ndarray) -> None:
+    """``<joint>/<entity>``: joint ``j``'s column of ``values`` at its finite samples (no series
+    when none is finite)."""
+    column = np.asarray(values, dtype=np.float64)[:, j]
+    finite = np.isfinite(column)
+    if not finite.any():
+        return
+    path = f"{tree.base}/{JOINTS[j]}/{entity}"
+    _style(tree.rec, path, [f"{tree.name} {JOINTS[j]} {symbol}"], [tree.color], [2.0])
+    _scalars(tree.rec, path, tree.times(finite), column[finite])
+
+
 def _log_scale(tree: _Subtree, j: int) -> None:
-    """``<joint>/scale``: the adapter scale at its finite samples (none for a plain controller)."""
-    scale = tree.rollout.scale[:, j]
-    finite = np.isfinite(scale)
-    if not finite.any():
-        return
-    path = f"{tree.base}/{JOINTS[j]}/scale"
-    _style(tree.rec, path, [f"{tree.name} {JOINTS[j]} a"], [tree.color], [2.0])
-    _scalars(tree.rec, path, tree.times(finite), scale[finite])
-
-
-def _log_residual(tree: _Subtree, j: int) -> None:
-    """``<joint>/residual``: the residual adapter's added torque (a rollout's ``residual`` extra,
-    ``controllers.adapter.AdapterConfig.residual``) at its finite samples; none for others."""
+    """``<joint>/scale``: the adapter scale (none for a plain controller) and ``<joint>/residual``:
+    the residual adapter's added torque (a rollout's ``residual`` extra,
+    ``controllers.adapter.AdapterConfig.residual``; none for others), at their finite samples."""
+    _log_finite(tree, j, "scale", "a", tree.rollout.scale)
     residual = tree.rollout.extras.get("residual")
-    if residual is None:
-        return
-    values = np.asarray(residual, dtype=np.float64)[:, j]
-    finite = np.isfinite(values)
-    if not finite.any():
-        return
-    path = f"{tree.base}/{JOINTS[j]}/residual"
-    _style(tree.rec, path, [f"{tree.name} {JOINTS[j]} r"], [tree.color], [2.0])
-    _scalars(tree.rec, path, tree.times(finite), values[finite])
+    if residual is not None:
+        _log_finite(tree, j, "residual", "r", residual)
 
 
 def _log_limit_markers(tree: _Subtree, j: int, limited: np.ndarray) -> None:
@@ -315,7 +311,6 @@ def _log_joints(tree: _Subtree) -> None:
         _log_angle_velocity(tree, j)
         _log_torque(tree, j)
         _log_scale(tree, j)
-        _log_residual(tree, j)
         _log_limit_markers(tree, j, limited)
 
 
