@@ -85,17 +85,6 @@ def _config(algorithm: str, seed: int, args: argparse.Namespace) -> Any:
     return TD3Config(**changes)
 
 
-def _checkpoint(algorithm: str, config: Any) -> str:
-    """The finished policy's file name of a study run."""
-    if _trainer(algorithm) == "ppo":
-        from controllers.learning.ppo import checkpoint_name as ppo_name
-
-        return ppo_name(config)
-    from controllers.learning.td3 import checkpoint_name
-
-    return checkpoint_name(config)
-
-
 def _command(algorithm: str, config: Any, folder: Path, sets: list[str]) -> str:
     name = _trainer(algorithm)
     argv = ["exo", "train", name, "--reward", config.reward, "--seed", str(config.seed)]
@@ -118,11 +107,11 @@ def _planned(algorithm: str, seed: int, args: argparse.Namespace) -> tuple[Any, 
 
 def train_or_load(algorithm: str, seed: int, args: argparse.Namespace) -> Run:
     """Train, resume or load one run (see the module docstring)."""
-    from controllers.cluster.tasks import finished_metrics
+    from controllers.cluster.tasks import checkpoint_file, finished_metrics
     from controllers.learning.resume import has_resume_state
 
     config, folder, command = _planned(algorithm, seed, args)
-    path = folder / _checkpoint(algorithm, config)
+    path = folder / checkpoint_file(_trainer(algorithm), config)
     finished = finished_metrics(path, config)
     if finished is not None:
         return Run(algorithm, seed, path, finished, command, True, config.as_dict())

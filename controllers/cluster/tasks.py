@@ -105,14 +105,19 @@ class RunSpec:
     @property
     def checkpoint(self) -> Path:
         """The finished policy's file."""
-        config = self.training_config()
-        if self.algorithm == "td3":
-            from controllers.learning.td3 import checkpoint_name
+        return self.folder / checkpoint_file(self.algorithm, self.training_config())
 
-            return self.folder / checkpoint_name(config)  # type: ignore[arg-type]
-        from controllers.learning.ppo import checkpoint_name as ppo_checkpoint
 
-        return self.folder / ppo_checkpoint(config)  # type: ignore[arg-type]
+def checkpoint_file(algorithm: str, config: TrainingConfig) -> str:
+    """The finished policy's file name of a ``td3`` or ``ppo`` run with ``config`` (each
+    trainer's ``checkpoint_name``: the task, safe or residual, and the reward are in it)."""
+    if algorithm == "td3":
+        from controllers.learning.td3 import checkpoint_name
+
+        return checkpoint_name(config)  # type: ignore[arg-type]
+    from controllers.learning.ppo import checkpoint_name as ppo_checkpoint
+
+    return ppo_checkpoint(config)  # type: ignore[arg-type]
 
 
 def finished_metrics(path: Path, config: TrainingConfig) -> dict[str, Any] | None:
