@@ -230,6 +230,7 @@ class PDAdapter(Controller):
         self.scale_high: np.ndarray | None = None
         self.last_residual: np.ndarray | None = None
         self._limit = np.ones(2)
+        self._pd_scale = np.ones(2)
         self._bounds_cache: dict[Any, np.ndarray] = {}
         self._prev_decision: np.ndarray | None = None
         self._decision: np.ndarray | None = None
@@ -261,6 +262,9 @@ class PDAdapter(Controller):
         self._calls = 0
         self._prev_decision = self._decision = None
         self.scale_high = self._stability_high(env) if self.config.stability_bound else None
+        if self.config.residual:  # PD at its certified bound where that is below 1
+            assert self.scale_high is not None  # residual needs stability_bound (AdapterConfig)
+            self._pd_scale = np.minimum(1.0, self.scale_high)
         self._gravity = None
         if self.config.gravity:
             model = env.episode.model.model  # the wearer as identified (AdapterConfig)
@@ -359,8 +363,7 @@ class PDAdapter(Controller):
                 self._smoother = ScaleSmoother(RESIDUAL_CUTOFF_HZ, self._dt)
                 self._smoother.reset(np.zeros(2))  # no residual before the first decision
             self.last_residual = self._smoother.step(self._decision)
-            assert self.scale_high is not None
-            self.last_scale = np.minimum(1.0, self.scale_high)
+            self.last_scale = self._pd_scale
         elif mode == "lowpass":
             if self._smoother is None or self._calls == 0:
                 self._smoother = ScaleSmoother(self.config.scale_cutoff_hz, self._dt)

@@ -39,12 +39,9 @@ class Delayed(Controller):
         self.last_scale = None
         self._past: deque[np.ndarray] = deque()
 
-    def set_measurement_delay(self, steps: int) -> None:
-        super().set_measurement_delay(steps)
-        self.inner.set_measurement_delay(steps + self.steps)
-
     def reset(self, env: ExoLeaderFollowerEnv) -> None:
         super().reset(env)
+        # what it was told plus its own delay, before the inner controller certifies anything
         self.inner.set_measurement_delay(self.measurement_delay + self.steps)
         self.inner.reset(env)
         self._past = deque(maxlen=self.steps + 1)

@@ -68,7 +68,6 @@ __all__ = [
     "PPOUpdate",
     "RolloutState",
     "SynchronisedCollector",
-    "adapter_config",
     "checkpoint_name",
     "collect",
     "make_actor",
@@ -108,11 +107,6 @@ def make_env(config: PPOConfig) -> FrameStackVectorWrapper:
         autoreset_mode=AutoresetMode.NEXT_STEP,
     )
     return FrameStackVectorWrapper(envs, config.network.frames)
-
-
-def adapter_config(config: PPOConfig) -> AdapterConfig | None:
-    """The deployed adapter's safety options for the run's task (``None``: the paper's)."""
-    return AdapterConfig.for_task(config.task.safety, config.task.base)
 
 
 def checkpoint_name(config: PPOConfig) -> str:
@@ -195,7 +189,7 @@ def validate(actor: ProbabilisticActor, config: PPOConfig, episodes: int) -> dic
         StackedMeanPolicy(net, config.network.frames),
         name="ppo",
         hold_steps=config.collector.action_repeat,
-        config=adapter_config(config),
+        config=AdapterConfig.for_task(config.task.safety, config.task.base),
     )
     metrics = task_validation(controller, config.task, episodes)
     net.train()

@@ -329,8 +329,9 @@ def test_the_safe_training_env_and_the_deployed_adapter_decide_alike() -> None:
     """The frames the policy reads at each decision, and so its decisions and the applied torque,
     are the same in the training env (stacked decisions of SafeAdapterWrapper) and in the
     deployed adapter (a history of the observations at its decision steps)."""
+    from controllers.adapter import AdapterConfig
     from controllers.evaluation import run_episode
-    from controllers.learning.ppo import adapter_config, make_env, policy_architecture
+    from controllers.learning.ppo import make_env, policy_architecture
 
     config = PPOConfig(**SAFE_TINY)
     torch.manual_seed(3)
@@ -357,7 +358,8 @@ def test_the_safe_training_env_and_the_deployed_adapter_decide_alike() -> None:
             seen.append(out.numpy().astype(np.float64))
             return out
 
-    adapter = PPOAdapter(Recording(net, 4), hold_steps=10, config=adapter_config(config))
+    safe = AdapterConfig.for_task(config.task.safety, config.task.base)
+    adapter = PPOAdapter(Recording(net, 4), hold_steps=10, config=safe)
     rollout = run_episode(ExoLeaderFollowerEnv(config.env_config()), adapter, seed)
     assert len(seen) == len(trained) == 20
     np.testing.assert_allclose(np.array(seen), np.array(trained), rtol=1e-6, atol=1e-6)
