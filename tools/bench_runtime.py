@@ -10,7 +10,13 @@
    compute per cycle (reference, controller, supervisor, encode/decode), overruns; their tracking
    RMSE beside ``exo evaluate``'s on the same episode, latency and quantisation, unsupervised too
    (the pipeline alone) over ``--pipeline`` seconds;
-3. each fault kind injected once (``--fault-duration`` s runs): detected within its deadline,
+3. the same two with the device in its own process (``exo run --bus udp``: a loopback-only
+   bus, the runtime alone in this process and off the device's core) for ``--own-process``
+   seconds each: the same loop statistics and tracking, checked against the same thresholds in
+   ``own_process_targets`` (reported beside ``targets``, not in ``all_met``: the issue's targets
+   are the virtual bus's, and the UDP bus's own frames cost more to read and send than the
+   virtual bus's, docs/device.md);
+4. each fault kind injected once (``--fault-duration`` s runs): detected within its deadline,
    no torque over the supervisor's limits.
 
 Targets (issue 18): jitter p99 <= 400 us and <= 2x the bare loop's; compute p99 <= 300 us for
@@ -50,13 +56,20 @@ def _rmse_ratio(run: dict[str, float] | None, sim: dict[str, float] | None) -> f
 
 
 def _tracking(
-    spec: str, duration: float, latency: float, bits: int, supervised: bool, rt: int | None
+    spec: str,
+    duration: float,
+    latency: float,
+    bits: int,
+    supervised: bool,
+    rt: int | None,
+    bus: str = "virtual",
 ) -> dict[str, Any]:
     config = evaluation_config(episode_duration=duration, encoder_bits=bits)
     run = run_virtual(
         spec,
         config,
         evaluation_seed(0, 0),
+        bus=bus,
         latency=latency,
         supervisor=standard_supervisor if supervised else None,
         realtime_priority=rt,
@@ -137,6 +150,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--duration", type=float, default=60.0, help="timed runs [s]")
     parser.add_argument("--bare", type=float, default=20.0, help="bare loop [s]")
     parser.add_argument("--pipeline", type=float, default=10.0, help="unsupervised runs [s]")
+    parser.add_argument(
+        "--own-process",
+        type=float,
+        default=20.0,
+        help="runs with the device in its own process [s]",
+    )
     parser.add_argument("--fault-duration", type=float, default=1.0, help="fault runs [s]")
     parser.add_argument("--latency", type=float, default=0.002, help="bus latency [s]")
     parser.add_argument("--encoder-bits", type=int, default=14, help="encoder bits")
@@ -166,20 +185,27 @@ def main(argv: list[str] | None = None) -> int:
             name: _tracking(spec, args.pipeline, args.latency, args.encoder_bits, False, None)
             for name, spec in (("pd", "pd"), ("exported", exported))
         }
+        own_process = {
+            name: _tracking(
+                spec, args.own_process, args.latency, args.encoder_bits, True, args.realtime, "udp"
+            )
+            for name, spec in (("pd", "pd"), ("exported", exported))
+        }
     faults = {kind: _fault(kind, args.fault_duration, args.realtime) for kind in FAULT_KINDS}
     targets: dict[str, Any] = {}
-    for name, res in runs.items():
-        loop = res["loop"]
-        targets[f"{name}_jitter_us_p99"] = _target(loop["jitter_us_p99"], 400.0)
-        targets[f"{name}_jitter_vs_bare"] = _target(
-            loop["jitter_us_p99"] / max(bare["jitter_us_p99"], 1e-3), 2.0
-        )
-        targets[f"{name}_compute_us_p99"] = _target(loop["compute_us_p99"], 300.0)
-        targets[f"{name}_overrun_fraction"] = _target(loop["overrun_fraction"], 0.005)
-        targets[f"{name}_rmse_vs_evaluate"] = _target(res["max_relative_difference"], 0.05)
-        targets[f"{name}_pipeline_rmse_vs_evaluate"] = _target(
-            pipeline[name]["max_relative_difference"], 0.05
-        )
+    own_targets: dict[str, Any] = {}
+    for into, layout in ((targets, runs), (own_targets, own_process)):
+        for name, res in layout.items():
+            loop = res["loop"]
+            into[f"{name}_jitter_us_p99"] = _target(loop["jitter_us_p99"], 400.0)
+            into[f"{name}_jitter_vs_bare"] = _target(
+                loop["jitter_us_p99"] / max(bare["jitter_us_p99"], 1e-3), 2.0
+            )
+            into[f"{name}_compute_us_p99"] = _target(loop["compute_us_p99"], 300.0)
+            into[f"{name}_overrun_fraction"] = _target(loop["overrun_fraction"], 0.005)
+            into[f"{name}_rmse_vs_evaluate"] = _target(res["max_relative_difference"], 0.05)
+    for name, res in pipeline.items():
+        targets[f"{name}_pipeline_rmse_vs_evaluate"] = _target(res["max_relative_difference"], 0.05)
     targets["faults_detected_in_time"] = _target(
         float(all(f["in_time"] for f in faults.values())), 1.0, below=False
     )
@@ -200,9 +226,11 @@ def main(argv: list[str] | None = None) -> int:
         "bare_loop": bare,
         "runs": runs,
         "pipeline": pipeline,
+        "own_process": own_process,
         "faults": faults,
         "targets": targets,
         "all_met": all(t["met"] for t in targets.values()),
+        "own_process_targets": own_targets,
     }
     json.dump(result, sys.stdout, indent=2)
     print()

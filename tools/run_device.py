@@ -5,6 +5,7 @@ Examples::
     exo run --bus virtual --controller pd --duration 10 --json run.json
     exo run --bus virtual --controller exported:exported/td3 --latency 0.002 --encoder-bits 14
     exo run --bus virtual --fault silent_motor@1.0:1 --fault leader_freeze@2.0 --json faults.json
+    exo run --bus udp --controller td3_residual --duration 10 --json own_process.json
 
 The JSON holds ``loop`` (``period_us_p50``, ``jitter_us_p99``, ``compute_us_p99``,
 ``overrun_fraction``), ``stages`` (per-stage compute times), ``controllers`` (the metrics of
@@ -38,12 +39,20 @@ from tools.errors import main_for
 
 #: Exit code when the run ended early (as ``exo evaluate``).
 EXIT_FAILED = 3
+#: ``--bus`` (``controllers.runtime.session.BUSES``, not imported here: ``exo --help`` stays
+#: light) and how the summary names each.
+BUS_NAMES = {"virtual": "virtual bus", "udp": "loopback bus (device in its own process)"}
+BUSES = tuple(BUS_NAMES)
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
     parser = parser or Parser(prog="exo run", description=__doc__.splitlines()[0])
     parser.add_argument(
-        "--bus", choices=("virtual",), default="virtual", help="virtual: the simulated device"
+        "--bus",
+        choices=BUSES,
+        default="virtual",
+        help="virtual: the simulated device in this process; udp: in its own process, on a "
+        "loopback-only bus (the same run; the runtime alone in this process)",
     )
     parser.add_argument(
         "--controller", default="pd", help="pd, td3[:CKPT], const:A, exported[:onnx]:DIR"
@@ -124,6 +133,7 @@ def run(args: argparse.Namespace) -> int:
             faults=faults,
             supervisor=None if args.no_supervisor else standard_supervisor,
             realtime_priority=args.realtime,
+            bus=args.bus,
         )
     except ExoPinError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -137,7 +147,7 @@ def run(args: argparse.Namespace) -> int:
         else "FAILED: " + "; ".join(f["reason"] for f in metrics["failed_episodes"])
     )
     print(
-        f"{name} on the virtual bus for {args.duration:g} s: period p50 "
+        f"{name} on the {BUS_NAMES[args.bus]} for {args.duration:g} s: period p50 "
         f"{loop['period_us_p50']:.0f} us, jitter p99 {loop['jitter_us_p99']:.0f} us, compute "
         f"p99 {loop['compute_us_p99']:.0f} us, overruns {100 * loop['overrun_fraction']:.2f} %; "
         f"{tracking}",

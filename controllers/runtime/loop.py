@@ -368,7 +368,12 @@ class RuntimeLoop:
                 }
                 for i, name in enumerate(STAGES)
             },
-            "signals": {"tau_sent": sent, "tau_controller": wanted, "overrun": overrun},
+            "signals": {
+                "tau_sent": sent,
+                "tau_controller": wanted,
+                "overrun": overrun,
+                "stage_s": stage_s,
+            },
             "preview_short_cycles": int(preview_short),
             "send_errors": int((~send_ok).sum()),
             "unsupervised_saturated_cycles": saturated,

@@ -30,9 +30,10 @@ from controllers.runtime.transport import CanTransport
 from exo_pin.conventions import JOINTS, ObservationLayout
 from exo_pin.device.calibration import Calibration
 from exo_pin.device.faults import Fault
+from exo_pin.device.process import DeviceProcess, device_cpu, free_port, loopback_bus, pinned
 from exo_pin.device.protocol import ENTER_MOTOR_MODE, EXIT_MOTOR_MODE
 from exo_pin.device.simulated import DeviceConfig, SimulatedDevice
-from exo_pin.exceptions import DeviceError
+from exo_pin.exceptions import DeviceError, ParameterError
 from exo_pin.model.parameters import DeviceParameters
 from exo_pin.record.rollout import Rollout
 from exo_pin.sim.config import EnvConfig
@@ -42,6 +43,8 @@ from exo_pin.sim.env import ExoLeaderFollowerEnv
 HANDSHAKE_PERIODS = 100
 #: Periods of zero-torque commands after the first replies (the bus latency's pipeline fills).
 SETTLE_PERIODS = 10
+#: Where the simulated device runs (:func:`run_virtual`'s ``bus``).
+BUSES = ("virtual", "udp")
 #: Builds the safety layer from the device's limits and the control and IMU periods [s].
 SupervisorFactory = Callable[[DeviceParameters, float, float], SafetyLayer]
 
@@ -51,10 +54,16 @@ def standard_supervisor(device: DeviceParameters, control_dt: float, imu_dt: flo
     return Supervisor(SupervisorLimits.from_device(device), control_dt, imu_dt)
 
 
-def _rollout(device: SimulatedDevice, name: str, scale: np.ndarray, seed: int) -> Rollout:
+def _rollout(
+    device: SimulatedDevice | DeviceProcess,
+    own: ExoLeaderFollowerEnv,
+    name: str,
+    scale: np.ndarray,
+    seed: int,
+) -> Rollout:
     rec = device.records()
     n = device.steps
-    params = device.env.episode.model.parameters
+    params = own.episode.model.parameters
     return Rollout(
         time=np.arange(n) * device.dt,
         **{k: rec[k] for k in ("q_des", "v_des", "q", "v", "a")},
@@ -76,7 +85,7 @@ def _rollout(device: SimulatedDevice, name: str, scale: np.ndarray, seed: int) -
 
 
 def _handshake(
-    transport: CanTransport, device: SimulatedDevice, payload: bytes, t: float
+    transport: CanTransport, device: SimulatedDevice | DeviceProcess, payload: bytes, t: float
 ) -> list[Any]:
     """Send ``payload`` to both motors and wait (device periods, held) until both answered;
     return the leader samples received meanwhile."""
@@ -104,7 +113,9 @@ def _handshake(
     )
 
 
-def _goodbye(transport: CanTransport, device: SimulatedDevice, t: float) -> list[bool]:
+def _goodbye(
+    transport: CanTransport, device: SimulatedDevice | DeviceProcess, t: float
+) -> list[bool]:
     """Zero torque, then exit motor mode; which motors answered the exit (a silent one cannot:
     its own command timeout has already zeroed its torque)."""
     before = list(transport.motors.replies)
@@ -155,6 +166,7 @@ def run_virtual(
     spin: float = 4e-4,
     subject: Any = None,
     realtime_priority: int | None = None,
+    bus: str = "virtual",
 ) -> dict[str, Any]:
     """Run ``controller`` for one episode of ``env_config`` on the simulated device.
 
@@ -177,23 +189,49 @@ def run_virtual(
         ``loop``, ``stages``, ``controllers`` (``{name: metrics}`` as ``exo evaluate``),
         ``faults`` (each injected fault's detection), ``health_events``, ``supervisor_events``,
         ``device`` (frame counts), ``preview_short_cycles``, ``send_errors``, ``rollout`` and
-        ``signals`` (per-cycle torques sent and wanted, overruns).
+        ``signals`` (per-cycle torques sent and wanted, overruns, and ``stage_s``: each cycle's
+        time in each of :data:`~controllers.runtime.loop.STAGES` [s]).
     """
+    if bus not in BUSES:
+        raise ParameterError(f"bus={bus!r}; expected one of {list(BUSES)}")
     ctrl = make_controller(controller) if isinstance(controller, str) else controller
-    channel = f"exo-pin-{uuid.uuid4().hex[:12]}"
-    device = SimulatedDevice(
-        env_config,
-        seed,
-        config=DeviceConfig(channel=channel, latency=latency),
-        faults=faults,
-        subject=subject,
-    )
-    bus = can.Bus(interface="virtual", channel=channel)
+    # the controller's own env, reset as the device's: the wearer's model a device holds
+    # after identifying its wearer (a model-aware controller or the safe adapter's bound
+    # reads it), never the device's simulation state
+    own = ExoLeaderFollowerEnv(env_config)
+    own.reset(seed=seed, options=None if subject is None else {"subject": subject})
+    device_config = DeviceConfig(channel=f"exo-pin-{uuid.uuid4().hex[:12]}", latency=latency)
+    device: SimulatedDevice | DeviceProcess
+    cpu = None
+    if bus == "virtual":
+        device = SimulatedDevice(
+            env_config, seed, config=device_config, faults=faults, subject=subject
+        )
+        runtime_bus = can.Bus(interface="virtual", channel=device_config.channel)
+    else:
+        port = free_port()
+        runtime_bus = loopback_bus(port)
+        cpu = device_cpu()
+        try:
+            device = DeviceProcess(
+                env_config,
+                seed,
+                bus=runtime_bus,
+                port=port,
+                config=device_config,
+                faults=faults,
+                subject=subject,
+                cpu=cpu,
+            )
+        except BaseException:
+            runtime_bus.shutdown()
+            raise
     try:
-        ref_traj = device.env.episode.reference
-        dev_params = device.env.episode.model.device
-        calibration = Calibration(ratio=device.mount.ratio)
-        transport = CanTransport(bus, calibration)
+        ref_traj = own.episode.reference
+        dev_params = own.episode.model.device
+        hip_ratio, knee_ratio = (float(r) for r in dev_params.transmission_ratio)
+        calibration = Calibration(ratio=(hip_ratio, knee_ratio))
+        transport = CanTransport(runtime_bus, calibration)
         reference = OnlineReference(
             env_config.reference,
             dev_params,
@@ -202,11 +240,6 @@ def run_virtual(
             env_config.preview_offsets,
             int(round(ref_traj.imu_time[0] * env_config.reference.imu_rate)),
         )
-        # the controller's own env, reset as the device's: the wearer's model a device holds
-        # after identifying its wearer (a model-aware controller or the safe adapter's bound
-        # reads it), never the device's simulation state
-        own = ExoLeaderFollowerEnv(env_config)
-        own.reset(seed=seed, options=None if subject is None else {"subject": subject})
         # the replies arrive device.latency_steps periods late: a safe adapter certifies its
         # bound for that loop, not the delay-free simulator's
         ctrl.set_measurement_delay(device.latency_steps)
@@ -240,16 +273,18 @@ def run_virtual(
             spin=spin,
             torque_limit=np.asarray(dev_params.max_torque),
         )
-        with realtime(realtime_priority):
+        with realtime(realtime_priority), pinned(cpu):
             result = loop.run(device.n_steps)
         transport.bus_off = False  # the goodbye: zero torque, then out of motor mode
-        exit_confirmed = _goodbye(transport, device, device.steps * device.dt)
-        rollout = _rollout(device, ctrl.name, scale, seed)
+        exit_confirmed = _goodbye(transport, device, result["loop"]["cycles"] * device.dt)
+        device.finish()
+        rollout = _rollout(device, own, ctrl.name, scale, seed)
+        counts = device.counts()
         result.update(
             {
                 "controllers": {ctrl.name: metrics_from_rollouts([rollout])},
                 "faults": loop.monitor.report(
-                    {device.faults[i]: t for i, t in device.first_effect.items()},
+                    {device.faults[i]: t for i, t in counts["first_effect"].items()},
                     device.latency_steps * device.dt,
                 ),
                 "health_events": [
@@ -259,9 +294,9 @@ def run_virtual(
                 if safety is None
                 else [event.as_dict() for event in safety.events],
                 "device": {
-                    "frames_sent": device.frames_sent,
-                    "frames_dropped": device.frames_dropped,
-                    "motors_enabled_at_end": list(device.enabled),
+                    "frames_sent": counts["frames_sent"],
+                    "frames_dropped": counts["frames_dropped"],
+                    "motors_enabled_at_end": counts["enabled"],
                     "exit_confirmed": exit_confirmed,
                     "replies": list(transport.motors.replies),
                     "glitches_rejected": list(transport.motors.glitches),
@@ -275,11 +310,11 @@ def run_virtual(
                     "state": reference.estimate.state,
                 },
                 "rollout": rollout,
-                "model": device.env.episode.model,
+                "model": own.episode.model,
                 "warnings": loop_warnings(ctrl, latency, env_config.control_dt),
             }
         )
         return result
     finally:
-        bus.shutdown()
         device.close()
+        runtime_bus.shutdown()

@@ -41,6 +41,13 @@ BACKENDS = ("numpy", "onnx")
 class MlpScalePolicy:
     """The adapter's arithmetic in float64: fixed features, a ReLU MLP, ``tanh`` into the bounds.
 
+    The features (:meth:`features`) are linear in the observation except ``arcsinh`` of the
+    acceleration, so the first layer is folded with them once: ``W_1 f(obs) = A obs + W_a
+    arcsinh(a / s_a)``. A decision is then one matrix-vector product per layer (about four times
+    fewer NumPy calls than computing the features first; the same numbers to rounding, tested),
+    which matters in the runtime, where a decision runs once every ten control periods with its
+    caches cold.
+
     Args:
         preview_points: The observation's preview size ``P``.
         arrays: :data:`WEIGHT_NAMES` (``scales``: angle, velocity, acceleration, angle error,
@@ -59,6 +66,23 @@ class MlpScalePolicy:
         self._limit, self._scales = arrays["torque_limit"], arrays["scales"]
         self._low, self._high = arrays["low"], arrays["high"]
         self._layers = layers
+        self._fold()
+
+    def _fold(self) -> None:
+        """``A`` and ``W_a`` of the folded first layer (class docstring)."""
+        a_slice = self._slices["a"]
+        # column i of the linear part is the features of the i-th unit observation; the
+        # acceleration's columns are left zero (it enters through arcsinh only, as the features
+        # 2 * N_JOINTS onwards: after the angles and the velocities)
+        basis = np.eye(ObservationLayout.of(self.preview_points).size)
+        basis[:, a_slice] = 0.0
+        linear = np.stack([self.features(column) for column in basis], axis=1)
+        weight, bias = self._layers[0]
+        first = 2 * N_JOINTS
+        self._a_slice = a_slice
+        self._first_linear = weight @ linear
+        self._first_asinh = weight[:, first : first + N_JOINTS].copy()
+        self._first_bias = bias
 
     def features(self, obs: np.ndarray) -> np.ndarray:
         """The normalised features of one flat observation."""
@@ -79,12 +103,13 @@ class MlpScalePolicy:
         )
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        h = self.features(np.asarray(obs, dtype=np.float64))
-        last = len(self._layers) - 1
-        for i, (weight, bias) in enumerate(self._layers):
+        x = np.asarray(obs, dtype=np.float64)
+        h = self._first_linear @ x
+        h += self._first_asinh @ np.arcsinh(x[self._a_slice] / self._scales[2])
+        h += self._first_bias
+        for weight, bias in self._layers[1:]:
+            np.maximum(h, 0.0, out=h)
             h = weight @ h + bias
-            if i < last:
-                h = np.maximum(h, 0.0)
         return self._low + (self._high - self._low) * (np.tanh(h) + 1.0) * 0.5
 
 

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -118,6 +118,8 @@ class SimulatedDevice:
         faults: Faults to inject (those of :data:`~exo_pin.device.faults.DEVICE_FAULTS`; the
             others are the runtime's and ignored here).
         subject: A subject for ``env.reset(options={"subject": ...})``.
+        bus: The bus to answer on (default: python-can's ``virtual`` bus on ``config.channel``);
+            :mod:`exo_pin.device.process` gives it a loopback UDP bus in its own process.
     """
 
     def __init__(
@@ -128,6 +130,7 @@ class SimulatedDevice:
         config: DeviceConfig | None = None,
         faults: Sequence[Fault] = (),
         subject: Any = None,
+        bus: can.BusABC | None = None,
     ) -> None:
         self.config = config or DeviceConfig()
         self.env = ExoLeaderFollowerEnv(env_config)
@@ -139,13 +142,14 @@ class SimulatedDevice:
             self.config.direction,
             tuple(float(r) for r in episode.model.device.transmission_ratio),  # type: ignore[arg-type]
         )
-        self.dt = env_config.control_dt
-        self.n_steps = env_config.max_episode_steps
-        self.faults = tuple(f for f in faults if f.kind in DEVICE_FAULTS)
+        self.dt, self.n_steps, self.latency_steps, self.faults = self.static(
+            env_config, self.config, faults
+        )
         self._rng = np.random.default_rng(seed)
-        self.latency_steps = math.ceil(self.config.latency / self.dt - 1e-9)
         self._timeout_steps = self.config.command_timeout / self.dt
-        self.bus = can.Bus(interface="virtual", channel=self.config.channel)
+        self.bus = (
+            bus if bus is not None else can.Bus(interface="virtual", channel=self.config.channel)
+        )
         self.k = 0
         self._tick = 0  # services so far: the bus's clock (held ones included)
         self.ended = False
@@ -171,6 +175,20 @@ class SimulatedDevice:
         #: Run time of each fault's first effect on a frame [s] (by index in ``faults``).
         self.first_effect: dict[int, float] = {}
 
+    @staticmethod
+    def static(
+        env_config: EnvConfig, config: DeviceConfig, faults: Sequence[Fault]
+    ) -> tuple[float, int, int, tuple[Fault, ...]]:
+        """``(dt, n_steps, latency_steps, faults)`` of a device: its period [s], the episode's
+        control steps, the reply latency in periods (rounded up) and the faults it injects."""
+        dt = env_config.control_dt
+        return (
+            dt,
+            env_config.max_episode_steps,
+            math.ceil(config.latency / dt - 1e-9),
+            tuple(f for f in faults if f.kind in DEVICE_FAULTS),
+        )
+
     # --- bus ----------------------------------------------------------------------------------
     def close(self) -> None:
         """Shut the device's bus down."""
@@ -191,10 +209,14 @@ class SimulatedDevice:
         """The fault last returned by :meth:`_active` changed a frame now."""
         self.first_effect.setdefault(self._effect, self._time())
 
-    def _read_commands(self) -> set[int]:
-        """Handle every frame waiting on the bus; the joints that were addressed."""
-        addressed: set[int] = set()
+    def _waiting(self) -> Iterator[can.Message]:
         while (msg := self.bus.recv(0.0)) is not None:
+            yield msg
+
+    def _read_commands(self, frames: Iterable[can.Message] | None = None) -> set[int]:
+        """Handle ``frames`` (default: every frame waiting on the bus); the joints addressed."""
+        addressed: set[int] = set()
+        for msg in self._waiting() if frames is None else frames:
             if msg.arbitration_id not in MOTOR_IDS or len(msg.data) != 8:
                 continue
             j = MOTOR_IDS.index(msg.arbitration_id)
@@ -294,11 +316,12 @@ class SimulatedDevice:
                 kept.append((due, msg))
         self._pending = kept
 
-    def service(self, advance: bool = True) -> None:
+    def service(self, advance: bool = True, frames: Iterable[can.Message] | None = None) -> None:
         """One control period of the device (module docstring); ``advance=False`` answers the
         frames waiting with the leg held (the handshake, the goodbye, and the held cycles while
-        the supervisor enables and stops); the bus latency runs on either."""
-        addressed = self._read_commands()
+        the supervisor enables and stops); the bus latency runs on either. ``frames``: the
+        frames of this period, already read off the bus (default: read them now)."""
+        addressed = self._read_commands(frames)
         if advance:
             if not self.ended:
                 self._step_physics(self._joint_torque())
@@ -310,11 +333,26 @@ class SimulatedDevice:
         self._release()
         self._tick += 1
 
+    def finish(self) -> None:
+        """End the run: later periods hold the leg (as :class:`~exo_pin.device.process.
+        DeviceProcess`, whose process then reports and exits)."""
+        self.ended = True
+
     # --- what happened ------------------------------------------------------------------------
     @property
     def steps(self) -> int:
         """Control steps simulated."""
         return min(self.k, self.n_steps)
+
+    def counts(self) -> dict[str, Any]:
+        """``frames_sent``, ``frames_dropped``, ``enabled`` (per motor, now) and
+        ``first_effect`` (run time of each fault's first effect, by index in ``faults``)."""
+        return {
+            "frames_sent": self.frames_sent,
+            "frames_dropped": self.frames_dropped,
+            "enabled": list(self.enabled),
+            "first_effect": dict(self.first_effect),
+        }
 
     def records(self) -> dict[str, np.ndarray]:
         """The per-step truth (as ``run_episode`` records it) of the steps simulated."""

@@ -48,6 +48,21 @@ def test_exo_run_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
     assert np.allclose(recorded, [pd["rmse_deg"]["hip"], pd["rmse_deg"]["knee"]], rtol=1e-4)
 
 
+def test_exo_run_with_the_device_in_its_own_process(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "udp.json"
+    args = ["run", "--duration", "0.4", "--latency", "0.002", "--json"]
+    assert main(["run", "--bus", "udp", *args[1:], str(out)]) == 0, capsys.readouterr().err
+    assert "on the loopback bus (device in its own process)" in capsys.readouterr().out
+    here = tmp_path / "virtual.json"
+    assert main([*args, str(here)]) == 0
+    udp, virtual = json.loads(out.read_text()), json.loads(here.read_text())
+    assert udp["loop"]["cycles"] == 200
+    assert udp["controllers"]["pd"]["rmse_deg"] == virtual["controllers"]["pd"]["rmse_deg"]
+    assert udp["device"]["exit_confirmed"] == [True, True]
+
+
 def test_bad_options_are_refused_in_one_line(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["run", "--fault", "melt@1"]) == 2
     assert "fault kind='melt'" in capsys.readouterr().err
