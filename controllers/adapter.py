@@ -292,11 +292,9 @@ class PDAdapter(Controller):
         if scale.shape != (2,):
             raise ShapeError(f"{self.name}: policy returned shape {scale.shape}; expected (2,)")
         lo, hi = self.bounds
-        if (
-            not np.all(np.isfinite(scale))
-            or np.any(scale < lo - BOUND_TOLERANCE)
-            or np.any(scale > hi + BOUND_TOLERANCE)
-        ):
+        hip, knee = float(scale[0]), float(scale[1])  # NaN fails both comparisons
+        low, high = lo - BOUND_TOLERANCE, hi + BOUND_TOLERANCE
+        if not (low <= hip <= high and low <= knee <= high):
             raise ParameterError(
                 f"{self.name}: policy scale {scale.tolist()} is outside the bounds [{lo}, {hi}]"
             )

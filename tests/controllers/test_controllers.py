@@ -135,12 +135,16 @@ def test_adapter_scales_the_pd_torque_and_holds_the_scale(env) -> None:
     assert held.last_scale[0] == 2.5, "reset restarts the hold cycle"
 
 
-def test_adapter_rejects_a_scale_outside_its_bounds(env) -> None:
+@pytest.mark.parametrize("scale", [[2.5, 1.0], [1.0, -0.2], [np.nan, 1.0], [1.0, np.inf]])
+def test_adapter_rejects_a_scale_outside_its_bounds(env, scale: list[float]) -> None:
     obs, info = _state(env)
-    adapter = PDAdapter(lambda o: np.array([2.5, 1.0]), bounds=(-0.1, 2.0), name="bad")
+    adapter = PDAdapter(lambda o: np.array(scale), bounds=(-0.1, 2.0), name="bad")
     adapter.reset(env)
     with pytest.raises(ParameterError, match=r"outside the bounds \[-0.1, 2.0\]"):
         adapter(obs, info)
+    edge = PDAdapter(lambda o: np.array([-0.1, 2.0 + 1e-6]), bounds=(-0.1, 2.0), name="edge")
+    edge.reset(env)
+    assert edge(obs, info).shape == (2,)  # within the tolerance of the bounds
     with pytest.raises(ParameterError, match="bounds"):
         PDAdapter(_Half(), bounds=(0.0, 2.0))
 
