@@ -9,10 +9,14 @@ thread) on a replay buffer of transitions, in rounds alternating with the refere
 thread; it is not part of the package), so a loaded machine slows all of them alike. Targets
 (issue 14): ``project_updates_per_s`` >= 0.8 x ``plain_torch_updates_per_s``; with ``--full``,
 the shipped adapter's whole training (``exo train td3 --reward sparse --seed 0``) in <= 180 s on
-the 2-core machine, its weights compared with the shipped checkpoint's SHA-256.
+the 2-core machine, its weights compared with the shipped checkpoint's, tensor by tensor.
 
     python -m tools.bench_training [--updates 1000] [--rounds 3] [--full [--full-baseline]
-        [--batches N]] [--reference PATH]
+        [--pipelined] [--batches N]] [--reference PATH]
+
+``--pipelined`` also times the same budget with the collector in a process beside the learner
+(``collector.pipelined``: both cores; another mode, so other weights: its validation RMSE is
+printed beside the in-process run's).
 """
 
 from __future__ import annotations
@@ -49,7 +53,7 @@ from controllers.learning.td3_update import TD3Update
 ROOT = Path(__file__).resolve().parents[1]
 #: The reference script (outside the package: the shared benchmarks beside the repository).
 REFERENCE = ROOT.parent / "shared" / "bench" / "plain_td3_update.py"
-SHIPPED_SIDECAR = ROOT / "controllers" / "checkpoints" / "td3_sparse.json"
+SHIPPED_WEIGHTS = ROOT / "controllers" / "checkpoints" / "td3_sparse.pt"
 #: The shipped adapter's configuration (``exo train td3 --reward sparse --seed 0``).
 SHIPPED = TD3Config(reward="sparse", seed=0)
 TARGET_RATIO = 0.8
@@ -136,17 +140,30 @@ def bench_updates(reference: Path, updates: int, rounds: int) -> dict[str, Any]:
     }
 
 
-def bench_full(update_step: str, batches: int | None = None) -> dict[str, Any]:
+def _same_weights(a: Path, b: Path) -> bool:
+    """Whether two weight files hold the same tensors, bit for bit (their files' checksums may
+    differ: checkpoints written before the weights went through a file object carry their
+    temporary file's name in the archive)."""
+    wa, wb = (torch.load(p, map_location="cpu", weights_only=True) for p in (a, b))
+    return wa.keys() == wb.keys() and all(torch.equal(wa[k], wb[k]) for k in wa)
+
+
+def bench_full(
+    update_step: str, batches: int | None = None, pipelined: bool = False
+) -> dict[str, Any]:
     """Wall time of the shipped adapter's training (its first ``batches`` episodes, or all of
-    it: then its weights are compared with the shipped checkpoint's)."""
+    it: then its weights are compared with the shipped checkpoint's), in-process or with the
+    collector in a process beside the learner (``pipelined``: another mode, other weights)."""
+    config = TD3Config(**{**SHIPPED.as_dict(), "pipelined": pipelined})  # type: ignore[arg-type]
     with tempfile.TemporaryDirectory() as out:
         t0 = time.perf_counter()
         metrics = train_td3(
-            SHIPPED, out, progress=False, update_step=update_step, stop_after_batches=batches
+            config, out, progress=False, update_step=update_step, stop_after_batches=batches
         )
         wall = time.perf_counter() - t0
         result = {
             "update_step": update_step,
+            "pipelined": pipelined,
             "batches": metrics["batches"],
             "wall_time_s": wall,
             "cpu_time_s": metrics["cpu_time_s"],
@@ -156,7 +173,7 @@ def bench_full(update_step: str, batches: int | None = None) -> dict[str, Any]:
             sha = json.loads((Path(out) / "td3_sparse.json").read_text())["sha256"]
             result["validation_rmse_sum_deg"] = metrics["final"]["rmse_sum_deg"]
             result["weights_sha256"] = sha
-            result["matches_shipped"] = sha == json.loads(SHIPPED_SIDECAR.read_text())["sha256"]
+            result["matches_shipped"] = _same_weights(Path(out) / "td3_sparse.pt", SHIPPED_WEIGHTS)
     return result
 
 
@@ -170,6 +187,11 @@ def main(argv: list[str] | None = None) -> int:
         "--full-baseline",
         action="store_true",
         help="with --full, also time it with TD3Loss's own update step (the loop before)",
+    )
+    parser.add_argument(
+        "--pipelined",
+        action="store_true",
+        help="with --full, also time it with the collector in a process beside the learner",
     )
     parser.add_argument(
         "--batches",
@@ -204,6 +226,10 @@ def _bench(args: argparse.Namespace) -> dict[str, Any]:
             base = bench_full("loss_module", args.batches)
             result["full_training_loss_module"] = base
             result["full_training_speedup"] = base["wall_time_s"] / full["wall_time_s"]
+        if args.pipelined:
+            both = bench_full("plain", args.batches, pipelined=True)
+            result["full_training_pipelined"] = both
+            result["pipelined_speedup"] = full["wall_time_s"] / both["wall_time_s"]
     result["targets"] = {
         "ratio_to_plain_torch_min": TARGET_RATIO,
         "full_training_wall_s_max": TARGET_FULL_S if args.full and not args.batches else None,

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from controllers.learning.overrides import parse_set
-from exo_pin.exceptions import ExoPinError
+from exo_pin.exceptions import ExoPinError, ParameterError
 from exo_pin.io import check_output_folder
 from tools.arguments import MAX_TRAIN_STEPS, bounded_int
 
@@ -111,11 +111,20 @@ def run_training(
             flag, preset = "--residual", args.residual_preset
         if preset is not None:  # --steps, like --set, wins over the preset's budget
             changes = with_preset(config_cls, preset, changes)
+        pipelined = getattr(args, "pipelined", False)
+        if pipelined:
+            if "pipelined" in changes:
+                raise ParameterError(
+                    "pipelined is given twice (--pipelined and --set); give one of them"
+                )
+            changes["pipelined"] = True
         config = config_cls(**changes)
         check_output_folder(args.out, what="--out")
         argv = ["exo", "train", algorithm, "--reward", args.reward, "--seed", str(args.seed)]
         if flag is not None:
             argv.append(flag)
+        if pipelined:
+            argv.append("--pipelined")
         if args.steps is not None:
             argv += ["--steps", str(args.steps)]
         for item in args.set:

@@ -2,6 +2,7 @@
 
 ``--safe`` trains the safe adapter (the certified bound and smoothness in the loop, on the
 suite's training split: ``docs/safe_adaptation.md``) into ``OUT/td3_safe_<reward>.pt``.
+``--pipelined`` collects in a process beside the learner (``collector.pipelined``).
 
 Writes ``OUT/td3_<reward>.pt`` and its JSON (configuration, seed, command, wall time, metrics),
 the resume state ``OUT/resume/`` and a per-episode log ``OUT/log.jsonl``. ``--resume`` continues
@@ -28,6 +29,12 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
 
     add_arguments(parser, "TD3Config", steps_help, "optim.gamma=0.99")
     add_safe_argument(parser, SAFE_TASK, RESIDUAL_TASK)
+    parser.add_argument(
+        "--pipelined",
+        action="store_true",
+        help="collect in a process beside the learner, one episode ahead (both cores; "
+        "deterministic, but another mode than the default: docs/training.md)",
+    )
     return parser
 
 

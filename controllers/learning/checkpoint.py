@@ -139,7 +139,10 @@ def save_checkpoint(
     # unique temporary files, fsync, rename (exo_pin.io): the sidecar is renamed first, then the
     # weights; a kill between the two leaves a pair whose sha256 disagrees, refused on load
     with atomic_path(path) as tmp:
-        torch.save(tensors, tmp)
+        # through a file object: torch.save names the archive's records after a path it is
+        # given (here a random temporary name), so the same tensors would hash differently
+        with tmp.open("wb") as handle:
+            torch.save(tensors, handle)
         sidecar = {
             "format": FORMAT,
             "version": VERSION,

@@ -26,6 +26,7 @@ Reproducibility and resuming:
 
 from __future__ import annotations
 
+import copy
 from functools import partial
 from pathlib import Path
 from typing import Any, Unpack, cast
@@ -38,9 +39,17 @@ from torchrl.objectives import SoftUpdate, TD3Loss, ValueEstimators
 
 from controllers.adapter import AdapterConfig, PDAdapter
 from controllers.learning.networks import ObservationFeatures, QNetwork, ScalePolicy
-from controllers.learning.run import Metrics, RunOptions, TrainedPolicy, TrainingRun, Unit
+from controllers.learning.run import (
+    Metrics,
+    RunCollector,
+    RunOptions,
+    TrainedPolicy,
+    TrainingRun,
+    Unit,
+)
 from controllers.learning.safe_task import task_validation
 from controllers.learning.td3_collect import (
+    CollectionStart,
     EpisodeCollector,
     EpisodeSeeder,
     HoldScale,
@@ -49,6 +58,7 @@ from controllers.learning.td3_collect import (
     make_env,
 )
 from controllers.learning.td3_config import TD3Config
+from controllers.learning.td3_pipeline import PipelinedCollector
 from controllers.learning.td3_update import LossModuleTD3Update, PlainTD3Update, TD3Update
 from exo_pin.exceptions import ParameterError
 
@@ -242,13 +252,22 @@ def train_td3(
     target_updater = SoftUpdate(loss, tau=config.optim.tau)
     optimizers = make_optimizers(config, loss)
     buffer = make_buffer(config)
-    run.restore(
-        {"loss": loss, "optim_actor": optimizers["actor"], "optim_critic": optimizers["critic"]},
-        buffer,
-    )
-    collector = make_collector(config, env, seeder, explore, run)
-    update = UPDATE_STEPS[update_step](config, loss, target_updater, optimizers, buffer)
     policy = cast(ScalePolicy, actor.module)
+    stateful: dict[str, Any] = {
+        "loss": loss,
+        "optim_actor": optimizers["actor"],
+        "optim_critic": optimizers["critic"],
+    }
+    if config.collector.pipelined:  # the weights the next episode is collected with
+        stateful["collecting_policy"] = copy.deepcopy(policy)
+    run.restore(stateful, buffer)
+    start = CollectionStart.of(run)
+    collector: RunCollector
+    if config.collector.pipelined:
+        collector = PipelinedCollector(config, start, policy, stateful["collecting_policy"])
+    else:
+        collector = make_collector(config, env, seeder, explore, start)
+    update = UPDATE_STEPS[update_step](config, loss, target_updater, optimizers, buffer)
     trained = TrainedPolicy(
         policy,
         partial(validate, policy, config, config.evaluation.eval_episodes),

@@ -13,6 +13,7 @@ tensordict's output conversion on every step.
 from __future__ import annotations
 
 from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
@@ -32,6 +33,7 @@ if TYPE_CHECKING:
     from controllers.learning.run import TrainingRun
 
 __all__ = [
+    "CollectionStart",
     "EpisodeCollector",
     "EpisodeSeeder",
     "HoldScale",
@@ -149,24 +151,40 @@ class EpisodeCollector:
         self.collector.shutdown()
 
 
+@dataclass(frozen=True)
+class CollectionStart:
+    """Where a run's collection starts: the batches it still needs, the transitions and
+    episodes collected before (``0`` for a fresh run; the resume state's when resuming)."""
+
+    remaining_batches: int
+    frames: int
+    next_episode: int
+
+    @classmethod
+    def of(cls, run: TrainingRun) -> CollectionStart:
+        """The start of ``run``'s collection in this call."""
+        counters = run.counters
+        return cls(run.remaining_batches, int(counters["frames"]), counters.get("next_episode", 0))
+
+
 def make_collector(
     config: TD3Config,
     env: TransformedEnv,
     seeder: EpisodeSeeder,
     policy: TensorDictSequential,
-    run: TrainingRun,
+    start: CollectionStart,
 ) -> EpisodeCollector:
-    """The collector of the batches ``run`` still needs, continuing its episode sequence."""
+    """The collector of the batches a run still needs, continuing its episode sequence."""
     frames_per_batch = config.frames_per_batch
     collector = Collector(
         env,
         policy,
         frames_per_batch=frames_per_batch,
-        total_frames=max(run.remaining_batches, 1) * frames_per_batch,
-        init_random_frames=max(0, config.collector.init_random_frames - run.counters["frames"]),
+        total_frames=max(start.remaining_batches, 1) * frames_per_batch,
+        init_random_frames=max(0, config.collector.init_random_frames - start.frames),
         reset_at_each_iter=True,
     )
     # The collector may reset the env while it is built: put the episode sequence where the run
     # stands, so a resumed run draws what an uninterrupted one would.
-    seeder.next_episode = run.counters.get("next_episode", 0)
+    seeder.next_episode = start.next_episode
     return EpisodeCollector(collector, seeder)

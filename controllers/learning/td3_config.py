@@ -10,6 +10,7 @@ for the names (``optim.gamma`` or ``gamma``).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 from controllers.learning.config import (
     RESIDUAL_FIELDS,
@@ -45,6 +46,10 @@ class TD3CollectorConfig:
             ``docs/controllers.md``). A transition (frame) is one decision.
         exploration_sigma: Standard deviation of the Gaussian exploration noise on the scale.
         buffer_size: Replay buffer capacity [transitions].
+        pipelined: Collect in a process beside the learner, one episode ahead (both cores:
+            episode ``n`` is collected with the weights learnt from episodes ``0..n-2``;
+            deterministic and resumable to the bit, but not the in-process run's numbers:
+            :mod:`controllers.learning.td3_pipeline`).
     """
 
     total_frames: int = 33_000
@@ -52,6 +57,7 @@ class TD3CollectorConfig:
     action_repeat: int = 10
     exploration_sigma: float = 0.1
     buffer_size: int = 200_000
+    pipelined: bool = False
 
     def __post_init__(self) -> None:
         check_ints(self, ("total_frames", "action_repeat", "buffer_size"))
@@ -59,6 +65,8 @@ class TD3CollectorConfig:
             raise ParameterError(f"init_random_frames={self.init_random_frames!r} must be >= 0")
         if not self.exploration_sigma >= 0.0:
             raise ParameterError(f"exploration_sigma={self.exploration_sigma!r} must be >= 0")
+        if not isinstance(self.pipelined, bool):
+            raise ParameterError(f"pipelined={self.pipelined!r} must be true or false")
 
 
 @dataclass(frozen=True)
@@ -146,6 +154,11 @@ class TD3Config(TrainingConfig):
     optim: TD3OptimConfig = TD3OptimConfig()
     network: TD3NetworkConfig = TD3NetworkConfig()
     evaluation: EvaluationConfig = EvaluationConfig(eval_every=10, eval_episodes=4)
+
+    @classmethod
+    def omitted_at_default(cls) -> dict[str, Any]:
+        """Also ``pipelined`` off (every TD3 record before the pipelined mode)."""
+        return {**super().omitted_at_default(), "pipelined": False}
 
     @property
     def frames_per_batch(self) -> int:

@@ -51,6 +51,19 @@ def test_round_trip_restores_weights_config_and_metrics(tmp_path: Path) -> None:
     assert info["hold_steps"] == 10
 
 
+def test_the_same_weights_have_the_same_checksum(tmp_path: Path) -> None:
+    """The sidecar's SHA-256 identifies the weights, not the temporary file they were written to
+    (torch.save names an archive's records after a path; the weights go through a file object)."""
+    tensors = {"w": torch.arange(6.0).reshape(2, 3), "b": torch.ones(2)}
+    sums = []
+    for name in ("a.pt", "b.pt"):
+        save_checkpoint(tmp_path / name, tensors, {"seed": 0}, {})
+        sums.append(json.loads(sidecar_path(tmp_path / name).read_text())["sha256"])
+    assert sums[0] == sums[1]
+    save_checkpoint(tmp_path / "c.pt", {**tensors, "b": torch.zeros(2)}, {"seed": 0}, {})
+    assert json.loads(sidecar_path(tmp_path / "c.pt").read_text())["sha256"] != sums[0]
+
+
 def test_shape_mismatch_names_the_tensor(tmp_path: Path) -> None:
     path = _save(tmp_path, _policy(hidden=(16, 16)))
     other = _policy(hidden=(32, 16))

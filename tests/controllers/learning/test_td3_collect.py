@@ -19,6 +19,7 @@ from controllers.learning.td3 import (
     make_env,
     make_exploration,
 )
+from controllers.learning.td3_collect import CollectionStart
 
 TINY = TD3Config(total_frames=40, init_random_frames=10, episode_duration=0.2, actor_hidden=(8,))
 
@@ -30,7 +31,7 @@ def _collect(tmp_path: Path, plain_module: bool) -> tuple[list[TensorDict], torc
     policy = make_exploration(TINY, actor, env.action_spec)
     if plain_module:
         policy = TensorDictSequential(actor, policy[1])
-    collector = make_collector(TINY, env, seeder, policy, run)
+    collector = make_collector(TINY, env, seeder, policy, CollectionStart.of(run))
     batches = [batch.exclude("collector").clone() for batch in collector]
     collector.shutdown()
     return batches, torch.get_rng_state()

@@ -1,0 +1,108 @@
+"""TD3 with the collector in a process beside the learner: deterministic, resumable to the bit,
+one batch of policy lag, and a mode of its own (not the in-process run's numbers)."""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import pytest
+import torch
+
+from controllers.learning.td3 import TD3Config, make_actor, train_td3
+from controllers.learning.td3_collect import CollectionStart
+from controllers.learning.td3_pipeline import CollectorProcessError, PipelinedCollector
+from exo_pin.exceptions import CheckpointError, ParameterError
+
+PIPELINED = TD3Config(
+    total_frames=60,
+    init_random_frames=10,
+    episode_duration=0.2,
+    batch_size=8,
+    buffer_size=1000,
+    actor_hidden=(8,),
+    critic_hidden=(8,),
+    eval_every=2,
+    eval_episodes=1,
+    checkpoint_every=1,
+    pipelined=True,
+)
+
+
+def _weights(path: Path) -> dict[str, torch.Tensor]:
+    return torch.load(path, map_location="cpu", weights_only=True)
+
+
+def _same(a: Path, b: Path) -> bool:
+    wa, wb = _weights(a), _weights(b)
+    return wa.keys() == wb.keys() and all(torch.equal(wa[k], wb[k]) for k in wa)
+
+
+def test_a_pipelined_run_resumes_to_the_bit_and_is_its_own_mode(tmp_path: Path) -> None:
+    first = train_td3(PIPELINED, tmp_path / "a", progress=False)
+    assert first["finished"] and first["frames"] == 60 and first["updates"] == 60
+    # stopped after 3 of 6 batches (an episode in flight is discarded), then resumed
+    part = train_td3(PIPELINED, tmp_path / "split", progress=False, stop_after_batches=3)
+    assert not part["finished"] and part["batches"] == 3
+    resumed = train_td3(PIPELINED, tmp_path / "split", resume=True, progress=False)
+    assert _same(tmp_path / "a" / "td3_sparse.pt", tmp_path / "split" / "td3_sparse.pt")
+    assert resumed["history"] == first["history"]
+    # the in-process run of the same seed learns from other transitions (one batch less lag)
+    in_process = TD3Config(**{**PIPELINED.as_dict(), "pipelined": False})  # type: ignore[arg-type]
+    train_td3(in_process, tmp_path / "in_process", progress=False)
+    assert not _same(tmp_path / "a" / "td3_sparse.pt", tmp_path / "in_process" / "td3_sparse.pt")
+    # and a run resumes only in its own mode, by name
+    train_td3(in_process, tmp_path / "mixed", progress=False, stop_after_batches=2)
+    with pytest.raises(CheckpointError, match=r"fields differ: \['pipelined'\]"):
+        train_td3(PIPELINED, tmp_path / "mixed", resume=True, progress=False)
+
+
+def test_the_first_two_episodes_use_the_initial_weights_then_lag_one_batch() -> None:
+    """Episode n is collected with the weights the learner had before learning from episode
+    n - 1: each job's weights are read when the previous batch arrives."""
+    learner = make_actor(PIPELINED).module
+    collecting = copy.deepcopy(learner)
+    start = CollectionStart(remaining_batches=3, frames=0, next_episode=0)
+    collector = PipelinedCollector(PIPELINED, start, learner, collecting)
+    first = next(iter(learner.parameters()))
+    sent: list[torch.Tensor] = []
+    real_send = collector._send  # noqa: SLF001 (the weights of each job, as sent)
+
+    def record() -> None:
+        sent.append(next(iter(collecting.parameters())).detach().clone())
+        real_send()
+
+    collector._send = record  # type: ignore[method-assign]  # noqa: SLF001
+    initial = first.detach().clone()
+    learnt = []
+    try:
+        for batch in collector:
+            assert batch.numel() == 10
+            with torch.no_grad():
+                first.add_(1.0)  # "learning" from the batch
+            learnt.append(first.detach().clone())
+    finally:
+        collector.shutdown()
+    assert len(sent) == 3
+    assert torch.equal(sent[0], initial) and torch.equal(sent[1], initial)
+    assert torch.equal(sent[2], learnt[0])
+    # after the last batch the next episode's weights are the learner's before learning from it
+    assert torch.equal(next(iter(collecting.parameters())), learnt[1])
+
+
+def test_a_collector_process_that_fails_says_why() -> None:
+    start = CollectionStart(remaining_batches=2, frames=0, next_episode=0)
+    wrong = torch.nn.Linear(3, 2)  # not the actor: the worker cannot load its weights
+    collector = PipelinedCollector(PIPELINED, start, wrong, copy.deepcopy(wrong))
+    try:
+        with pytest.raises(CollectorProcessError, match="collector process failed") as info:
+            next(iter(collector))
+        assert "Error(s) in loading state_dict for ScalePolicy" in str(info.value)
+    finally:
+        collector.shutdown()
+    assert not collector._process.is_alive()  # noqa: SLF001
+
+
+def test_pipelined_must_be_a_boolean() -> None:
+    with pytest.raises(ParameterError, match="pipelined='yes' must be true or false"):
+        TD3Config(pipelined="yes")  # type: ignore[arg-type]
