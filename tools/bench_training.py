@@ -154,7 +154,7 @@ def bench_full(
     """Wall time of the shipped adapter's training (its first ``batches`` episodes, or all of
     it: then its weights are compared with the shipped checkpoint's), in-process or with the
     collector in a process beside the learner (``pipelined``: another mode, other weights)."""
-    config = TD3Config(**{**SHIPPED.as_dict(), "pipelined": pipelined})  # type: ignore[arg-type]
+    config = TD3Config(**{**SHIPPED.as_dict(), "pipelined": pipelined})
     with tempfile.TemporaryDirectory() as out:
         t0 = time.perf_counter()
         metrics = train_td3(

@@ -38,6 +38,7 @@ from tensordict import TensorDictBase
 from controllers.evaluation import training_seed
 from controllers.learning.td3_collect import CollectionStart, make_collector, make_env
 from controllers.learning.td3_config import TD3Config
+from exo_pin.child import ChildProcess
 from exo_pin.exceptions import ExoPinError
 
 __all__ = ["CollectorProcessError", "PipelinedCollector"]
@@ -126,39 +127,19 @@ class PipelinedCollector:
         self._remaining = start.remaining_batches
         self._next_episode = start.next_episode
         self._in_flight = False
-        context = multiprocessing.get_context(START_METHOD)
-        self._conn, child = context.Pipe()
-        self._process = context.Process(
-            target=_serve, args=(child, config, start), name="exo-pin-collector", daemon=True
+        self._child = ChildProcess(
+            _serve,
+            (config, start),
+            name="exo-pin-collector",
+            method=START_METHOD,
+            error=CollectorProcessError,
+            what="the collector process",
+            start_timeout=START_TIMEOUT,
         )
-        self._process.start()
-        child.close()
-        try:
-            self._expect("ready", START_TIMEOUT)
-        except CollectorProcessError:
-            self._process.kill()
-            raise
-
-    def _expect(self, kind: str, timeout: float) -> Any:
-        if not self._conn.poll(timeout):
-            raise CollectorProcessError(
-                f"the collector process sent no {kind!r} within {timeout:g} s "
-                f"(alive: {self._process.is_alive()})"
-            )
-        try:
-            got, payload = self._conn.recv()
-        except EOFError as exc:
-            raise CollectorProcessError(
-                f"the collector process ended (exit code {self._process.exitcode}) before its "
-                f"{kind!r}"
-            ) from exc
-        if got == "error":
-            raise CollectorProcessError(f"the collector process failed:\n{payload}")
-        return payload
 
     def _send(self) -> None:
         weights = {k: v.detach().clone() for k, v in self.collecting.state_dict().items()}
-        self._conn.send((self._next_episode, weights))
+        self._child.send((self._next_episode, weights))
         self._in_flight = True
 
     def __iter__(self) -> Iterator[TensorDictBase]:
@@ -167,7 +148,7 @@ class PipelinedCollector:
         self._send()
         for i in range(self._remaining):
             batch: TensorDictBase
-            batch, self._next_episode = self._expect("batch", EPISODE_TIMEOUT)
+            batch, self._next_episode = self._child.expect("batch", EPISODE_TIMEOUT)
             self._in_flight = False
             # the next episode's weights: the learner's before it learns from this batch (also
             # after the call's last batch: the resume state written after it holds them)
@@ -186,15 +167,11 @@ class PipelinedCollector:
 
     def shutdown(self) -> None:
         """Stop the process (after the episode in flight, if any, which is discarded)."""
-        if self._process.is_alive():
+        if self._child.process.is_alive():
             try:
                 if self._in_flight:
-                    self._expect("batch", EPISODE_TIMEOUT)
-                self._conn.send(None)
+                    self._child.expect("batch", EPISODE_TIMEOUT)
+                self._child.send(None)
             except (CollectorProcessError, BrokenPipeError, OSError):
                 pass
-            self._process.join(STOP_TIMEOUT)
-        if self._process.is_alive():
-            self._process.kill()
-            self._process.join()
-        self._conn.close()
+        self._child.stop(STOP_TIMEOUT)

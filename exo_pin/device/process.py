@@ -22,7 +22,6 @@ to the others (:func:`pinned`).
 from __future__ import annotations
 
 import contextlib
-import multiprocessing
 import os
 import socket
 import traceback
@@ -32,6 +31,7 @@ from typing import Any
 import can
 import numpy as np
 
+from exo_pin.child import ChildProcess
 from exo_pin.device.faults import Fault
 from exo_pin.device.protocol import MOTOR_IDS
 from exo_pin.device.simulated import DeviceConfig, SimulatedDevice
@@ -178,40 +178,15 @@ class DeviceProcess:
             can.Message(arbitration_id=SYNC_ID, data=bytes([mode]), is_extended_id=False)
             for mode in (HOLD, ADVANCE, END)
         ]
-        context = multiprocessing.get_context("spawn")
-        self._conn, child = context.Pipe()
-        self._process = context.Process(
-            target=_serve,
-            args=(child, env_config, seed, self.config, tuple(faults), subject, port, self.cpu),
+        self._child = ChildProcess(
+            _serve,
+            (env_config, seed, self.config, tuple(faults), subject, port, self.cpu),
             name="exo-pin-device",
-            daemon=True,
+            method="spawn",
+            error=DeviceError,
+            what="the simulated device process",
+            start_timeout=START_TIMEOUT,
         )
-        self._process.start()
-        child.close()
-        try:
-            self._expect("ready", START_TIMEOUT)
-        except DeviceError:
-            self._process.kill()
-            raise
-
-    def _expect(self, kind: str, timeout: float) -> Any:
-        if not self._conn.poll(timeout):
-            raise DeviceError(
-                f"the simulated device process sent no {kind!r} within {timeout:g} s "
-                f"(alive: {self._process.is_alive()})"
-            )
-        try:
-            got, payload = self._conn.recv()
-        except EOFError as exc:
-            raise DeviceError(
-                f"the simulated device process ended (exit code {self._process.exitcode}) "
-                f"before its {kind!r}"
-            ) from exc
-        if got == "error":
-            raise DeviceError(f"the simulated device process failed:\n{payload}")
-        if got != kind:
-            raise DeviceError(f"the simulated device process sent {got!r}; expected {kind!r}")
-        return payload
 
     def service(self, advance: bool = True) -> None:
         """One period of the device: SYNC after the commands, back at its acknowledgement.
@@ -223,7 +198,7 @@ class DeviceProcess:
         if self._report is not None:
             raise DeviceError("the simulated device process has ended; no more periods")
         self.bus.send(self._sync[ADVANCE if advance else HOLD])
-        self._expect("ack", PERIOD_TIMEOUT)
+        self._child.expect("ack", PERIOD_TIMEOUT)
 
     def finish(self) -> None:
         """End the run: the device reports what happened (:meth:`records` and the counts) and
@@ -231,17 +206,12 @@ class DeviceProcess:
         if self._report is not None:
             return
         self.bus.send(self._sync[END])
-        self._report = self._expect("report", PERIOD_TIMEOUT)
-        self._process.join(PERIOD_TIMEOUT)
+        self._report = self._child.expect("report", PERIOD_TIMEOUT)
+        self._child.stop(PERIOD_TIMEOUT)
 
     def close(self) -> None:
         """Stop the process (after :meth:`finish`, or killed if it never got there)."""
-        if self._process.is_alive():
-            self._process.join(0.1 if self._report is not None else 0.0)
-        if self._process.is_alive():
-            self._process.kill()
-            self._process.join(PERIOD_TIMEOUT)
-        self._conn.close()
+        self._child.stop(0.1 if self._report is not None else 0.0)
 
     def _reported(self, key: str) -> Any:
         if self._report is None:

@@ -86,7 +86,7 @@ def test_periods_after_the_end_and_records_before_it_are_refused() -> None:
     finally:
         device.close()
         bus.shutdown()
-    assert not device._process.is_alive()  # noqa: SLF001
+    assert not device._child.process.is_alive()  # noqa: SLF001
 
 
 @pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs two cores to pin")

@@ -82,6 +82,14 @@ def test_train_set_names_the_field_and_the_type_expected(exo, tmp_path, item, fr
     assert not (tmp_path / "run").exists(), "a refused request created the run folder"
 
 
+def test_train_pipelined_given_twice_is_refused(exo, tmp_path):
+    result = exo(
+        "train", "td3", "--pipelined", "--set", "pipelined=false", "--out", tmp_path / "run"
+    )
+    assert_one_line_error(result, "pipelined is given twice (--pipelined and --set)")
+    assert not (tmp_path / "run").exists(), "a refused request created the run folder"
+
+
 def test_train_set_keeps_accepting_well_typed_values():
     from controllers.learning.overrides import parse_set
     from controllers.learning.td3 import TD3Config

@@ -8,29 +8,15 @@ from pathlib import Path
 
 import pytest
 import torch
+from test_td3 import TINY, _weights  # the same directory (pytest puts it on the path)
 
 from controllers.learning.td3 import TD3Config, make_actor, train_td3
 from controllers.learning.td3_collect import CollectionStart
 from controllers.learning.td3_pipeline import CollectorProcessError, PipelinedCollector
 from exo_pin.exceptions import CheckpointError, ParameterError
 
-PIPELINED = TD3Config(
-    total_frames=60,
-    init_random_frames=10,
-    episode_duration=0.2,
-    batch_size=8,
-    buffer_size=1000,
-    actor_hidden=(8,),
-    critic_hidden=(8,),
-    eval_every=2,
-    eval_episodes=1,
-    checkpoint_every=1,
-    pipelined=True,
-)
-
-
-def _weights(path: Path) -> dict[str, torch.Tensor]:
-    return torch.load(path, map_location="cpu", weights_only=True)
+#: test_td3's tiny run, collected in a process beside the learner.
+PIPELINED = TD3Config(**{**TINY.as_dict(), "pipelined": True})  # type: ignore[arg-type]
 
 
 def _same(a: Path, b: Path) -> bool:
@@ -48,11 +34,10 @@ def test_a_pipelined_run_resumes_to_the_bit_and_is_its_own_mode(tmp_path: Path) 
     assert _same(tmp_path / "a" / "td3_sparse.pt", tmp_path / "split" / "td3_sparse.pt")
     assert resumed["history"] == first["history"]
     # the in-process run of the same seed learns from other transitions (one batch less lag)
-    in_process = TD3Config(**{**PIPELINED.as_dict(), "pipelined": False})  # type: ignore[arg-type]
-    train_td3(in_process, tmp_path / "in_process", progress=False)
+    train_td3(TINY, tmp_path / "in_process", progress=False)
     assert not _same(tmp_path / "a" / "td3_sparse.pt", tmp_path / "in_process" / "td3_sparse.pt")
     # and a run resumes only in its own mode, by name
-    train_td3(in_process, tmp_path / "mixed", progress=False, stop_after_batches=2)
+    train_td3(TINY, tmp_path / "mixed", progress=False, stop_after_batches=2)
     with pytest.raises(CheckpointError, match=r"fields differ: \['pipelined'\]"):
         train_td3(PIPELINED, tmp_path / "mixed", resume=True, progress=False)
 
@@ -100,7 +85,7 @@ def test_a_collector_process_that_fails_says_why() -> None:
         assert "Error(s) in loading state_dict for ScalePolicy" in str(info.value)
     finally:
         collector.shutdown()
-    assert not collector._process.is_alive()  # noqa: SLF001
+    assert not collector._child.process.is_alive()  # noqa: SLF001
 
 
 def test_pipelined_must_be_a_boolean() -> None:
