@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from controllers.cluster.tasks import trainer_of
 from controllers.study import DEFAULT_ALGORITHMS, LEARNED, Run, summarize
 from exo_pin.exceptions import CheckpointError, ExoPinError, ParameterError
 from exo_pin.io import atomic_write_text, check_output, check_output_folder
@@ -47,11 +48,6 @@ from tools.arguments import MAX_SUBJECTS, MAX_TRAIN_STEPS, Parser, bounded_int
 from tools.errors import main_for
 from tools.ray_options import add_ray_arguments, ray_options
 from tools.study_report import write_markdown, write_plots
-
-
-def _trainer(algorithm: str) -> str:
-    """``ppo`` or ``td3``: the ``exo train`` command of a study algorithm."""
-    return "ppo" if algorithm.startswith("ppo") else "td3"
 
 
 def _preset_flag(algorithm: str) -> str | None:
@@ -67,7 +63,7 @@ def _config(algorithm: str, seed: int, args: argparse.Namespace) -> Any:
     from tools.train_common import parse_set, with_preset
 
     flag = _preset_flag(algorithm)
-    if _trainer(algorithm) == "ppo":
+    if trainer_of(algorithm) == "ppo":
         from controllers.learning.ppo import PPOConfig
         from controllers.learning.ppo_config import SAFE_PPO
 
@@ -86,7 +82,7 @@ def _config(algorithm: str, seed: int, args: argparse.Namespace) -> Any:
 
 
 def _command(algorithm: str, config: Any, folder: Path, sets: list[str]) -> str:
-    name = _trainer(algorithm)
+    name = trainer_of(algorithm)
     argv = ["exo", "train", name, "--reward", config.reward, "--seed", str(config.seed)]
     flag = _preset_flag(algorithm)
     if flag is not None:
@@ -101,7 +97,7 @@ def _planned(algorithm: str, seed: int, args: argparse.Namespace) -> tuple[Any, 
     """One run's configuration, folder (under ``--out``) and ``exo train`` command."""
     config = _config(algorithm, seed, args)
     folder = args.out / algorithm / f"seed{seed}"
-    sets = args.ppo_set if _trainer(algorithm) == "ppo" else args.td3_set
+    sets = args.ppo_set if trainer_of(algorithm) == "ppo" else args.td3_set
     return config, folder, _command(algorithm, config, folder, sets)
 
 
@@ -111,7 +107,7 @@ def train_or_load(algorithm: str, seed: int, args: argparse.Namespace) -> Run:
     from controllers.learning.resume import has_resume_state
 
     config, folder, command = _planned(algorithm, seed, args)
-    path = folder / checkpoint_file(_trainer(algorithm), config)
+    path = folder / checkpoint_file(trainer_of(algorithm), config)
     finished = finished_metrics(path, config)
     if finished is not None:
         return Run(algorithm, seed, path, finished, command, True, config.as_dict())
@@ -119,7 +115,7 @@ def train_or_load(algorithm: str, seed: int, args: argparse.Namespace) -> Run:
         raise CheckpointError(f"--skip-train: {str(path)!r} does not exist; train it first")
     resume = has_resume_state(folder)
     print(f"[study] {'resuming' if resume else 'training'} {algorithm} seed {seed}: {command}")
-    if _trainer(algorithm) == "ppo":
+    if trainer_of(algorithm) == "ppo":
         from controllers.learning.ppo import train_ppo
 
         metrics = train_ppo(config, folder, resume=resume, progress=args.progress, command=command)
@@ -162,7 +158,7 @@ def _on_ray(args: argparse.Namespace) -> tuple[list[Run], dict[str, Any]]:
     specs, tasks = [], []
     for algorithm, seed in pairs:
         config, _, command = _planned(algorithm, seed, args)
-        name = _trainer(algorithm)
+        name = trainer_of(algorithm)
         folder = storage / algorithm / f"seed{seed}"
         specs.append(RunSpec(f"{algorithm}/s{seed}", name, config.as_dict(), folder, command))
     if args.skip_train:

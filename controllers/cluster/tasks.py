@@ -67,6 +67,12 @@ def storage_path(location: str | os.PathLike[str], what: str = "storage") -> Pat
     return Path(text).resolve()
 
 
+def trainer_of(algorithm: str) -> str:
+    """``ppo`` or ``td3``: the trainer (``exo train`` command) of a study algorithm
+    (``ppo``, ``ppo_safe``, ``td3_dense``, ``td3_residual_sparse``, ...)."""
+    return "ppo" if algorithm.startswith("ppo") else "td3"
+
+
 def config_class(algorithm: str) -> type[TrainingConfig]:
     """The configuration dataclass of ``algorithm`` (``td3`` or ``ppo``)."""
     if algorithm == "td3":
@@ -215,7 +221,7 @@ def _trainer(algorithm: str) -> Callable[..., dict[str, Any]]:
 def learned_controller(algorithm: str, checkpoint: str | Path, name: str) -> Controller:
     """The controller of a checkpoint (``ppo`` / ``ppo_safe``, or ``td3`` / ``td3_<...>``), named
     ``name``; each runs with the options its run trained with."""
-    if algorithm.startswith("ppo"):
+    if trainer_of(algorithm) == "ppo":
         from controllers.learning.ppo_policy import load_ppo_adapter
 
         return load_ppo_adapter(Path(checkpoint), name=name)
