@@ -139,6 +139,15 @@ def make_exploration(
     return TensorDictSequential(writer, exploration)
 
 
+def collecting_policy(
+    config: TD3Config, action_spec: Any
+) -> tuple[TensorDictModule, TensorDictSequential]:
+    """A fresh actor and the collecting policy over it (:func:`make_exploration`): what the
+    pipelined collector's process collects with."""
+    actor = make_actor(config)
+    return actor, make_exploration(config, actor, action_spec)
+
+
 def make_critic(config: TD3Config) -> ValueOperator:
     """One critic ``Q(observation, action)`` (TD3Loss makes the twin)."""
     preview, hidden = config.env_config().preview_points, config.network.critic_hidden
@@ -264,7 +273,9 @@ def train_td3(
     start = CollectionStart.of(run)
     collector: RunCollector
     if config.collector.pipelined:
-        collector = PipelinedCollector(config, start, policy, stateful["collecting_policy"])
+        collector = PipelinedCollector(
+            config, start, policy, stateful["collecting_policy"], collecting_policy
+        )
     else:
         collector = make_collector(config, env, seeder, explore, start)
     update = UPDATE_STEPS[update_step](config, loss, target_updater, optimizers, buffer)

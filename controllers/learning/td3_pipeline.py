@@ -29,11 +29,12 @@ from __future__ import annotations
 
 import multiprocessing
 import traceback
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import torch
 from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictSequential
 
 from controllers.evaluation import training_seed
 from controllers.learning.td3_collect import CollectionStart, make_collector, make_env
@@ -59,18 +60,21 @@ class CollectorProcessError(ExoPinError, RuntimeError):
     """The collector process failed, died or did not answer."""
 
 
-def _serve(conn: Any, config: TD3Config, start: CollectionStart) -> None:
+#: Builds the collecting policy in the collector process: ``(config, action_spec) -> (actor,
+#: actor plus exploration noise)`` (:func:`controllers.learning.td3.collecting_policy`).
+PolicyFactory = Callable[[TD3Config, Any], tuple[TensorDictModule, TensorDictSequential]]
+
+
+def _serve(
+    conn: Any, config: TD3Config, start: CollectionStart, make_policy: PolicyFactory
+) -> None:
     """The collector process: one episode per job, with the job's weights and seed."""
     collector = None
     try:
-        from controllers.learning.td3 import make_actor, make_exploration
-
         torch.set_num_threads(config.threads)
         env, seeder = make_env(config)
-        actor = make_actor(config)
-        collector = make_collector(
-            config, env, seeder, make_exploration(config, actor, env.action_spec), start
-        )
+        actor, explore = make_policy(config, env.action_spec)
+        collector = make_collector(config, env, seeder, explore, start)
         batches = iter(collector)
         conn.send(("ready", None))
         while True:
@@ -109,6 +113,7 @@ class PipelinedCollector:
         learner: The learner's policy module (its weights are read after each batch).
         collecting: The weights the next episode is collected with (part of the resume state:
             a fresh run's initial weights, a resumed run's restored ones); updated in place.
+        make_policy: Builds the collecting policy in the process (:data:`PolicyFactory`).
 
     Raises:
         CollectorProcessError: the process did not start within :data:`START_TIMEOUT`.
@@ -122,6 +127,7 @@ class PipelinedCollector:
         start: CollectionStart,
         learner: torch.nn.Module,
         collecting: torch.nn.Module,
+        make_policy: PolicyFactory,
     ) -> None:
         self.learner, self.collecting = learner, collecting
         self._remaining = start.remaining_batches
@@ -129,7 +135,7 @@ class PipelinedCollector:
         self._in_flight = False
         self._child = ChildProcess(
             _serve,
-            (config, start),
+            (config, start, make_policy),
             name="exo-pin-collector",
             method=START_METHOD,
             error=CollectorProcessError,

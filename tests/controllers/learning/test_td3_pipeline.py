@@ -10,7 +10,7 @@ import pytest
 import torch
 from test_td3 import TINY, _weights  # the same directory (pytest puts it on the path)
 
-from controllers.learning.td3 import TD3Config, make_actor, train_td3
+from controllers.learning.td3 import TD3Config, collecting_policy, make_actor, train_td3
 from controllers.learning.td3_collect import CollectionStart
 from controllers.learning.td3_pipeline import CollectorProcessError, PipelinedCollector
 from exo_pin.exceptions import CheckpointError, ParameterError
@@ -48,7 +48,7 @@ def test_the_first_two_episodes_use_the_initial_weights_then_lag_one_batch() -> 
     learner = make_actor(PIPELINED).module
     collecting = copy.deepcopy(learner)
     start = CollectionStart(remaining_batches=3, frames=0, next_episode=0)
-    collector = PipelinedCollector(PIPELINED, start, learner, collecting)
+    collector = PipelinedCollector(PIPELINED, start, learner, collecting, collecting_policy)
     first = next(iter(learner.parameters()))
     sent: list[torch.Tensor] = []
     real_send = collector._send  # noqa: SLF001 (the weights of each job, as sent)
@@ -78,7 +78,7 @@ def test_the_first_two_episodes_use_the_initial_weights_then_lag_one_batch() -> 
 def test_a_collector_process_that_fails_says_why() -> None:
     start = CollectionStart(remaining_batches=2, frames=0, next_episode=0)
     wrong = torch.nn.Linear(3, 2)  # not the actor: the worker cannot load its weights
-    collector = PipelinedCollector(PIPELINED, start, wrong, copy.deepcopy(wrong))
+    collector = PipelinedCollector(PIPELINED, start, wrong, copy.deepcopy(wrong), collecting_policy)
     try:
         with pytest.raises(CollectorProcessError, match="collector process failed") as info:
             next(iter(collector))
