@@ -48,7 +48,12 @@ class ChildProcess:
         self.error, self.what = error, what
         context: Any = multiprocessing.get_context(method)
         self._conn, child = context.Pipe()
-        self.process = context.Process(target=target, args=(child, *args), name=name, daemon=True)
+        # a forked child inherits the parent's end too: it closes it, or its reads would never
+        # see the end of the pipe when the parent dies (a spawned child is given only its own)
+        inherited = self._conn if method == "fork" else None
+        self.process = context.Process(
+            target=_child_main, args=(target, inherited, child, *args), name=name, daemon=True
+        )
         self.process.start()
         child.close()
         try:
@@ -93,3 +98,10 @@ class ChildProcess:
             self.process.kill()
             self.process.join()
         self._conn.close()
+
+
+def _child_main(target: Callable[..., None], inherited: Any, conn: Any, *args: Any) -> None:
+    """The child's entry: close the parent's end it inherited (fork), then run ``target``."""
+    if inherited is not None:
+        inherited.close()
+    target(conn, *args)

@@ -4,6 +4,11 @@ uninterrupted one to the bit; configuration and resume errors."""
 from __future__ import annotations
 
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -150,17 +155,9 @@ def test_shipped_checkpoint_loads_with_its_recorded_configuration() -> None:
     assert meta["config"]["command"].startswith("exo train td3 --reward sparse --seed 0")
 
 
-@pytest.mark.slow
-def test_run_killed_with_sigkill_resumes_to_the_uninterrupted_result(tmp_path: Path) -> None:
-    import os
-    import signal
-    import subprocess
-    import sys
-    import time
-
-    from tools.train import main
-
-    config = TD3Config(**{**TINY.as_dict(), "total_frames": 400})  # type: ignore[arg-type]
+def start_cli_run(config: TD3Config, out: Path, *extra: str) -> tuple[subprocess.Popen, list[str]]:
+    """``exo train td3`` of ``config`` (its non-default fields through ``--set``) in a child
+    process, once it has written the resume state of 3 batches; and its arguments."""
     sets = []
     for key in (
         "init_random_frames",
@@ -174,19 +171,29 @@ def test_run_killed_with_sigkill_resumes_to_the_uninterrupted_result(tmp_path: P
         "checkpoint_every",
     ):
         sets += ["--set", f"{key}={json.dumps(getattr(config, key))}"]
-    args = ["td3", "--steps", "400", "--out", str(tmp_path / "killed"), "--no-progress", *sets]
+    steps = str(config.collector.total_frames)
+    args = ["td3", "--steps", steps, "--out", str(out), "--no-progress", *extra, *sets]
     proc = subprocess.Popen(
         [sys.executable, "-m", "tools.train", *args],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
-    counters = tmp_path / "killed" / "resume" / "counters.json"
+    counters = out / "resume" / "counters.json"
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and proc.poll() is None:
         if counters.is_file() and json.loads(counters.read_text())["batches"] >= 3:
             break
         time.sleep(0.05)
     assert proc.poll() is None, "the run finished before it could be killed"
+    return proc, args
+
+
+@pytest.mark.slow
+def test_run_killed_with_sigkill_resumes_to_the_uninterrupted_result(tmp_path: Path) -> None:
+    from tools.train import main
+
+    config = TD3Config(**{**TINY.as_dict(), "total_frames": 400})  # type: ignore[arg-type]
+    proc, args = start_cli_run(config, tmp_path / "killed")
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     assert not (tmp_path / "killed" / "td3_sparse.pt").exists()

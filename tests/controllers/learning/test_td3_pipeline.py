@@ -4,11 +4,18 @@ one batch of policy lag, and a mode of its own (not the in-process run's numbers
 from __future__ import annotations
 
 import copy
+import os
+import signal
+import time
 from pathlib import Path
 
 import pytest
 import torch
-from test_td3 import TINY, _weights  # the same directory (pytest puts it on the path)
+from test_td3 import (  # the same directory (pytest puts it on the path)
+    TINY,
+    _weights,
+    start_cli_run,
+)
 
 from controllers.learning.td3 import TD3Config, collecting_policy, make_actor, train_td3
 from controllers.learning.td3_collect import CollectionStart
@@ -86,6 +93,42 @@ def test_a_collector_process_that_fails_says_why() -> None:
     finally:
         collector.shutdown()
     assert not collector._child.process.is_alive()  # noqa: SLF001
+
+
+def _children(pid: int) -> list[int]:
+    """The processes whose parent is ``pid`` (from /proc)."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            found.append(int(stat.parent.name))
+    return found
+
+
+@pytest.mark.slow
+def test_a_pipelined_run_killed_with_sigkill_resumes_and_leaves_no_collector(
+    tmp_path: Path,
+) -> None:
+    """SIGKILL of the learner: its collector process ends too (its pipe closes), and --resume
+    finishes with the uninterrupted pipelined run's weights."""
+    from tools.train import main
+
+    config = TD3Config(**{**PIPELINED.as_dict(), "total_frames": 400})  # type: ignore[arg-type]
+    proc, args = start_cli_run(config, tmp_path / "killed", "--pipelined")
+    collectors = _children(proc.pid)
+    assert collectors, "no collector process beside the learner"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and any(Path(f"/proc/{c}").exists() for c in collectors):
+        time.sleep(0.05)
+    assert not any(Path(f"/proc/{c}").exists() for c in collectors), "the collector outlived it"
+    assert main([*args, "--resume"]) == 0
+    train_td3(config, tmp_path / "full", progress=False)
+    assert _same(tmp_path / "full" / "td3_sparse.pt", tmp_path / "killed" / "td3_sparse.pt")
 
 
 def test_pipelined_must_be_a_boolean() -> None:
