@@ -46,6 +46,9 @@ class ChildProcess:
         start_timeout: float,
     ) -> None:
         self.error, self.what = error, what
+        #: Whether the child ended without a word (no message, the pipe closed: killed, out of
+        #: memory), as :meth:`expect` found; not when it sent its traceback.
+        self.ended_silently = False
         context: Any = multiprocessing.get_context(method)
         self._conn, child = context.Pipe()
         # a forked child inherits the parent's end too: it closes it, or its reads would never
@@ -76,7 +79,8 @@ class ChildProcess:
             )
         try:
             got, payload = self._conn.recv()
-        except EOFError as exc:
+        except (EOFError, ConnectionResetError) as exc:  # the pipe closed under the read
+            self.ended_silently = True
             raise self.error(
                 f"{self.what} ended (exit code {self.process.exitcode}) before its {kind!r}"
             ) from exc

@@ -22,11 +22,18 @@ index). So:
   two are different modes, recorded in the configuration (``collector.pipelined``), and a run
   resumes only in its own mode.
 
-Validation stays in the learner's process, between batches, as in-process.
+A collector process that dies without a word (killed, out of memory) is started again where
+the learner stands (the batches, transitions and episode index it has taken) and given the job
+in flight with the same weights, which it collects the same: the run goes on to the
+uninterrupted run's weights (at most :data:`MAX_RESTARTS` times; one that reports an error
+stops the run with its traceback). Validation stays in the learner's process, between batches,
+as in-process.
 """
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import multiprocessing
 import traceback
 from collections.abc import Callable, Iterator
@@ -52,6 +59,9 @@ START_METHOD = "fork" if "fork" in multiprocessing.get_all_start_methods() else 
 #: deliver one episode.
 START_TIMEOUT = 300.0
 EPISODE_TIMEOUT = 600.0
+#: Times a run starts its collector process again after it died without a word.
+MAX_RESTARTS = 3
+LOG = logging.getLogger(__name__)
 #: Seconds the learner waits for the collector process to exit once told to stop.
 STOP_TIMEOUT = 30.0
 
@@ -130,12 +140,18 @@ class PipelinedCollector:
         make_policy: PolicyFactory,
     ) -> None:
         self.learner, self.collecting = learner, collecting
+        self.config, self._make_policy = config, make_policy
         self._remaining = start.remaining_batches
-        self._next_episode = start.next_episode
+        self._next_episode, self._frames = start.next_episode, start.frames
         self._in_flight = False
-        self._child = ChildProcess(
+        #: Collector processes started again after one died (:data:`MAX_RESTARTS` at most).
+        self.restarts = 0
+        self._child = self._start(start)
+
+    def _start(self, start: CollectionStart) -> ChildProcess:
+        return ChildProcess(
             _serve,
-            (config, start, make_policy),
+            (self.config, start, self._make_policy),
             name="exo-pin-collector",
             method=START_METHOD,
             error=CollectorProcessError,
@@ -143,19 +159,43 @@ class PipelinedCollector:
             start_timeout=START_TIMEOUT,
         )
 
+    def _receive(self, left: int) -> tuple[TensorDictBase, int]:
+        """The batch in flight and the episode index after it. A collector process that died
+        without a word (killed, out of memory) is started again where the learner stands and
+        given the same job, which it collects the same (module docstring), so the run goes on
+        as if nothing happened; one that reported an error is not."""
+        try:
+            return self._child.expect("batch", EPISODE_TIMEOUT)
+        except CollectorProcessError:
+            if not self._child.ended_silently or self.restarts >= MAX_RESTARTS:
+                raise
+        self.restarts += 1
+        code = self._child.process.exitcode
+        LOG.warning(
+            "the collector process died (exit code %s); starting it again at episode index "
+            "%d (restart %d of at most %d)",
+            code, self._next_episode, self.restarts, MAX_RESTARTS,
+        )  # fmt: skip
+        self._child.stop(0.0)
+        self._child = self._start(CollectionStart(left, self._frames, self._next_episode))
+        self._send()
+        return self._child.expect("batch", EPISODE_TIMEOUT)
+
     def _send(self) -> None:
         weights = {k: v.detach().clone() for k, v in self.collecting.state_dict().items()}
-        self._child.send((self._next_episode, weights))
         self._in_flight = True
+        # if it died, the next receive finds the pipe's end and starts it again
+        with contextlib.suppress(BrokenPipeError, ConnectionResetError):
+            self._child.send((self._next_episode, weights))
 
     def __iter__(self) -> Iterator[TensorDictBase]:
         if self._remaining <= 0:
             return
         self._send()
         for i in range(self._remaining):
-            batch: TensorDictBase
-            batch, self._next_episode = self._child.expect("batch", EPISODE_TIMEOUT)
+            batch, self._next_episode = self._receive(self._remaining - i)
             self._in_flight = False
+            self._frames += batch.numel()
             # the next episode's weights: the learner's before it learns from this batch (also
             # after the call's last batch: the resume state written after it holds them)
             self.collecting.load_state_dict(self.learner.state_dict())

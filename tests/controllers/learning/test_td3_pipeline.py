@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from tensordict import TensorDictBase
 from test_td3 import (  # the same directory (pytest puts it on the path)
     TINY,
     _weights,
@@ -82,6 +83,40 @@ def test_the_first_two_episodes_use_the_initial_weights_then_lag_one_batch() -> 
     assert torch.equal(next(iter(collecting.parameters())), learnt[1])
 
 
+def _collect(kill_after: int | None) -> tuple[list[TensorDictBase], int]:
+    """Four batches from a pipelined collector whose learner moves its weights after each;
+    with ``kill_after``, the collector process is SIGKILLed right after that batch arrives."""
+    torch.manual_seed(0)
+    learner = make_actor(PIPELINED).module
+    start = CollectionStart(remaining_batches=4, frames=0, next_episode=0)
+    collector = PipelinedCollector(
+        PIPELINED, start, learner, copy.deepcopy(learner), collecting_policy
+    )
+    first = next(iter(learner.parameters()))
+    batches = []
+    try:
+        for i, batch in enumerate(collector):
+            batches.append(batch.exclude("collector"))  # its trajectory ids count per process
+            with torch.no_grad():
+                first.add_(0.01)
+            if i == kill_after:
+                os.kill(collector._child.process.pid, signal.SIGKILL)  # noqa: SLF001
+    finally:
+        collector.shutdown()
+    return batches, collector.restarts
+
+
+def test_a_collector_process_killed_mid_run_is_started_again_with_the_same_job() -> None:
+    """The job in flight is collected again, the same: the learner sees the batches of a run
+    nobody killed (warm-up random scales, exploration noise and env seeds included)."""
+    calm, no_restart = _collect(None)
+    killed, restarts = _collect(1)
+    assert (no_restart, restarts) == (0, 1)
+    assert len(killed) == len(calm) == 4
+    for a, b in zip(calm, killed, strict=True):
+        assert (a == b).all(), "a batch differs after the restart"
+
+
 def test_a_collector_process_that_fails_says_why() -> None:
     start = CollectionStart(remaining_batches=2, frames=0, next_episode=0)
     wrong = torch.nn.Linear(3, 2)  # not the actor: the worker cannot load its weights
@@ -90,6 +125,7 @@ def test_a_collector_process_that_fails_says_why() -> None:
         with pytest.raises(CollectorProcessError, match="collector process failed") as info:
             next(iter(collector))
         assert "Error(s) in loading state_dict for ScalePolicy" in str(info.value)
+        assert collector.restarts == 0  # an error it reported is not retried
     finally:
         collector.shutdown()
     assert not collector._child.process.is_alive()  # noqa: SLF001
