@@ -102,7 +102,7 @@ def _serve(
             torch.manual_seed(training_seed(config.seed, episode))
             batch = next(batches)
             conn.send(("batch", (batch, seeder.next_episode)))
-    except (EOFError, BrokenPipeError):  # the learner is gone: nobody to answer
+    except (EOFError, BrokenPipeError, ConnectionResetError):  # the learner is gone
         return
     except Exception:  # noqa: BLE001 (the learner raises it: a traceback here is lost)
         conn.send(("error", traceback.format_exc()))
@@ -164,22 +164,21 @@ class PipelinedCollector:
         without a word (killed, out of memory) is started again where the learner stands and
         given the same job, which it collects the same (module docstring), so the run goes on
         as if nothing happened; one that reported an error is not."""
-        try:
-            return self._child.expect("batch", EPISODE_TIMEOUT)
-        except CollectorProcessError:
-            if not self._child.ended_silently or self.restarts >= MAX_RESTARTS:
-                raise
-        self.restarts += 1
-        code = self._child.process.exitcode
-        LOG.warning(
-            "the collector process died (exit code %s); starting it again at episode index "
-            "%d (restart %d of at most %d)",
-            code, self._next_episode, self.restarts, MAX_RESTARTS,
-        )  # fmt: skip
-        self._child.stop(0.0)
-        self._child = self._start(CollectionStart(left, self._frames, self._next_episode))
-        self._send()
-        return self._child.expect("batch", EPISODE_TIMEOUT)
+        while True:
+            try:
+                return self._child.expect("batch", EPISODE_TIMEOUT)
+            except CollectorProcessError:
+                if not self._child.ended_silently or self.restarts >= MAX_RESTARTS:
+                    raise
+            self.restarts += 1
+            LOG.warning(
+                "the collector process died (exit code %s); starting it again at episode "
+                "index %d (restart %d of at most %d)",
+                self._child.process.exitcode, self._next_episode, self.restarts, MAX_RESTARTS,
+            )  # fmt: skip
+            self._child.stop(0.0)
+            self._child = self._start(CollectionStart(left, self._frames, self._next_episode))
+            self._send()
 
     def _send(self) -> None:
         weights = {k: v.detach().clone() for k, v in self.collecting.state_dict().items()}
