@@ -6,7 +6,8 @@ reads their first replies and the leader's buffered samples (the handshake), run
 loop (:class:`~controllers.runtime.loop.RuntimeLoop`) for the episode, then commands zero torque
 and takes the motors out of motor mode. The device's truth becomes a
 :class:`~exo_pin.record.rollout.Rollout`, so the metrics are those of ``exo evaluate``
-(:func:`controllers.evaluation.metrics_from_rollouts`).
+(:func:`controllers.evaluation.metrics_from_rollouts`). With ``bus="udp"`` the device runs in
+its own process on a loopback-only bus instead (:mod:`exo_pin.device.process`): the same run.
 """
 
 from __future__ import annotations

@@ -96,6 +96,7 @@ def _serve(
 ) -> None:
     """The device process: service a period at each SYNC, report at the end."""
     device = None
+    parent = os.getppid()
     try:
         if cpu is not None:
             os.sched_setaffinity(0, {cpu})
@@ -107,7 +108,7 @@ def _serve(
         while True:
             msg = device.bus.recv(1.0)
             if msg is None:
-                if os.getppid() == 1:  # the runtime died: nobody will send the end
+                if os.getppid() != parent:  # the runtime died: nobody will send the end
                     return
                 continue
             ident = msg.arbitration_id
