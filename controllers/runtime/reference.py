@@ -9,7 +9,7 @@ computed once the known part runs within ``EXTEND_MARGIN`` steps of the preview'
 cycle in 150, outside the cost of the others). The affine map needs the leader's range over
 a cycle (``leader_range``), measured before the run (on the simulated device: the reference's
 ``leader_min`` / ``leader_max``). The gait-phase estimator of :mod:`exo_pin.gait.phase` runs on
-the same samples.
+the same samples, one control period after each arrives (:meth:`OnlineReference.add`).
 """
 
 from __future__ import annotations
@@ -74,9 +74,18 @@ class OnlineReference:
         self.samples_received = 0
         self.estimator = make_estimator(config.estimator, initial_period=config.cycle_duration)
         self.estimate: PhaseEstimate | None = None
+        self._unestimated: list[tuple[float, float, float]] = []
 
     def add(self, samples: list[LeaderSample]) -> None:
-        """Take the samples received; compute the control steps they make known."""
+        """Take the samples received; compute the control steps they make known.
+
+        The phase estimator takes the samples of the call before (:meth:`flush` takes the
+        last): nothing this control step reads needs it (the preview was computed half a cycle
+        ago), and the step a sample arrives in is the one that also runs the adapter's decision,
+        so the estimator's update waits one control period (2 ms of a 20 ms sample period)
+        rather than add to that step's compute.
+        """
+        self.flush()
         grew = False
         for s in samples:
             j = sample_index(s.sequence)
@@ -86,9 +95,15 @@ class OnlineReference:
             self.latest_index, grew = j, True
             self.latest_time = j / self.config.imu_rate
             self.samples_received += 1
-            self.estimate = self.estimator.update(j / self.config.imu_rate, s.hip, s.knee)
+            self._unestimated.append((self.latest_time, s.hip, s.knee))
         if grew and self._known <= self.offsets[-1]:
             self._extend()  # the first block, as soon as the history has arrived
+
+    def flush(self) -> None:
+        """Give the phase estimator the samples it has not taken yet (:meth:`add`)."""
+        for t, hip, knee in self._unestimated:
+            self.estimate = self.estimator.update(t, hip, knee)
+        self._unestimated.clear()
 
     def _extend(self) -> None:
         # step m reads samples up to floor((m - delay) / ratio) + LOOKAHEAD_SAMPLES

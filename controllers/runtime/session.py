@@ -278,6 +278,7 @@ def run_virtual(
             result = loop.run(device.n_steps)
         transport.bus_off = False  # the goodbye: zero torque, then out of motor mode
         exit_confirmed = _goodbye(transport, device, result["loop"]["cycles"] * device.dt)
+        reference.flush()  # the estimator's last samples
         device.finish()
         rollout = _rollout(device, own, ctrl.name, scale, seed)
         counts = device.counts()

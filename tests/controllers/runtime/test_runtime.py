@@ -246,3 +246,43 @@ def test_on_a_delayed_loop_the_safe_adapters_bound_is_that_loops(
     args = ["run", "--controller", "td3_safe", "--latency", "0.002", "--duration", "0.2"]
     assert main([*args, "--subject", str(SUBJECT)]) == 0
     assert "warning:" not in capsys.readouterr().err
+
+
+def test_the_phase_estimator_takes_each_sample_one_control_period_later() -> None:
+    """The online reference stores a sample and extends the preview when it arrives; its phase
+    estimator takes it at the next call (or flush), off the decision's control step, and ends
+    with the estimate of every sample."""
+    from controllers.runtime.reference import OnlineReference
+    from exo_pin.device.protocol import LeaderSample
+    from exo_pin.gait.phase import make_estimator
+    from exo_pin.sim.config import EnvConfig
+
+    env = ExoLeaderFollowerEnv(EnvConfig(episode_duration=3.0))
+    env.reset(seed=0)
+    ref_traj, config = env.episode.reference, env.config
+    first = int(round(ref_traj.imu_time[0] * config.reference.imu_rate))
+    online = OnlineReference(
+        config.reference,
+        env.episode.model.device,
+        (np.array(ref_traj.leader_min), np.array(ref_traj.leader_max)),
+        config.max_episode_steps,
+        config.preview_offsets,
+        first,
+    )
+    direct = make_estimator(
+        config.reference.estimator, initial_period=config.reference.cycle_duration
+    )
+
+    def key(estimate: object) -> object:  # the phase may be NaN: compare the rest
+        return None if estimate is None else (estimate.t, estimate.state, estimate.period)
+
+    previous = None
+    for i, (hip, knee) in enumerate(np.asarray(ref_traj.imu_q)):
+        online.add([LeaderSample(float(hip), float(knee), (first + i) % (1 << 16), 0)])
+        assert online.latest_index == first + i  # stored at once (the leader watchdog's age)
+        assert key(online.estimate) == key(previous)  # estimated up to the sample before
+        previous = direct.update((first + i) / config.reference.imu_rate, float(hip), float(knee))
+    online.flush()
+    assert key(online.estimate) == key(previous) and online.estimate.strides == previous.strides
+    q_des, _, known = online.preview(0)
+    assert known and np.allclose(q_des[0], ref_traj.q[0], atol=1e-9)  # the env's reference
