@@ -303,3 +303,15 @@ def test_file_format_errors(tmp_path):
     with pytest.raises(ParameterError, match="expected a mapping at the top level, got list"):
         load_parameters(write(tmp_path, "p.yaml", "- 1\n- 2\n"))
     assert parameters_from_mapping({"subject": VALID}).leg == leg()
+
+
+def test_the_light_wearer_file_is_the_suite_corner_on_the_default_device():
+    """urdf/subjects/45kg_1.50m.toml: the default file with only the subject's mass and height
+    changed (the 45 kg / 1.50 m figures of docs/safe_adaptation.md come from it)."""
+    root = Path(__file__).resolve().parents[2]
+    light = load_parameters(root / "urdf" / "subjects" / "45kg_1.50m.toml")
+    default = load_parameters(root / "urdf" / "default.toml")
+    assert light.device == default.device
+    expected = subject_from_anthropometry(45.0, 1.50, default.device, name=light.leg.name)
+    assert light.leg == expected and light.leg.name == "45 kg, 1.50 m"
+    assert light.leg.m_t < default.leg.m_t and light.leg.l_t < default.leg.l_t
