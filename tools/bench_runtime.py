@@ -1,11 +1,11 @@
 """The 500 Hz runtime on the virtual bus: timing, tracking against ``exo evaluate``, faults (JSON).
 
-``python -m tools.bench_runtime`` runs, in one process:
+``python -m tools.bench_runtime`` runs, in one command:
 
 1. a bare sleep-then-spin loop (no work) for ``--bare`` seconds: the machine's own jitter;
 2. PD and the exported adapter (``exo export --controller ADAPTER``, default the shipped residual
-   adapter ``td3_residual``, into a temporary folder; ``td3_safe``'s bound is the simulator
-   loop's, and with the device's one period of delay it oscillates until the supervisor faults)
+   adapter ``td3_residual``, into a temporary folder; any exported adapter runs, the safe ones
+   clipped to the certified bound of the loop with the bus latency's delay, docs/device.md)
    for ``--duration`` seconds each on the simulated device, supervised: loop period, jitter,
    compute per cycle (reference, controller, supervisor, encode/decode), overruns; their tracking
    RMSE beside ``exo evaluate``'s on the same episode, latency and quantisation, unsupervised too
