@@ -50,10 +50,21 @@ PERIOD_TIMEOUT = 5.0
 
 
 def loopback_bus(port: int) -> can.BusABC:
-    """The host-local CAN bus on UDP ``port``: python-can's ``udp_multicast`` with TTL 0."""
+    """The host-local CAN bus on UDP ``port``: python-can's ``udp_multicast`` with TTL 0.
+
+    Raises:
+        ParameterError: ``port`` is not a port number above the system range.
+        DeviceError: the host cannot open it (no multicast on the loopback).
+    """
     if not (isinstance(port, int) and 1024 <= port <= 65535):
         raise ParameterError(f"port={port!r}; expected a UDP port number in 1024-65535")
-    return can.Bus(interface="udp_multicast", channel=LOOPBACK_GROUP, port=port, hop_limit=0)
+    try:
+        return can.Bus(interface="udp_multicast", channel=LOOPBACK_GROUP, port=port, hop_limit=0)
+    except (OSError, can.CanError) as exc:
+        raise DeviceError(
+            f"cannot open the loopback UDP multicast bus ({LOOPBACK_GROUP}, port {port}): "
+            f"{exc}; this host may not route multicast on its loopback (run --bus virtual)"
+        ) from exc
 
 
 def free_port() -> int:

@@ -53,6 +53,21 @@ def test_an_unknown_bus_and_a_bad_port_are_refused_by_name() -> None:
     assert run_device.BUSES == BUSES  # exo run's --bus choices are the session's
 
 
+def test_a_host_without_loopback_multicast_gets_a_device_error(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import can
+
+    def refuse(**kwargs: object) -> None:
+        raise OSError(19, "No such device")
+
+    monkeypatch.setattr(can, "Bus", refuse)
+    with pytest.raises(
+        DeviceError, match=r"cannot open the loopback UDP multicast bus .*--bus virtual"
+    ):
+        loopback_bus(free_port())
+
+
 def test_a_device_that_fails_in_its_process_says_why() -> None:
     """The child's own error comes back as a DeviceError with its traceback (here: a subject
     the environment refuses), not a hang."""
