@@ -3,7 +3,8 @@
 The simulated device's process (:mod:`exo_pin.device.process`) and TD3's collector process
 (:mod:`controllers.learning.td3_pipeline`) follow one protocol: the child gets its end of a
 pipe as its target's first argument, sends ``("ready", None)`` once it can work, then
-``(kind, payload)`` messages, or ``("error", traceback)`` before it ends on an exception.
+``(kind, payload)`` messages; if the target raises, the child's entry sends ``("error",
+traceback)`` before it ends.
 :class:`ChildProcess` is the parent's side: start, wait for a message of a kind (raising the
 caller's error type, with the child's traceback, on an error, an early end or a timeout), send,
 stop.
@@ -11,7 +12,9 @@ stop.
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
+import traceback
 from collections.abc import Callable
 from typing import Any
 
@@ -105,7 +108,17 @@ class ChildProcess:
 
 
 def _child_main(target: Callable[..., None], inherited: Any, conn: Any, *args: Any) -> None:
-    """The child's entry: close the parent's end it inherited (fork), then run ``target``."""
+    """The child's entry: close the parent's end it inherited (fork), run ``target``; on its
+    exception send ``("error", traceback)`` (the parent raises it: a traceback printed here is
+    lost), end quietly if the parent is gone, and close the pipe."""
     if inherited is not None:
         inherited.close()
-    target(conn, *args)
+    try:
+        target(conn, *args)
+    except (EOFError, BrokenPipeError, ConnectionResetError):  # the parent is gone
+        pass
+    except Exception:  # noqa: BLE001 (reported to the parent, which raises it)
+        with contextlib.suppress(OSError):
+            conn.send(("error", traceback.format_exc()))
+    finally:
+        conn.close()

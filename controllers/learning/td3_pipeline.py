@@ -35,7 +35,6 @@ from __future__ import annotations
 import contextlib
 import logging
 import multiprocessing
-import traceback
 from collections.abc import Callable, Iterator
 from typing import Any
 
@@ -102,14 +101,9 @@ def _serve(
             torch.manual_seed(training_seed(config.seed, episode))
             batch = next(batches)
             conn.send(("batch", (batch, seeder.next_episode)))
-    except (EOFError, BrokenPipeError, ConnectionResetError):  # the learner is gone
-        return
-    except Exception:  # noqa: BLE001 (the learner raises it: a traceback here is lost)
-        conn.send(("error", traceback.format_exc()))
-    finally:
+    finally:  # an exception goes to the learner (exo_pin.child)
         if collector is not None:
             collector.shutdown()
-        conn.close()
 
 
 class PipelinedCollector:

@@ -24,7 +24,6 @@ from __future__ import annotations
 import contextlib
 import os
 import socket
-import traceback
 from collections.abc import Iterator, Sequence
 from typing import Any
 
@@ -133,12 +132,9 @@ def _serve(
                 device.service(advance=mode == ADVANCE, frames=frames)
                 frames = []
                 conn.send(("ack", None))
-    except Exception:  # noqa: BLE001 (the runtime reports it: a traceback here is lost)
-        conn.send(("error", traceback.format_exc()))
-    finally:
+    finally:  # an exception goes to the runtime (exo_pin.child)
         if device is not None:
             device.close()
-        conn.close()
 
 
 def _report(device: SimulatedDevice) -> dict[str, Any]:
