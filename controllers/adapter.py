@@ -354,7 +354,11 @@ class PDAdapter(Controller):
         phase = self._calls % self.hold_steps
         if phase == 0 or self._decision is None:
             self._prev_decision = self._decision
-            self._decision = self._decide(obs)
+            # the policy reads the layout's observation (what it was trained on), not the
+            # values after it (the cuff force sensor's, when the env has one)
+            self._decision = self._decide(
+                arr[: arr.size - self._extra_obs] if self._extra_obs else arr
+            )
         mode = self.config.scale_interpolation
         if self.config.residual:
             if self._smoother is None or self._calls == 0:

@@ -93,3 +93,21 @@ def test_interaction_weight_trades_reward_for_force() -> None:
     force = rewards[1]["cuff_force_magnitude"].sum()
     assert rewards[1]["reward_interaction"] == pytest.approx(-0.01 * force)
     assert rewards[1]["reward_tracking"] == rewards[0]["reward_tracking"]
+
+
+@pytest.mark.parametrize("spec", ["td3_residual", "td3", "ppo_residual"])
+def test_a_learned_adapter_ignores_the_cuff_sensor_it_was_not_trained_on(spec: str) -> None:
+    """The load cells append 4 values after the layout; the policy reads the layout alone (it
+    crashed on the 4 extra inputs): the same episode with and without the sensor, to the bit."""
+    from controllers.evaluation import run_episode
+
+    runs = []
+    for sensor in (False, True):
+        cfg = EnvConfig(
+            cuffs=CuffConfig(misalignment_m=(0.02, 0.0)), cuff_sensor=sensor, episode_duration=0.3
+        )
+        env = ExoLeaderFollowerEnv(cfg)
+        runs.append(run_episode(env, make_controller(spec), seed=3))
+    assert runs[0].q.shape == (150, 2)
+    np.testing.assert_array_equal(runs[0].tau_applied, runs[1].tau_applied)
+    np.testing.assert_array_equal(runs[0].extras["q_human"], runs[1].extras["q_human"])
