@@ -19,10 +19,13 @@
 4. each fault kind injected once (``--fault-duration`` s runs): detected within its deadline,
    no torque over the supervisor's limits.
 
-Targets (issue 18): jitter p99 <= 400 us and <= 2x the bare loop's; compute p99 <= 300 us for
-PD and the adapter; overruns <= 0.5 %; RMSE within 5 % of ``exo evaluate``; every fault detected
-in time with no torque over the limits. Timings depend on the machine's load: ``--realtime P``
-runs the timed loops (not the evaluations) under ``SCHED_FIFO`` priority P (docs/device.md).
+Targets (issue 18): jitter p99 <= 400 us and <= 2x the bare loop's; compute p99 <= 300 us for PD
+and the adapter (compute as the issue lists it, estimator, controller, supervisor and
+encode/decode: each run's ``loop`` also holds the bus's own I/O, ``bus_io_us_p99``, and the two
+together, ``cycle_us_p99``, docs/device.md); overruns <= 0.5 %; RMSE within 5 % of ``exo
+evaluate``; every fault detected in time with no torque over the limits. Timings depend on the
+machine's load: ``--realtime P`` runs the timed loops (not the evaluations) under ``SCHED_FIFO``
+priority P (docs/device.md).
 """
 
 from __future__ import annotations

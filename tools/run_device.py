@@ -8,13 +8,14 @@ Examples::
     exo run --bus udp --controller td3_residual --duration 10 --json own_process.json
 
 The JSON holds ``loop`` (``period_us_p50``, ``jitter_us_p99``, ``compute_us_p99``,
-``overrun_fraction``), ``stages`` (per-stage compute times), ``controllers`` (the metrics of
-``exo evaluate`` for the same episode: run ``exo evaluate --subjects 1 --latency ...
---encoder-bits ...`` to compare), ``faults`` (each injected fault, its deadline and when it was
-detected), ``health_events`` and ``supervisor_events``. Faults: ``KIND[@START[+DURATION]]
-[:JOINT][=VALUE]`` with KIND one of drop, delay, silent_motor, bus_off, encoder_glitch,
-leader_freeze, overrun (docs/device.md). Exit codes: 0 done; 2 bad input; 3 the episode ended
-early (the leg left the range of motion).
+``overrun_fraction``; compute is the reference, controller, supervisor, encoding and decoding, the
+bus's own I/O apart in ``bus_io_us_p99`` and both together in ``cycle_us_p99``), ``stages`` (per-
+stage compute times), ``controllers`` (the metrics of ``exo evaluate`` for the same episode: run
+``exo evaluate --subjects 1 --latency ... --encoder-bits ...`` to compare), ``faults`` (each
+injected fault, its deadline and when it was detected), ``health_events`` and
+``supervisor_events``. Faults: ``KIND[@START[+DURATION]] [:JOINT][=VALUE]`` with KIND one of drop,
+delay, silent_motor, bus_off, encoder_glitch, leader_freeze, overrun (docs/device.md). Exit codes:
+0 done; 2 bad input; 3 the episode ended early (the leg left the range of motion).
 """
 
 from __future__ import annotations
@@ -149,7 +150,8 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"{name} on the {BUS_NAMES[args.bus]} for {args.duration:g} s: period p50 "
         f"{loop['period_us_p50']:.0f} us, jitter p99 {loop['jitter_us_p99']:.0f} us, compute "
-        f"p99 {loop['compute_us_p99']:.0f} us, overruns {100 * loop['overrun_fraction']:.2f} %; "
+        f"p99 {loop['compute_us_p99']:.0f} us (bus I/O p99 {loop['bus_io_us_p99']:.0f} us), "
+        f"overruns {100 * loop['overrun_fraction']:.2f} %; "
         f"{tracking}",
         file=stream,
     )

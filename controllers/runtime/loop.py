@@ -10,7 +10,12 @@ Each cycle ``k`` (due at ``k T``, :class:`~controllers.runtime.clock.FixedRateCl
 | ``supervise`` | the safety layer: ``tau_safe = supervisor.step(...)`` (fall-back: plain PD) |
 | ``send`` | encode and send the two torque commands |
 
-``compute`` is the sum. A cycle whose commands go out after the next deadline is an overrun
+``compute`` is the issue's "compute per cycle (estimator, controller, supervisor,
+encode/decode)": the stages' sum less the time inside the bus's own ``send`` and ``recv``
+(:attr:`~controllers.runtime.transport.CanTransport.io_s`: python-can's copy and queue on the
+``virtual`` bus, a system call on SocketCAN), which is reported beside it as ``bus_io``; the
+stages' whole sum is ``cycle`` (``cycle_us_p99``: what the loop spends from its wake to the
+commands sent). A cycle whose commands go out after the next deadline is an overrun
 (``overrun_fraction``: a late wake counts); one whose own work from its wake to the supervisor
 took more than a period is a compute overrun (``compute_overrun_fraction``), the ``overrun`` the
 supervisor is told (three in a row fault it): a late wake alone is jitter. After the commands
@@ -265,6 +270,7 @@ class RuntimeLoop:
         """
         tr, ref, sup, sl = self.transport, self.reference, self.supervisor, self.layout.slices
         stage_s = np.zeros((n_cycles, len(STAGES)))
+        io_s = np.zeros(n_cycles)
         sent = np.zeros((n_cycles, 2))
         wanted = np.zeros((n_cycles, 2))
         overrun = np.zeros(n_cycles, dtype=bool)
@@ -288,6 +294,7 @@ class RuntimeLoop:
         for k in range(n_cycles):
             clock.wait(c)
             t = k * dt
+            tr.io_s = 0.0
             c0 = perf()
             samples = tr.read(t)
             c1 = perf()
@@ -337,6 +344,7 @@ class RuntimeLoop:
             overrun[k] = c5 > clock.deadline(c + 1)
             compute_overrun[k] = late
             stage_s[k] = (c1 - c0, c2 - c1, c3 - c2, c4 - c3, c5 - c4)
+            io_s[k] = tr.io_s
             sent[k] = tau_safe if send_ok[k] else np.nan
             wanted[k] = tau
             self.monitor.observe(t, motor_age, leader_age, m.glitches, not send_ok[k], late)
@@ -350,12 +358,17 @@ class RuntimeLoop:
             for i in range(max_held):
                 if tr.bus_off or self._held(c + i, t_end + i * dt, True):
                     break
-        compute = stage_s.sum(axis=1)
+        cycle = stage_s.sum(axis=1)
+        compute = cycle - io_s
         return {
             "loop": {
                 **timing_stats(wakes, dt, first),
                 "compute_us_p50": percentile_us(compute, 50),
                 "compute_us_p99": percentile_us(compute, 99),
+                "bus_io_us_p50": percentile_us(io_s, 50),
+                "bus_io_us_p99": percentile_us(io_s, 99),
+                "cycle_us_p50": percentile_us(cycle, 50),
+                "cycle_us_p99": percentile_us(cycle, 99),
                 "overrun_fraction": float(overrun.mean()) if n_cycles else math.nan,
                 "compute_overrun_fraction": float(compute_overrun.mean()) if n_cycles else math.nan,
                 "cycles": n_cycles,
@@ -373,6 +386,7 @@ class RuntimeLoop:
                 "tau_controller": wanted,
                 "overrun": overrun,
                 "stage_s": stage_s,
+                "bus_io_s": io_s,
             },
             "preview_short_cycles": int(preview_short),
             "send_errors": int((~send_ok).sum()),

@@ -5,11 +5,16 @@ interface, unchanged) and turns frames into joint units through the
 :class:`~exo_pin.device.calibration.Calibration`. A reply whose angle jumps further than the
 device could move since the last one (``glitch_speed`` times the time between them) is rejected
 as an encoder glitch and counted: the motor's state then ages like a missing reply.
+
+The time spent inside the bus's own ``send`` and ``recv`` (the interface's I/O: a system call
+on SocketCAN, a copy and a queue on python-can's ``virtual`` bus) is summed in :attr:`CanTransport.
+io_s`, so the runtime can report its compute (encode, decode and the rest) apart from the I/O.
 """
 
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 
 import can
@@ -67,6 +72,10 @@ class CanTransport:
         calibration: Motor shaft <-> joint.
         ranges: MIT-mode field ranges of the motors.
         glitch_speed: Fastest plausible joint speed between replies [rad/s].
+
+    Attributes:
+        io_s: Seconds spent inside the bus's ``send`` and ``recv`` since it was last set to 0
+            (the runtime loop zeroes it each cycle).
     """
 
     def __init__(
@@ -85,6 +94,7 @@ class CanTransport:
         self.motors = MotorStates()
         self.bus_off = False
         self.frames_sent = 0
+        self.io_s = 0.0
         self._messages = [
             can.Message(arbitration_id=i, data=bytes(8), is_extended_id=False) for i in MOTOR_IDS
         ]
@@ -99,7 +109,11 @@ class CanTransport:
             raise can.CanOperationError("CAN interface is bus-off (injected)")
         msg = self._messages[joint]
         msg.data = bytearray(data)
-        self.bus.send(msg)
+        t0 = time.perf_counter()
+        try:
+            self.bus.send(msg)
+        finally:
+            self.io_s += time.perf_counter() - t0
         self.frames_sent += 1
 
     def send_torque(self, tau: np.ndarray) -> None:
@@ -112,8 +126,13 @@ class CanTransport:
         """Take every waiting frame at run time ``t`` [s]: update :attr:`motors`; return the
         leader samples received, in order."""
         samples: list[LeaderSample] = []
-        cal, m = self.calibration, self.motors
-        while (msg := self.bus.recv(0.0)) is not None:
+        cal, m, recv, perf = self.calibration, self.motors, self.bus.recv, time.perf_counter
+        while True:
+            t0 = perf()
+            msg = recv(0.0)
+            self.io_s += perf() - t0
+            if msg is None:
+                break
             ident = msg.arbitration_id
             if ident == LEADER_ID and len(msg.data) == 8:
                 samples.append(unpack_leader(bytes(msg.data)))

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 from typing import Any
 
+import can
 import numpy as np
 import pytest
 
@@ -14,6 +16,8 @@ from controllers.evaluation import evaluate, evaluation_config, evaluation_seed
 from controllers.pd import PD
 from controllers.runtime.session import run_virtual, standard_supervisor
 from controllers.runtime.supervisor_limits import SupervisorLimits
+from controllers.runtime.transport import CanTransport
+from exo_pin.device.calibration import Calibration
 from exo_pin.device.faults import FAULT_KINDS, Fault
 from exo_pin.exceptions import DeviceError, ParameterError
 from exo_pin.model.parameters import DeviceParameters
@@ -286,3 +290,60 @@ def test_the_phase_estimator_takes_each_sample_one_control_period_later() -> Non
     assert key(online.estimate) == key(previous) and online.estimate.strides == previous.strides
     q_des, _, known = online.preview(0)
     assert known and np.allclose(q_des[0], ref_traj.q[0], atol=1e-9)  # the env's reference
+
+
+class _SlowBus(can.BusABC):  # type: ignore[misc]
+    """python-can's virtual bus whose send and recv each take at least ``delay`` [s]."""
+
+    def __init__(self, channel: str, delay: float) -> None:
+        self._bus = can.Bus(interface="virtual", channel=channel)
+        self._delay = delay
+        super().__init__(channel=channel)
+
+    def _wait(self) -> None:
+        until = time.perf_counter() + self._delay
+        while time.perf_counter() < until:
+            pass
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self._wait()
+        self._bus.send(msg, timeout)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        self._wait()
+        return self._bus.recv(timeout), False
+
+    def shutdown(self) -> None:
+        self._bus.shutdown()
+        super().shutdown()
+
+
+def test_the_transport_counts_the_buss_own_io_apart() -> None:
+    """The compute the issue bounds is encode/decode and the rest; the interface's own send and
+    recv (a copy and a queue here, a system call on SocketCAN) is counted apart, in io_s."""
+    bus = _SlowBus("io-test", 2e-3)
+    peer = can.Bus(interface="virtual", channel="io-test")
+    try:
+        transport = CanTransport(bus, Calibration(ratio=(1.0, 1.0)))
+        t0 = time.perf_counter()
+        transport.send_torque(np.zeros(2))  # two frames
+        assert peer.recv(1.0) is not None and peer.recv(1.0) is not None
+        transport.read(0.0)  # one empty recv
+        wall = time.perf_counter() - t0
+        assert 3 * 2e-3 <= transport.io_s <= wall
+    finally:
+        bus.shutdown()
+        peer.shutdown()
+
+
+def test_compute_is_the_cycle_less_the_bus_io() -> None:
+    config = evaluation_config(episode_duration=0.3, subject_file=SUBJECT)
+    run = run_virtual("pd", config, evaluation_seed(0, 0))
+    cycle = run["signals"]["stage_s"].sum(axis=1)
+    io = run["signals"]["bus_io_s"]
+    assert io.shape == cycle.shape == (150,)
+    assert np.all(io > 0) and np.all(io < cycle)  # every cycle drains and sends on the bus
+    loop = run["loop"]
+    assert loop["compute_us_p99"] == pytest.approx(np.percentile(cycle - io, 99) * 1e6)
+    assert loop["cycle_us_p99"] == pytest.approx(np.percentile(cycle, 99) * 1e6)
+    assert loop["bus_io_us_p50"] == pytest.approx(np.percentile(io, 50) * 1e6)
