@@ -31,6 +31,7 @@ glitches, send errors, overruns) and when each injected fault was first seen.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -282,6 +283,9 @@ class RuntimeLoop:
         clock, perf, dt = self.clock, time.perf_counter, self.dt
         points, (kp, kd) = self.layout.preview_points, PD_GAINS
         bus_off = any(fault.kind == "bus_off" for fault in self.faults)
+        # plain PD on this cycle's observation (the buffer is filled in place), computed only
+        # while the oscillation guard blends it in
+        fallback = functools.partial(pd_torque, obs, points, kp, kd)
         clock.start()
         c = 0
         if sup is not None:
@@ -316,7 +320,6 @@ class RuntimeLoop:
             motor_age = m.age(t)
             leader_age = ref.age(t)
             if sup is not None:
-                fallback = pd_torque(obs, points, kp, kd)
                 # the supervisor's read-only buffer, sent and recorded before its next step
                 tau_safe = sup.step(
                     t,

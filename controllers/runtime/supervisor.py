@@ -264,7 +264,8 @@ class Supervisor:
             leader_age_s: Age of the latest leader sample [s] (NaN or inf: none yet).
             overrun: Whether the controller missed this step's deadline.
             tau_fallback: The torque the oscillation guard falls back to [N m], shape (2,)
-                (e.g. plain PD's); ``None``: zero torque (transparent).
+                (e.g. plain PD's), or a function of no arguments that returns it (called only
+                while the guard blends it in); ``None``: zero torque (transparent).
 
         Returns:
             The torque to send (hip, knee) [N m]: a read-only view of the supervisor's buffer.
@@ -339,7 +340,8 @@ class Supervisor:
         if w > 0.0:
             f0 = f1 = 0.0
             if tau_fallback is not None:
-                f0, f1 = float(tau_fallback[0]), float(tau_fallback[1])
+                fb = tau_fallback() if callable(tau_fallback) else tau_fallback
+                f0, f1 = float(fb[0]), float(fb[1])
                 if not (math.isfinite(f0) and math.isfinite(f1)):
                     self.fault(t, f"non-finite fall-back torque ({f0!r}, {f1!r}) N m")
                     return

@@ -55,7 +55,11 @@ class Bench:
             motor_age,
             leader_age,
             overrun,
-            tau_fallback=None if fallback is None else np.asarray(fallback, float),
+            tau_fallback=None
+            if fallback is None
+            else fallback
+            if callable(fallback)
+            else np.asarray(fallback, float),
         )
         self.k += 1
         self.outputs.append(out.copy())
@@ -449,6 +453,35 @@ def test_issue_16s_monitor_as_the_guard_gives_the_same_torques() -> None:
         sent.append(np.array(bench.outputs))
         assert bench.sup.stats["guard_engagements"] >= 1
     np.testing.assert_allclose(sent[0], sent[1], rtol=0, atol=1e-9)
+
+
+def test_a_fallback_function_is_called_only_while_the_guard_blends_it_in() -> None:
+    """The loop passes plain PD as a function, so a calm cycle does not compute it: the same
+    torques as the array, and no call before the guard engages."""
+    rng = np.random.default_rng(7)
+    commands = np.concatenate([np.full((200, 2), 5.0), rng.normal(0.0, 8.0, (600, 2))])
+    commands[200::2] *= -1.0
+    sent, calls = [], []
+    for lazy in (False, True):
+        bench = assisting((5.0, 5.0))
+        called: list[int] = []
+
+        def pd_now(tau: np.ndarray, at: list[int] = called, on: Bench = bench) -> np.ndarray:
+            at.append(on.k)
+            return 0.5 * np.asarray(tau)
+
+        for tau in commands:
+            fb = (lambda tau=tau: pd_now(tau)) if lazy else 0.5 * tau
+            bench.step(tau, fallback=fb)
+        sent.append(np.array(bench.outputs))
+        calls.append(called)
+        assert bench.sup.stats["guard_engagements"] >= 1
+    np.testing.assert_array_equal(sent[0], sent[1])
+    assert calls[1] and min(calls[1]) > 200  # not on the calm steps
+    # blended on the steps after one that left the guard active: its active steps, less the
+    # last one if it still is
+    active = bench.sup.stats["guard_active_steps"]
+    assert len(calls[1]) == active - (bench.sup.guard_weight > 0.0)
 
 
 def test_steady_torques_and_their_steps_are_not_taken_for_chatter() -> None:
