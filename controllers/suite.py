@@ -295,6 +295,16 @@ register_condition(
     )
 )
 
+register_condition(
+    Condition(
+        "cuffs_misaligned",
+        scenario="cuffs_misaligned",
+        description="randomised wearers as their own thigh and shank in spring-damper cuffs, the "
+        "knee axis 2 cm anterior of the exo's; errors on the human joints",
+        source="exo_pin.sim.scenarios, docs/cuffs.md (Schiele & van der Helm 2006: cm offsets)",
+    )
+)
+
 #: The suite's split (condition names): train on part of the wearer and gait space, report the
 #: held-out wearers (outside the training masses and heights) and gait shapes separately.
 SPLITS: dict[str, tuple[str, ...]] = {
@@ -312,6 +322,7 @@ SPLITS: dict[str, tuple[str, ...]] = {
     ),
     "heldout_wearers": ("45kg_1.50m", "45kg_1.95m", "120kg_1.50m", "120kg_1.95m"),
     "heldout_gaits": ("eq8", "slow_stance", "crouch"),
+    "heldout_wearer_models": ("cuffs_misaligned",),
 }
 #: The training part's wearer ranges (the default distribution's): body mass [kg], height [m].
 TRAINING_BODY_MASS = SubjectDistribution().body_mass

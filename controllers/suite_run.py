@@ -130,8 +130,9 @@ def condition_bound(cond: Condition, seeds: list[int]) -> dict[str, Any]:
     """The certified bound of ``cond`` on the episodes ``seeds``: the smallest over their wearers
     of :func:`controllers.stability.stability_bound` in the simulator's loop (no delay, measured
     velocity, the paper's gains), with a 20 % margin for model error, each wearer's model as a
-    device would have it after identification (the episode's leg). The grid that uses it knows
-    the condition: an oracle baseline.
+    device would have it after identification (the episode's leg; with cuffs the exoskeleton's
+    chain, which the actuators drive). The grid that uses it knows the condition: an oracle
+    baseline.
 
     Returns:
         ``per_joint`` and ``common`` (the smallest over the episodes), ``per_episode_common``,
@@ -145,7 +146,11 @@ def condition_bound(cond: Condition, seeds: list[int]) -> dict[str, Any]:
     bounds = []
     for seed in seeds:
         env.reset(seed=seed)
-        bounds.append(stability_bound(env.episode.model, loop, BOUND_MARGIN))
+        # with cuffs the actuators drive the exoskeleton's own links (its chain's bound, as
+        # controllers.stability.episode_bound): the person's segments hang on soft straps
+        cuffed = env.episode.cuffed
+        model = env.episode.model if cuffed is None else cuffed.exo
+        bounds.append(stability_bound(model, loop, BOUND_MARGIN))
     per_joint = np.min([b.per_joint for b in bounds], axis=0)
     return {
         "per_joint": dict(zip(JOINTS, (float(v) for v in per_joint), strict=True)),

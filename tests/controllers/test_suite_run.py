@@ -216,3 +216,50 @@ def test_the_crouch_cycle_matches_its_definition_and_the_committed_file() -> Non
     np.testing.assert_allclose(deg.max(axis=0), [64.0, 72.0], atol=0.01)
     assert condition("crouch").env_config(0.1).reference.source == str(DERIVED_GAITS["crouch"])
     assert "crouch" in SPLITS["heldout_gaits"]
+
+
+def test_the_cuffed_conditions_bound_is_the_exoskeleton_chains() -> None:
+    """In cuffs the actuators drive the exo's own links: the grid stays inside that chain's
+    bound (controllers.stability.episode_bound's), not the rigid leg's."""
+    from controllers.stability import LoopModel, stability_bound
+    from controllers.suite_run import BOUND_MARGIN
+
+    seeds = [evaluation_seed(0, 0)]
+    cuffed = condition_bound(condition("cuffs_misaligned"), seeds)
+    rigid = condition_bound(condition("default"), seeds)
+    env = ExoLeaderFollowerEnv(condition("cuffs_misaligned").env_config(0.1))
+    env.reset(seed=seeds[0])
+    assert env.episode.cuffed is not None
+    loop = LoopModel.simulator(dt=env.config.control_dt)
+    own = stability_bound(env.episode.cuffed.exo, loop, BOUND_MARGIN)
+    assert cuffed["common"] == pytest.approx(own.common, rel=1e-12)
+    assert cuffed["common"] < 0.8 * rigid["common"]
+    assert condition("cuffs_misaligned").name in SPLITS["heldout_wearer_models"]
+
+
+def test_the_suite_reports_the_persons_joints_and_the_cuff_forces() -> None:
+    from controllers.evaluation import evaluate_controller
+    from controllers.registry import make_controller
+    from tools.bench_suite import _person_table, summary
+
+    cfg = condition("cuffs_misaligned").env_config(0.3)
+    seeds = [evaluation_seed(0, 0)]
+    res = evaluate_controller(make_controller("pd"), cfg, seeds)
+    row = summary(res)
+    assert row["rmse_basis"] == "human joints"
+    assert row["rmse_deg"] == {j: round(v, 4) for j, v in res["rmse_deg"].items()}
+    assert row["interaction_force_rms_n"]["shank"] == round(
+        res["interaction_force_rms_n"]["shank"], 2
+    )
+    assert row["exo_encoders_rmse_deg"]["knee"] != row["rmse_deg"]["knee"]
+    row["rmse_vs_pd"] = 1.0
+    report = {"conditions": {"cuffs_misaligned": {"controllers": {"pd": row}}}}
+    lines = _person_table(report)
+    force = row["interaction_force_rms_n"]
+    assert lines[2].startswith(f"| cuffs_misaligned | pd | {row['rmse_sum_deg']:.2f} (1.00) |")
+    assert lines[2].endswith(f"{force['thigh']:.1f} / {force['shank']:.1f} (1.00) |")
+    rigid = summary(
+        evaluate_controller(make_controller("pd"), condition("default").env_config(0.3), seeds)
+    )
+    assert "interaction_force_rms_n" not in rigid  # the rigid wearer's rows are unchanged
+    assert _person_table({"conditions": {"default": {"controllers": {"pd": rigid}}}}) == []
