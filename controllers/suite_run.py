@@ -12,11 +12,14 @@
   Its smoothness part, :func:`pd_like_smoothness`, is also ``tools.bench_floor``'s MPC target.
 * :func:`check_split`: the split is a partition and its held-out wearers lie outside the
   training ranges.
+* :func:`person_summary`, :func:`person_table`: the cuffed wearer's figures of a result and the
+  report's table of them (human joints, encoders, cuff forces).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -289,3 +292,64 @@ def _gait_of(cond: Condition) -> str:
 def suite_names() -> tuple[str, ...]:
     """Every condition of the split, in split order."""
     return tuple(n for names in SPLITS.values() for n in names if n in condition_names())
+
+
+def _rounded(d: dict[str, float], digits: int) -> dict[str, float]:
+    return {k: round(float(v), digits) for k, v in d.items()}
+
+
+def person_summary(res: dict[str, Any]) -> dict[str, Any]:
+    """The cuffed wearer's figures of one evaluation result (``controllers.interaction``): what
+    ``rmse_deg`` is measured on, the exoskeleton encoders' RMSE beside it and the cuffs' force
+    RMS and peak; ``{}`` for the rigid wearer (or a run that produced no cuff figures)."""
+    if "rmse_basis" not in res or res.get("interaction_force_rms_n") is None:
+        return {}
+    return {
+        "rmse_basis": res["rmse_basis"],
+        "exo_encoders_rmse_deg": _rounded(res["exo_encoders"]["rmse_deg"], 4),
+        "interaction_force_rms_n": _rounded(res["interaction_force_rms_n"], 2),
+        "interaction_force_peak_n": _rounded(res["interaction_force_peak_n"], 2),
+    }
+
+
+def person_table(
+    report: dict[str, Any], splits: dict[str, tuple[str, ...]], columns: Sequence[str]
+) -> list[str]:
+    """Markdown rows for the suite's cuffed conditions: per controller (in ``columns`` order) the
+    human joints' summed RMSE and its ratio to PD's, the encoders' summed RMSE, and the cuff force
+    RMS (thigh / shank) with the sum's ratio to PD's; ``[]`` when no condition has cuffs.
+
+    Args:
+        report: ``{"conditions": {name: {"controllers": {key: row}}}}``, each row with
+            ``rmse_sum_deg``, ``rmse_vs_pd`` and :func:`person_summary`'s entries.
+        splits: The suite's split (conditions in report order).
+        columns: The controllers, in report order.
+    """
+    lines: list[str] = []
+    for names in splits.values():
+        for n in names:
+            c = report["conditions"].get(n)
+            if c is None or "interaction_force_rms_n" not in c["controllers"]["pd"]:
+                continue
+            rows = c["controllers"]
+            pd_force = sum(rows["pd"]["interaction_force_rms_n"].values())
+            if not lines:
+                lines += [
+                    "| condition | controller | human joints sum [deg] (x PD) | encoders sum "
+                    "[deg] | cuff force RMS thigh / shank [N] (sum x PD) |",
+                    "|---|---|---|---|---|",
+                ]
+            for k in columns:
+                row = rows.get(k)
+                if row is None or "interaction_force_rms_n" not in row:
+                    continue
+                force = row["interaction_force_rms_n"]
+                exo = row["exo_encoders_rmse_deg"]
+                human = row["rmse_sum_deg"]
+                human_s = "failed" if human is None else f"{human:.2f} ({row['rmse_vs_pd']:.2f})"
+                lines.append(
+                    f"| {n} | {k} | {human_s} | {exo['hip'] + exo['knee']:.2f} | "
+                    f"{force['thigh']:.1f} / {force['shank']:.1f} "
+                    f"({sum(force.values()) / pd_force:.2f}) |"
+                )
+    return [*lines, ""] if lines else []

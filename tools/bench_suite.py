@@ -44,6 +44,8 @@ from controllers.suite_run import (
     condition_bound,
     constant_grid,
     pd_like_smoothness,
+    person_summary,
+    person_table,
     target_checks,
 )
 from exo_pin.conventions import JOINTS
@@ -114,20 +116,7 @@ def summary(res: dict[str, Any]) -> dict[str, Any]:
         "chatter_events": sum((res["chatter_events"] or {}).values()),
         "saturation_fraction": _round(res["saturation_fraction"]),
         "rom_violations": res["rom_violations"],
-        **_person(res),
-    }
-
-
-def _person(res: dict[str, Any]) -> dict[str, Any]:
-    """With the cuffed wearer (``controllers.interaction``): what ``rmse_deg`` is measured on,
-    the exoskeleton encoders' RMSE beside it, and the cuffs' force RMS and peak; else nothing."""
-    if "rmse_basis" not in res or res.get("interaction_force_rms_n") is None:
-        return {}
-    return {
-        "rmse_basis": res["rmse_basis"],
-        "exo_encoders_rmse_deg": _round(res["exo_encoders"]["rmse_deg"]),
-        "interaction_force_rms_n": _round(res["interaction_force_rms_n"], 2),
-        "interaction_force_peak_n": _round(res["interaction_force_peak_n"], 2),
+        **person_summary(res),
     }
 
 
@@ -300,7 +289,7 @@ def markdown(report: dict[str, Any]) -> str:
             ]  # fmt: skip
             lines.append("| " + " | ".join(cells) + " |")
     lines.append("")
-    lines += _person_table(report)
+    lines += person_table(report, SPLITS, COLUMNS)
     passes = " | ".join(f"{a} pass" for a in ADAPTERS)
     lines.append("| split | " + " | ".join(COLUMNS) + " | " + passes + " |")
     lines.append("|" + "---|" * (len(COLUMNS) + 1 + len(ADAPTERS)))
@@ -311,40 +300,6 @@ def markdown(report: dict[str, Any]) -> str:
         cells += [f"{s['all_targets_met'][a]}/{total}" for a in ADAPTERS]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
-
-
-def _person_table(report: dict[str, Any]) -> list[str]:
-    """Conditions with the cuffed wearer: per controller the human joints' summed RMSE, the
-    exoskeleton encoders', and the cuff force RMS (thigh / shank), each with its ratio to PD's."""
-    lines: list[str] = []
-    for names in SPLITS.values():
-        for n in names:
-            c = report["conditions"].get(n)
-            if c is None or "interaction_force_rms_n" not in c["controllers"]["pd"]:
-                continue
-            rows = c["controllers"]
-            pd = rows["pd"]
-            pd_force = sum(pd["interaction_force_rms_n"].values())
-            if not lines:
-                lines += [
-                    "| condition | controller | human joints sum [deg] (x PD) | encoders sum "
-                    "[deg] | cuff force RMS thigh / shank [N] (sum x PD) |",
-                    "|---|---|---|---|---|",
-                ]
-            for k in COLUMNS:
-                row = rows.get(k)
-                if row is None or "interaction_force_rms_n" not in row:
-                    continue
-                force = row["interaction_force_rms_n"]
-                exo = row["exo_encoders_rmse_deg"]
-                human = row["rmse_sum_deg"]
-                human_s = "failed" if human is None else f"{human:.2f} ({row['rmse_vs_pd']:.2f})"
-                lines.append(
-                    f"| {n} | {k} | {human_s} | {exo['hip'] + exo['knee']:.2f} | "
-                    f"{force['thigh']:.1f} / {force['shank']:.1f} "
-                    f"({sum(force.values()) / pd_force:.2f}) |"
-                )
-    return [*lines, ""] if lines else []
 
 
 def heatmap(report: dict[str, Any], path: Path) -> Path:

@@ -240,26 +240,26 @@ def test_the_cuffed_conditions_bound_is_the_exoskeleton_chains() -> None:
 def test_the_suite_reports_the_persons_joints_and_the_cuff_forces() -> None:
     from controllers.evaluation import evaluate_controller
     from controllers.registry import make_controller
-    from tools.bench_suite import _person_table, summary
+    from controllers.suite_run import person_summary, person_table
 
     cfg = condition("cuffs_misaligned").env_config(0.3)
     seeds = [evaluation_seed(0, 0)]
     res = evaluate_controller(make_controller("pd"), cfg, seeds)
-    row = summary(res)
+    row = person_summary(res)
     assert row["rmse_basis"] == "human joints"
-    assert row["rmse_deg"] == {j: round(v, 4) for j, v in res["rmse_deg"].items()}
     assert row["interaction_force_rms_n"]["shank"] == round(
         res["interaction_force_rms_n"]["shank"], 2
     )
-    assert row["exo_encoders_rmse_deg"]["knee"] != row["rmse_deg"]["knee"]
-    row["rmse_vs_pd"] = 1.0
+    assert row["exo_encoders_rmse_deg"]["knee"] == round(res["exo_encoders"]["rmse_deg"]["knee"], 4)
+    assert row["exo_encoders_rmse_deg"]["knee"] != round(res["rmse_deg"]["knee"], 4)
+    rmse = res["rmse_deg"]
+    row.update(rmse_sum_deg=rmse["hip"] + rmse["knee"], rmse_vs_pd=1.0)
     report = {"conditions": {"cuffs_misaligned": {"controllers": {"pd": row}}}}
-    lines = _person_table(report)
+    lines = person_table(report, SPLITS, ("pd", "ct"))
     force = row["interaction_force_rms_n"]
     assert lines[2].startswith(f"| cuffs_misaligned | pd | {row['rmse_sum_deg']:.2f} (1.00) |")
     assert lines[2].endswith(f"{force['thigh']:.1f} / {force['shank']:.1f} (1.00) |")
-    rigid = summary(
-        evaluate_controller(make_controller("pd"), condition("default").env_config(0.3), seeds)
-    )
-    assert "interaction_force_rms_n" not in rigid  # the rigid wearer's rows are unchanged
-    assert _person_table({"conditions": {"default": {"controllers": {"pd": rigid}}}}) == []
+    assert len(lines) == 4 and lines[-1] == ""  # header, rule, the one row, a blank line
+    rigid = evaluate_controller(make_controller("pd"), condition("default").env_config(0.3), seeds)
+    assert person_summary(rigid) == {}  # the rigid wearer's rows are unchanged
+    assert person_table({"conditions": {"default": {"controllers": {"pd": {}}}}}, SPLITS, ()) == []
