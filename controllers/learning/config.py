@@ -65,7 +65,8 @@ SAFE_TASK_FIELDS: dict[str, object] = {
     "task.smoothness_weight": 1.0,
 }
 #: What ``--residual`` changes in the safe task: the action a residual torque in ``[-0.3, 0.3]``
-#: of the torque limit over PD (:attr:`controllers.adapter.AdapterConfig.residual`).
+#: of the torque limit over PD (:attr:`controllers.adapter.AdapterConfig.residual`); TD3's preset
+#: widens it to ``[-0.45, 0.45]`` (:data:`controllers.learning.td3_config.RESIDUAL_TASK`).
 RESIDUAL_FIELDS: dict[str, object] = {"task.safety": "residual", "task.bounds": (-0.3, 0.3)}
 
 #: ``task.safety`` values: ``"none"`` (the paper's task), ``"bound"``, ``"fraction"`` or

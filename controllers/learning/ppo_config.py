@@ -232,7 +232,7 @@ SAFE_PPO: dict[str, object] = {
 }
 
 #: ``exo train ppo --residual``: the residual adapter (``task.safety = "residual"``) on the safe
-#: task, as ``exo train td3 --residual``: PD at ``min(1, b)`` plus the action in ``[-0.3, 0.3]``
-#: times the torque limit, through an 8 Hz critically damped filter (the Beta's initial mean, 0,
-#: is PD itself).
+#: task, as ``exo train td3 --residual`` (whose range is 0.45 since): PD at ``min(1, b)`` plus
+#: the action in ``[-0.3, 0.3]`` times the torque limit, through an 8 Hz critically damped filter
+#: (the Beta's initial mean, 0, is PD itself).
 RESIDUAL_PPO: dict[str, object] = {**SAFE_PPO, **RESIDUAL_FIELDS}

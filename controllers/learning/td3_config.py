@@ -185,13 +185,17 @@ SAFE_TASK: dict[str, object] = {
 
 #: ``exo train td3 --residual``: the residual adapter (``task.safety = "residual"``,
 #: :attr:`controllers.adapter.AdapterConfig.residual`) on the safe task: PD at ``min(1, b)``
-#: plus a residual torque, the action in ``[-0.3, 0.3]`` times the torque limit, through an 8 Hz
-#: critically damped filter. The action range is 0.35 of ``--safe``'s, and so are the noises
-#: (rounded): exploration 0.04, target smoothing 0.08, clipped at 0.2.
+#: plus a residual torque, the action in ``[-0.45, 0.45]`` times the torque limit, through an
+#: 8 Hz critically damped filter. The action range is about half of ``--safe``'s, and so are the
+#: noises: exploration 0.06, target smoothing 0.12, clipped at 0.3. (PPO's ``--residual`` keeps
+#: :data:`~controllers.learning.config.RESIDUAL_FIELDS`' ``[-0.3, 0.3]``; the TD3 range was 0.3
+#: too until the 0.45 run gave 0.42x PD's summed RMSE on the training split against 0.47x,
+#: docs/safe_adaptation.md.)
 RESIDUAL_TASK: dict[str, object] = {
     **SAFE_TASK,
     **RESIDUAL_FIELDS,
-    "collector.exploration_sigma": 0.04,
-    "optim.policy_noise": 0.08,
-    "optim.noise_clip": 0.2,
+    "task.bounds": (-0.45, 0.45),
+    "collector.exploration_sigma": 0.06,
+    "optim.policy_noise": 0.12,
+    "optim.noise_clip": 0.3,
 }

@@ -293,12 +293,15 @@ def test_the_residual_adapters_added_torque_is_recorded_and_read_back(tmp_path, 
     from exo_pin.sim.env import ExoLeaderFollowerEnv
 
     env = ExoLeaderFollowerEnv(EnvConfig(episode_duration=0.4))
-    residual = run_episode(env, make_controller("td3_residual"), 3)
+    adapter = make_controller("td3_residual")
+    residual = run_episode(env, adapter, 3)
     pd = run_episode(env, make_controller("pd"), 3)
     r = residual.extras["residual"]
     assert r.shape == (len(residual), 2) and "residual" not in pd.extras
     limit = np.asarray(env.config.device.torque_limit)
-    assert np.all(np.abs(r) <= 0.3 * limit + 1e-9) and np.abs(r).max() > 0.1
+    bound = adapter.bounds[1]  # type: ignore[attr-defined]  # the residual's, x the limit
+    assert bound == pytest.approx(0.45)
+    assert np.all(np.abs(r) <= bound * limit + 1e-9) and np.abs(r).max() > 0.1
     path = tmp_path / "residual.rrd"
     record_rollouts({"td3_residual": residual, "pd": pd}, path, model=model)
     series = read_time_series(path)

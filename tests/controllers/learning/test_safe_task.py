@@ -405,8 +405,16 @@ def test_the_shipped_residual_adapter_is_the_residual_preset_and_runs_as_trained
     from controllers.registry import SHIPPED_RESIDUAL, make_controller
 
     record = json.loads(SHIPPED_RESIDUAL.with_suffix(".json").read_text())
-    # exo train td3 --residual --seed 0 --steps 66000 trains exactly the shipped configuration
-    preset = TD3Config(**{**RESIDUAL_TASK, "seed": 0, "collector.total_frames": 66_000})
+    # exo train td3 --residual --pipelined --seed 0 --steps 66000 trains exactly the shipped
+    # configuration
+    preset = TD3Config(
+        **{
+            **RESIDUAL_TASK,
+            "seed": 0,
+            "collector.total_frames": 66_000,
+            "collector.pipelined": True,
+        }
+    )
     assert preset.differing_fields(record["config"]) == []
     adapter = make_controller("td3_residual")
     assert isinstance(adapter, PDAdapter) and adapter.name == "td3_residual"
@@ -417,7 +425,7 @@ def test_the_shipped_residual_adapter_is_the_residual_preset_and_runs_as_trained
     limit = np.asarray(env.config.device.torque_limit)
     for k in range(200):
         obs, *_ = env.step(adapter(obs, {"step": k}))
-        assert np.all(np.abs(adapter.last_residual) <= 0.3 * limit + 1e-9)
+        assert np.all(np.abs(adapter.last_residual) <= 0.45 * limit + 1e-9)
     with pytest.raises(ParameterError, match=r"'td3_residual:x': expected td3_residual"):
         make_controller("td3_residual:x")
 
@@ -431,8 +439,8 @@ def test_exo_train_td3_residual_starts_from_the_residual_preset(tmp_path, capsys
     text = capsys.readouterr().out
     assert json.loads(text[text.index("{\n") :])["checkpoint"].endswith("td3_residual_sparse.pt")
     config = json.loads((out / "td3_residual_sparse.json").read_text())["config"]
-    assert config["safety"] == "residual" and config["bounds"] == [-0.3, 0.3]
-    assert config["exploration_sigma"] == 0.04 and config["conditions"] == "train"
+    assert config["safety"] == "residual" and config["bounds"] == [-0.45, 0.45]
+    assert config["exploration_sigma"] == 0.06 and config["conditions"] == "train"
     assert config["command"].startswith("exo train td3 --reward sparse --seed 0 --residual")
     with pytest.raises(SystemExit):
         main(["td3", "--safe", "--residual", "--out", str(tmp_path / "x")])
