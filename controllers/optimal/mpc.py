@@ -66,6 +66,10 @@ if TYPE_CHECKING:
 
 #: Default weight of the torque-rate cost on ramp knots [1/((N m/s)^2 s)].
 RATE_WEIGHT = 1e-6
+#: Step lengths a replan's line search tries (Crocoddyl's default is ten, 1 down to 2^-9). A
+#: replan that backtracks that far costs about three times the median one and set the p99; with
+#: four the p99 halved and the tracking was the same (docs/optimal_control.md).
+LINE_SEARCH_STEPS = 4
 
 #: Wearer torque estimates the controller can use (``oracle``: a non-causal diagnostic).
 WEARER_ESTIMATES = WEARER_MODES
@@ -97,6 +101,8 @@ class PreviewMPC(Controller):
         rate_weight: Weight of the torque-rate cost [1/((N m/s)^2 s)] on ramp knots (torque
             continuous, starting at the torque applied now); ``None``: zero-order-hold knots
             (each knot's torque held, the first version: a 50 Hz staircase).
+        line_search_steps: Step lengths the line search tries, ``1, 1/2, ..., 2^(1 - n)``
+            (:data:`LINE_SEARCH_STEPS`); 10 is Crocoddyl's default.
     """
 
     def __init__(
@@ -113,6 +119,7 @@ class PreviewMPC(Controller):
         weights: TrackingWeights | None = None,
         name: str = "mpc",
         rate_weight: float | None = RATE_WEIGHT,
+        line_search_steps: int = LINE_SEARCH_STEPS,
     ) -> None:
         if not (math.isfinite(horizon) and horizon > 0.0):
             raise ParameterError(f"horizon={horizon!r} s must be > 0")
@@ -123,6 +130,7 @@ class PreviewMPC(Controller):
                 f"replan_steps={replan_steps} must be a multiple of knot_steps={knot_steps}"
             )
         self.max_iterations = _positive_int("max_iterations", max_iterations)
+        self.line_search_steps = _positive_int("line_search_steps", line_search_steps)
         if not (math.isfinite(deadline) and deadline > 0.0):
             raise ParameterError(f"deadline={deadline!r} s must be > 0")
         if wearer not in WEARER_ESTIMATES:
@@ -227,6 +235,7 @@ class PreviewMPC(Controller):
         )
         self._solver = crocoddyl.SolverBoxFDDP(self._tp.problem)
         self._solver.th_stop = 1e-6
+        self._solver.alphas = [0.5**i for i in range(self.line_search_steps)]
         # The plan in use: start step, states (N+1, 4), device torques (N, 2), gains (N, 2, 4).
         self._plan_k = 0
         nx = x0.shape[0]

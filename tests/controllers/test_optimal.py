@@ -202,6 +202,27 @@ def test_mpc_tracks_and_stays_in_limits() -> None:
     assert report["deadline_misses"] == 0
 
 
+def test_mpc_line_search_is_capped_and_tracks_as_the_full_one() -> None:
+    """Four step lengths instead of Crocoddyl's ten bound a replan's backtracking (the p99's
+    cause, docs/optimal_control.md) without changing what the MPC tracks."""
+    cfg = _config(0.4)
+    env = ExoLeaderFollowerEnv(cfg)
+    env.reset(seed=SEED)
+    capped, full = PreviewMPC(deadline=10.0), PreviewMPC(deadline=10.0, line_search_steps=10)
+    capped.reset(env)
+    full.reset(env)
+    assert list(capped._solver.alphas) == [1.0, 0.5, 0.25, 0.125]  # noqa: SLF001
+    # Crocoddyl's own default: 1 down to 2^-9
+    assert list(full._solver.alphas) == [0.5**i for i in range(10)]  # noqa: SLF001
+    sums = []
+    for mpc in (capped, full):
+        r = evaluate_controller(mpc, cfg, [SEED])["rmse_deg"]
+        sums.append(r["hip"] + r["knee"])
+    assert sums[0] == pytest.approx(sums[1], rel=0.02)
+    with pytest.raises(ParameterError, match=r"line_search_steps=0 must be an integer >= 1"):
+        PreviewMPC(line_search_steps=0)
+
+
 def test_mpc_keeps_the_previous_plan_on_a_deadline_miss() -> None:
     cfg = _config(0.1)
     mpc = PreviewMPC(deadline=1e-9)  # every replan misses
