@@ -290,6 +290,14 @@ def stability_bound(
     )
 
 
+def driven_chain(env: ExoLeaderFollowerEnv) -> ExoLegModel:
+    """The chain the actuators drive in the env's current episode: the leg (the rigid wearer) or,
+    with cuffs, the exoskeleton's own links and armature (the person's segments hang on soft
+    straps): the model whose loop a bound certifies."""
+    cuffed = env.episode.cuffed
+    return env.episode.model if cuffed is None else cuffed.exo
+
+
 #: Bounds computed by :func:`episode_bound`, per wearer and loop (the oldest dropped first).
 _BOUNDS: dict[tuple[Any, ...], tuple[float, float]] = {}
 _BOUNDS_SIZE = 256
@@ -312,10 +320,9 @@ def episode_bound(env: ExoLeaderFollowerEnv, kp: Any, kd: Any, delay_steps: int 
     dt = float(env.config.control_dt)
     kp_t = (float(kp[0]), float(kp[1]))
     kd_t = (float(kd[0]), float(kd[1]))
-    cuffed = env.episode.cuffed
-    model = env.episode.model if cuffed is None else cuffed.exo
+    model = driven_chain(env)
     armature = tuple(float(a) for a in model.model.armature)
-    key = (cuffed is None, model.parameters, armature, dt, kp_t, kd_t, int(delay_steps))
+    key = (env.episode.cuffed is None, model.parameters, armature, dt, kp_t, kd_t, int(delay_steps))
     if key not in _BOUNDS:
         if len(_BOUNDS) >= _BOUNDS_SIZE:
             del _BOUNDS[next(iter(_BOUNDS))]

@@ -141,7 +141,7 @@ def condition_bound(cond: Condition, seeds: list[int]) -> dict[str, Any]:
         ``per_joint`` and ``common`` (the smallest over the episodes), ``per_episode_common``,
         ``margin``, ``loop``.
     """
-    from controllers.stability import LoopModel, stability_bound
+    from controllers.stability import LoopModel, driven_chain, stability_bound
     from exo_pin.sim.env import ExoLeaderFollowerEnv
 
     env = ExoLeaderFollowerEnv(cond.env_config(0.1))
@@ -149,11 +149,7 @@ def condition_bound(cond: Condition, seeds: list[int]) -> dict[str, Any]:
     bounds = []
     for seed in seeds:
         env.reset(seed=seed)
-        # with cuffs the actuators drive the exoskeleton's own links (its chain's bound, as
-        # controllers.stability.episode_bound): the person's segments hang on soft straps
-        cuffed = env.episode.cuffed
-        model = env.episode.model if cuffed is None else cuffed.exo
-        bounds.append(stability_bound(model, loop, BOUND_MARGIN))
+        bounds.append(stability_bound(driven_chain(env), loop, BOUND_MARGIN))
     per_joint = np.min([b.per_joint for b in bounds], axis=0)
     return {
         "per_joint": dict(zip(JOINTS, (float(v) for v in per_joint), strict=True)),
@@ -294,8 +290,9 @@ def suite_names() -> tuple[str, ...]:
     return tuple(n for names in SPLITS.values() for n in names if n in condition_names())
 
 
-def _rounded(d: dict[str, float], digits: int) -> dict[str, float]:
-    return {k: round(float(v), digits) for k, v in d.items()}
+def rounded(d: dict[str, float] | None, digits: int = 4) -> dict[str, float] | None:
+    """``d``'s values rounded to ``digits`` (``None`` stays ``None``): the suite's figures."""
+    return None if d is None else {k: round(float(v), digits) for k, v in d.items()}
 
 
 def person_summary(res: dict[str, Any]) -> dict[str, Any]:
@@ -306,9 +303,9 @@ def person_summary(res: dict[str, Any]) -> dict[str, Any]:
         return {}
     return {
         "rmse_basis": res["rmse_basis"],
-        "exo_encoders_rmse_deg": _rounded(res["exo_encoders"]["rmse_deg"], 4),
-        "interaction_force_rms_n": _rounded(res["interaction_force_rms_n"], 2),
-        "interaction_force_peak_n": _rounded(res["interaction_force_peak_n"], 2),
+        "exo_encoders_rmse_deg": rounded(res["exo_encoders"]["rmse_deg"], 4),
+        "interaction_force_rms_n": rounded(res["interaction_force_rms_n"], 2),
+        "interaction_force_peak_n": rounded(res["interaction_force_peak_n"], 2),
     }
 
 

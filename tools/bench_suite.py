@@ -46,6 +46,7 @@ from controllers.suite_run import (
     pd_like_smoothness,
     person_summary,
     person_table,
+    rounded,
     target_checks,
 )
 from exo_pin.conventions import JOINTS
@@ -111,17 +112,13 @@ def summary(res: dict[str, Any]) -> dict[str, Any]:
         "episode_rmse_sum_deg": [
             None if e is None else round(e["hip"] + e["knee"], 4) for e in res["episode_rmse_deg"]
         ],
-        "torque_sign_flip_rate": _round(res["torque_sign_flip_rate"], 6),
-        "torque_hf_fraction": _round(res["torque_hf_fraction"], 6),
+        "torque_sign_flip_rate": rounded(res["torque_sign_flip_rate"], 6),
+        "torque_hf_fraction": rounded(res["torque_hf_fraction"], 6),
         "chatter_events": sum((res["chatter_events"] or {}).values()),
-        "saturation_fraction": _round(res["saturation_fraction"]),
+        "saturation_fraction": rounded(res["saturation_fraction"]),
         "rom_violations": res["rom_violations"],
         **person_summary(res),
     }
-
-
-def _round(d: dict[str, float] | None, digits: int = 4) -> dict[str, float] | None:
-    return None if d is None else {k: round(float(v), digits) for k, v in d.items()}
 
 
 def _ratio(a: float | None, b: float | None) -> float | None:
