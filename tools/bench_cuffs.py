@@ -7,9 +7,9 @@ reaches at least 5x the single cuffed env's steps per second; in transparency mo
 RMS stays below 10 % of PD's while the wearer moves on their own.
 
 The transparency wearer (this benchmark's, not the env's default): a person who walks the gait
-on their own, ``tau = RNEA_person(q_i, v_i, a_i) + K (q_i - q) + D (v_i - v)`` on the human
-joints, where ``q_i`` is the desired trajectory ``--lag`` seconds late (their own timing) and
-``K``, ``D`` a healthy leg's swing impedance (:data:`WEARER_STIFFNESS`, :data:`WEARER_DAMPING`);
+on their own (:class:`exo_pin.sim.wearer.OwnMotionWearer`), ``tau = RNEA_person(q_i, v_i, a_i) +
+K (q_i - q) + D (v_i - v)`` on the human joints, where ``q_i`` is the desired trajectory
+``--lag`` seconds late (their own timing) and ``K``, ``D`` a healthy leg's swing impedance;
 PD keeps tracking the controller's reference, so it fights the wearer by the lag.
 
     python -m tools.bench_cuffs [--steps 3000] [--num-envs 1024] [--vector-steps 40]
@@ -19,12 +19,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
 
 import numpy as np
-import pinocchio as pin
 
 from controllers.base import Controller
 from controllers.pd import PD
@@ -33,12 +33,8 @@ from exo_pin.sim.config import EnvConfig, SubjectDistribution
 from exo_pin.sim.cuffs import CuffConfig
 from exo_pin.sim.env import ExoLeaderFollowerEnv
 from exo_pin.sim.vector_env import ExoLeaderFollowerVectorEnv
-from exo_pin.sim.wearer import DisturbanceConfig
+from exo_pin.sim.wearer import DisturbanceConfig, OwnMotionWearer
 from tools.bench_env import _best
-
-#: The transparency wearer's joint stiffness (hip, knee) [N m/rad] and damping [N m s/rad].
-WEARER_STIFFNESS = np.array([100.0, 60.0])
-WEARER_DAMPING = np.array([5.0, 3.0])
 
 
 def _pd_actions(config: EnvConfig, steps: int) -> np.ndarray:
@@ -108,34 +104,6 @@ def bench_vector(num_envs: int, steps: int, cuffs: CuffConfig) -> dict[str, floa
     return {"step_ms": t * 1e3, "env_steps_per_s": num_envs / t}
 
 
-class OwnMotionWearer:
-    """The transparency wearer (module docstring): ``torque(k, q, v)`` on the human joints."""
-
-    def __init__(self, env: ExoLeaderFollowerEnv, lag: float) -> None:
-        ep = env.episode
-        if ep.cuffed is None:
-            raise ValueError("the transparency wearer needs the cuffed env")
-        ref = ep.reference
-        shift = int(round(lag / env.config.control_dt))
-        idx = np.arange(len(ref.time)) - shift
-        late = idx >= 0  # before the lag has passed, the wearer holds the first pose
-        idx = np.maximum(idx, 0)
-        self.q = ref.q[idx]
-        self.v, a = ref.v[idx] * late[:, None], ref.a[idx] * late[:, None]
-        model = ep.cuffed.human.model
-        data = model.createData()
-        self.feedforward = np.array(
-            [pin.rnea(model, data, q, v, acc) for q, v, acc in zip(self.q, self.v, a, strict=True)]
-        )
-
-    def torque(self, k: int, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-        return (
-            self.feedforward[k]
-            + WEARER_STIFFNESS * (self.q[k] - q)
-            + WEARER_DAMPING * (self.v[k] - v)
-        )
-
-
 def transparency_episode(
     controller: Controller, config: EnvConfig, seed: int, lag: float
 ) -> dict[str, Any]:
@@ -144,7 +112,7 @@ def transparency_episode(
     env = ExoLeaderFollowerEnv(config)
     obs, info = env.reset(seed=seed)
     wearer = OwnMotionWearer(env, lag)
-    env.episode.human = wearer  # type: ignore[assignment]
+    wearer.install()
     controller.reset(env)
     forces, err = [], []
     for k in range(config.max_episode_steps):
@@ -196,7 +164,42 @@ def bench_transparency(episodes: int, lag: float, cuffs: CuffConfig) -> dict[str
     for name in ("transparent", "transparent_sensor"):
         f = out[name]["cuff_force_rms_n"]
         out[name]["force_rms_over_pd"] = {c: f[c] / pd_f[c] for c in ("thigh", "shank")}
+    out["kinematic_floor"] = kinematic_floor(base, lag, episodes, pd_f)
     return out
+
+
+def kinematic_floor(
+    config: EnvConfig, lag: float, episodes: int, pd_force: dict[str, float]
+) -> dict[str, Any]:
+    """The least cuff force any two-joint exo leaves on the transparency wearer moving exactly
+    as they intend (``CuffedLeg.kinematic_floor``), over the same episodes' subjects.
+
+    Over whole strides ``mean |k d + c d'|^2 = k^2 mean |d|^2 + c^2 mean |d'|^2`` (the cross
+    term is the mean of ``d/dt |d|^2 / 2``, zero over a period), so the thigh and shank force
+    RMS together, ``sqrt(F_t^2 + F_s^2)``, are at least ``k`` times the least stretch's RMS
+    (``combined_n``), whatever the exo does. Below 10 % of PD's on both cuffs would need the
+    combined figure below ``0.1 sqrt(P_t^2 + P_s^2)`` (``combined_over_pd``): above 0.1, the
+    target is out of any two-joint device's reach on this wearer.
+    """
+    k = config.cuffs.stiffness if config.cuffs is not None else math.nan
+    per_cuff, combined = [], []
+    for i in range(episodes):
+        env = ExoLeaderFollowerEnv(config)
+        env.reset(seed=3_000_000_000 + i)
+        assert env.episode.cuffed is not None
+        wearer = OwnMotionWearer(env, lag)
+        steps = config.max_episode_steps
+        forces = env.episode.cuffed.kinematic_floor(wearer.q[1 : steps + 1], k)
+        per_cuff.append(np.mean(np.square(forces), axis=0))
+        combined.append(np.mean(np.sum(np.square(forces), axis=1)))
+    rms = np.sqrt(np.mean(per_cuff, axis=0))
+    both = float(np.sqrt(np.mean(combined)))
+    pd_both = math.hypot(pd_force["thigh"], pd_force["shank"])
+    return {
+        "least_stretch_force_rms_n": {"thigh": float(rms[0]), "shank": float(rms[1])},
+        "combined_n": both,
+        "combined_over_pd": both / pd_both,
+    }
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -23,6 +23,7 @@ the knee. The cuffs' spring-damper law is :mod:`exo_pin.sim.cuffs`.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -109,6 +110,27 @@ def link_point(ox: float, oz: float, theta: float, f: float, d: float) -> tuple[
     """World position (x, z) [m] of the point ``(f, d)`` of a link at ``theta`` [rad] from ``O``."""
     c, s = math.cos(theta), math.sin(theta)
     return ox + f * c + d * s, oz + f * s - d * c
+
+
+def least_squares_angles(
+    residual: Callable[[np.ndarray], np.ndarray], start: np.ndarray, iterations: int, tol: float
+) -> np.ndarray:
+    """Gauss-Newton on ``residual(q)`` over two angles [rad] from ``start`` (forward-difference
+    Jacobian), until a step is below ``tol`` or after ``iterations`` steps."""
+    q = np.array(start, dtype=np.float64)
+    eps = 1e-7
+    for _ in range(iterations):
+        r = residual(q)
+        jac = np.empty((r.size, 2))
+        for j in range(2):
+            dq = np.zeros(2)
+            dq[j] = eps
+            jac[:, j] = (residual(q + dq) - r) / eps
+        step = np.linalg.lstsq(jac, -r, rcond=None)[0]
+        q = q + step
+        if np.max(np.abs(step)) < tol:
+            break
+    return q
 
 
 @dataclass(frozen=True)
@@ -226,22 +248,44 @@ class CuffedLeg:
         misalignment it is ``q_exo`` exactly. Used as the episode's initial human posture.
         """
         q_exo = np.asarray(q_exo, dtype=np.float64)
-        qh = q_exo + self.delta
         if self.misalignment == (0.0, 0.0):
             return q_exo.copy()
-        eps = 1e-7
-        for _ in range(iterations):
-            r = self.cuff_offsets(q_exo, qh).ravel()
-            jac = np.empty((4, 2))
-            for j in range(2):
-                dq = np.zeros(2)
-                dq[j] = eps
-                jac[:, j] = (self.cuff_offsets(q_exo, qh + dq).ravel() - r) / eps
-            step = np.linalg.lstsq(jac, -r, rcond=None)[0]
-            qh = qh + step
-            if np.max(np.abs(step)) < 1e-13:
-                break
-        return qh
+        return least_squares_angles(
+            lambda qh: self.cuff_offsets(q_exo, qh).ravel(), q_exo + self.delta, iterations, 1e-13
+        )
+
+    def least_strain_exo(
+        self, q_human: np.ndarray, q_start: np.ndarray | None = None, iterations: int = 30
+    ) -> np.ndarray:
+        """The exo angles [rad] that leave the cuffs least stretched for human angles ``q_human``.
+
+        The inverse of :meth:`rest_posture`: Gauss-Newton on the four cuff offsets over the exo's
+        two angles, from ``q_start`` (default ``q_human - (delta, delta)``, the donning relation).
+        With no misalignment it is ``q_human`` exactly. With misalignment the four offsets
+        cannot all vanish with two exo joints: what is left at this posture is the least
+        stretch any two-joint exo can leave a person moving at ``q_human`` (the kinematic
+        floor of transparency, :meth:`kinematic_floor`).
+        """
+        q_human = np.asarray(q_human, dtype=np.float64)
+        if self.misalignment == (0.0, 0.0):
+            return q_human.copy()
+        start = q_human - self.delta if q_start is None else np.array(q_start, dtype=np.float64)
+        return least_squares_angles(
+            lambda qe: self.cuff_offsets(qe, q_human).ravel(), start, iterations, 1e-12
+        )
+
+    def kinematic_floor(self, q_human: np.ndarray, stiffness: float) -> np.ndarray:
+        """Per posture of a human trajectory ``q_human`` (N, 2) [rad], the cuff force magnitudes
+        (thigh, shank) [N] of springs of ``stiffness`` [N/m] with the exo at
+        :meth:`least_strain_exo` (the least total strap energy): what any two-joint exo leaves on
+        a person who moves as ``q_human``, before its own dynamics. Shape (N, 2)."""
+        q_human = np.asarray(q_human, dtype=np.float64)
+        out = np.empty((len(q_human), 2))
+        qe = None
+        for i, qh in enumerate(q_human):
+            qe = self.least_strain_exo(qh, qe)  # warm start from the previous posture
+            out[i] = stiffness * np.linalg.norm(self.cuff_offsets(qe, qh), axis=1)
+        return out
 
     def chain_energy(
         self, q_exo: np.ndarray, v_exo: np.ndarray, q_human: np.ndarray, v_human: np.ndarray

@@ -232,6 +232,55 @@ class ExoLeaderFollowerEnv(gym.Env[np.ndarray, np.ndarray]):
             self._last.update(self._cuff)
         return self._observation(), self._info()
 
+    def set_wearer_torque(
+        self,
+        residual: np.ndarray,
+        stiffness: Pair = (0.0, 0.0),
+        rest_angle: Pair = (0.0, 0.0),
+        damping: Pair = (0.0, 0.0),
+    ) -> None:
+        """Replace this episode's oracle wearer torque from the next step on (until the next
+        :meth:`reset`): ``residual[k] - K (q - q_rest) - D v`` on the wearer's joints (the human
+        chain's with cuffs). The person (``config.person``) still adds theirs. Changing
+        ``episode.human`` after :meth:`reset` does nothing: the env reads it at reset.
+
+        Args:
+            residual: Torque per control step (hip, knee) [N m], finite, one row per sample of
+                the episode's reference (``episode.reference.q``'s shape).
+            stiffness: ``K`` (hip, knee) [N m/rad], >= 0.
+            rest_angle: ``q_rest`` (hip, knee) [rad].
+            damping: ``D`` (hip, knee) [N m s/rad], >= 0.
+
+        Raises:
+            RuntimeError: before the first :meth:`reset`.
+            ShapeError: ``residual`` not of the reference's shape, or not finite.
+            ParameterError: a negative or non-finite stiffness or damping, a non-finite rest angle.
+        """
+        from exo_pin.exceptions import ParameterError
+
+        if self._episode is None:
+            raise RuntimeError("call reset() before set_wearer_torque()")
+        res = np.asarray(residual, dtype=np.float64)
+        shape = self._residual.shape
+        if res.shape != shape or not np.all(np.isfinite(res)):
+            raise ShapeError(
+                f"residual has shape {res.shape}; expected {shape} finite torques [N m], one "
+                "(hip, knee) pair per sample of the episode's reference"
+            )
+        pairs = {}
+        for name, value, low in (
+            ("stiffness", stiffness, 0.0),
+            ("rest_angle", rest_angle, -math.inf),
+            ("damping", damping, 0.0),
+        ):
+            pair = tuple(float(x) for x in value)
+            if len(pair) != 2 or not all(math.isfinite(x) and x >= low for x in pair):
+                expected = "two finite angles [rad]" if low < 0 else "two finite values >= 0"
+                raise ParameterError(f"{name}={value!r}: expected {expected} (hip, knee)")
+            pairs[name] = (pair[0], pair[1])
+        self._residual = res.copy()
+        self._human = PassiveWearer(**pairs)
+
     # --- stepping ----------------------------------------------------------------------------
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         ep = self.episode

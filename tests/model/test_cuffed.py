@@ -86,3 +86,32 @@ def test_the_chains_are_pinocchio_models_with_the_split_masses() -> None:
     assert total == pytest.approx(model.parameters.m_t + model.parameters.m_s, rel=1e-10)
     np.testing.assert_array_equal(leg.exo.model.armature, [0.05, 0.04])
     assert leg.human.device.friction == (0.0, 0.0)
+
+
+def test_least_strain_exo_is_the_inverse_of_the_rest_posture_and_leaves_misalignment_strain() -> (
+    None
+):
+    leg = CuffedLeg(default_subject(), DeviceParameters(), misalignment=(0.02, 0.0))
+    q_h = np.array([0.4, 1.0])
+    q_e = leg.least_strain_exo(q_h)
+    left = np.linalg.norm(leg.cuff_offsets(q_e, q_h))
+    # a local minimum of the total stretch over the exo's angles ...
+    for dq in ([1e-3, 0], [0, 1e-3], [-1e-3, 0], [0, -1e-3]):
+        assert np.linalg.norm(leg.cuff_offsets(q_e + np.array(dq), q_h)) > left
+    # ... not zero with a flexed knee (four offsets, two exo joints), zero at donning
+    assert left > 1e-3
+    donned = np.array([leg.delta, leg.delta])
+    np.testing.assert_allclose(
+        leg.cuff_offsets(leg.least_strain_exo(donned), donned), 0, atol=1e-12
+    )
+    # the strain grows with the misalignment: about linearly for small offsets
+    small = CuffedLeg(default_subject(), DeviceParameters(), misalignment=(0.01, 0.0))
+    f_small = small.kinematic_floor(q_h[None, :], 5000.0)
+    f_big = leg.kinematic_floor(q_h[None, :], 5000.0)
+    assert np.linalg.norm(f_big) == pytest.approx(2 * np.linalg.norm(f_small), rel=0.05)
+    np.testing.assert_allclose(
+        f_big[0], 5000.0 * np.linalg.norm(leg.cuff_offsets(q_e, q_h), axis=1)
+    )
+    aligned = CuffedLeg(default_subject(), DeviceParameters())
+    np.testing.assert_array_equal(aligned.least_strain_exo(q_h), q_h)
+    np.testing.assert_array_equal(aligned.kinematic_floor(q_h[None, :], 5000.0), 0.0)

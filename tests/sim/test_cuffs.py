@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from controllers.pd import PD
-from exo_pin.exceptions import ParameterError
+from exo_pin.exceptions import ParameterError, ShapeError
 from exo_pin.sim.config import EnvConfig
 from exo_pin.sim.cuffs import CuffConfig, CuffGeometry, cuff_state
 from exo_pin.sim.env import ExoLeaderFollowerEnv
@@ -246,3 +246,48 @@ def test_the_cuffed_vector_env_refuses_a_backend_it_would_not_use():
         ExoLeaderFollowerVectorEnv(2, config, backend="pinocchio")
     with pytest.raises(ParameterError, match=r"backend='fast'; expected one of"):
         ExoLeaderFollowerVectorEnv(2, EnvConfig(), backend="fast")
+
+
+@pytest.mark.parametrize("cuffs", [None, CuffConfig(misalignment_m=(0.02, 0.0))])
+def test_the_own_motion_wearer_is_the_torque_the_env_applies(cuffs: CuffConfig | None) -> None:
+    import pinocchio as pin
+
+    from exo_pin.sim.wearer import OWN_MOTION_DAMPING, OWN_MOTION_STIFFNESS, OwnMotionWearer
+
+    config = EnvConfig(episode_duration=0.2, cuffs=cuffs)
+    env = ExoLeaderFollowerEnv(config)
+    obs, info = env.reset(seed=4)
+    wearer = OwnMotionWearer(env, 0.05)
+    wearer.install()
+    k_, d_ = np.array(OWN_MOTION_STIFFNESS), np.array(OWN_MOTION_DAMPING)
+    pd = PD()
+    pd.reset(env)
+    for k in range(20):
+        # the wearer's joints: the human chain's with cuffs, else the leg's
+        q, v = (info["q_human"], info["v_human"]) if cuffs is not None else (info["q"], info["v"])
+        expected = wearer.feedforward[k] + k_ * (wearer.q[k] - q) + d_ * (wearer.v[k] - v)
+        obs, _, _, _, info = env.step(pd(obs, info))
+        np.testing.assert_allclose(info["tau_human"], expected, rtol=1e-9, atol=1e-9)
+    # the person's own dynamics: the human chain's with cuffs (lighter than the whole leg's)
+    person = env.episode.cuffed.human if cuffs is not None else env.episode.model
+    data = person.model.createData()
+    i = len(wearer.q) // 2
+    np.testing.assert_allclose(
+        wearer.feedforward[i],
+        pin.rnea(person.model, data, wearer.q[i], wearer.v[i], env.episode.reference.a[i - 25]),
+        atol=1e-9,
+    )
+
+
+def test_set_wearer_torque_refuses_bad_input() -> None:
+    env = ExoLeaderFollowerEnv(EnvConfig(episode_duration=0.2))
+    with pytest.raises(RuntimeError, match=r"call reset\(\) before set_wearer_torque"):
+        env.set_wearer_torque(np.zeros((10, 2)))
+    env.reset(seed=0)
+    n = len(env.episode.reference.q)
+    with pytest.raises(ShapeError, match=rf"residual has shape \(10, 2\); expected \({n}, 2\)"):
+        env.set_wearer_torque(np.zeros((10, 2)))
+    with pytest.raises(ParameterError, match=r"stiffness=\(-1.0, 0.0\): expected two finite"):
+        env.set_wearer_torque(np.zeros((n, 2)), stiffness=(-1.0, 0.0))
+    with pytest.raises(ParameterError, match=r"rest_angle=\(nan, 0.0\): expected two finite"):
+        env.set_wearer_torque(np.zeros((n, 2)), rest_angle=(float("nan"), 0.0))
