@@ -41,11 +41,13 @@ import torch
 from controllers.base import Controller, gain_pair
 from controllers.learning.checkpoint import load_checkpoint
 from controllers.learning.networks import NumpyScalePolicy, ScalePolicy
+from controllers.wearer_share import WearerShareCT
 from exo_pin.conventions import CONTROL_RATE, PAPER_KD, PAPER_KP, TD3_BOUNDS
 from exo_pin.exceptions import CheckpointError, ParameterError, ShapeError
 from exo_pin.sim.wrappers import pd_torque
 
 if TYPE_CHECKING:
+    from controllers.computed_torque import ComputedTorque
     from exo_pin.model.leg import ExoLegModel
     from exo_pin.model.parameters import LegParameters
     from exo_pin.sim.env import ExoLeaderFollowerEnv
@@ -87,6 +89,17 @@ class AdapterConfig:
         gravity: Add the gravity torque ``G(q)`` of the wearer's identified model at the
             measured angles, unscaled (a model-aware base: ``tau = a tau_PD + G(q)``, issue 17);
             needs ``stability_model="episode"`` (the same model as the bound).
+        feedforward: Add computed torque's feed-forward on the desired trajectory,
+            ``RNEA(q_d, v_d, a_d) + D v_d + F tanh(v_d / s)`` of the wearer's identified model
+            (:meth:`controllers.computed_torque.ComputedTorque.feedforward`), unscaled
+            (``task.base="ct"``: ``tau = a tau_PD + tau_ff``); it reads ``q_des``, ``v_des`` and
+            ``a_des`` from the step's info and, depending on the reference only, leaves the
+            certified loop (PD at the scale) unchanged. Needs ``stability_model="episode"``;
+            excludes ``gravity`` (its feed-forward already holds ``G``).
+        wearer_share: With ``feedforward``, leave the wearer the share of it they are estimated
+            to give (``task.base="ctw"``: the feed-forward of
+            :class:`controllers.wearer_share.WearerShareCT`, its estimator fed the whole torque
+            the adapter sends).
         scale_relative: The policy's output is a fraction of the bound, not the scale: the
             scale is ``u * b_j`` (the safe task, :mod:`controllers.learning.safe_task`); needs
             ``stability_bound``.
@@ -115,6 +128,8 @@ class AdapterConfig:
     scale_cutoff_hz: float = SCALE_CUTOFF_HZ
     gravity: bool = False
     residual: bool = False
+    feedforward: bool = False
+    wearer_share: bool = False
 
     @classmethod
     def for_task(cls, safety: str, base: str = "pd") -> AdapterConfig | None:
@@ -123,17 +138,30 @@ class AdapterConfig:
         runs it with."""
         if safety == "none":
             return None
-        return cls.safe(safety == "fraction", gravity=base == "pdg", residual=safety == "residual")
+        return cls.safe(
+            safety == "fraction",
+            gravity=base == "pdg",
+            residual=safety == "residual",
+            feedforward=base in ("ct", "ctw"),
+            wearer_share=base == "ctw",
+        )
 
     @classmethod
     def safe(
-        cls, relative: bool = False, gravity: bool = False, residual: bool = False
+        cls,
+        relative: bool = False,
+        gravity: bool = False,
+        residual: bool = False,
+        feedforward: bool = False,
+        wearer_share: bool = False,
     ) -> AdapterConfig:
         """The options the safe task trains with: the bound of each episode's wearer in the
         simulator's loop, 20 % margin, the 3 Hz low-pass scale filter; the policy's output the
         scale, clipped to the bound (``task.safety="bound"``), or with ``relative`` a fraction
         of the bound (``task.safety="fraction"``), or with ``residual`` a residual torque over
-        PD (``task.safety="residual"``); with ``gravity`` plus ``G(q)`` (``task.base="pdg"``)."""
+        PD (``task.safety="residual"``); with ``gravity`` plus ``G(q)`` (``task.base="pdg"``),
+        with ``feedforward`` plus computed torque's feed-forward (``task.base="ct"``), with
+        ``wearer_share`` less the wearer's estimated share of it (``task.base="ctw"``)."""
         return cls(
             stability_bound=True,
             stability_margin=0.2,
@@ -143,6 +171,8 @@ class AdapterConfig:
             scale_relative=relative,
             gravity=gravity,
             residual=residual,
+            feedforward=feedforward,
+            wearer_share=wearer_share,
         )
 
     def __post_init__(self) -> None:
@@ -159,6 +189,14 @@ class AdapterConfig:
                 "gravity=True needs stability_model='episode' (G comes from the wearer's "
                 "identified model, the bound's)"
             )
+        if self.feedforward and (self.stability_model != "episode" or self.gravity):
+            raise ParameterError(
+                "feedforward=True needs stability_model='episode' (the feed-forward comes from "
+                "the wearer's identified model, the bound's) and gravity=False (the "
+                "feed-forward already holds G)"
+            )
+        if self.wearer_share and not self.feedforward:
+            raise ParameterError("wearer_share=True needs feedforward=True")
         if self.scale_relative and not self.stability_bound:
             raise ParameterError("scale_relative=True needs stability_bound=True")
         if self.residual and (
@@ -238,6 +276,7 @@ class PDAdapter(Controller):
         self._dt = 1.0 / CONTROL_RATE
         self._smoother: ScaleSmoother | None = None
         self._gravity: tuple[Any, Any] | None = None
+        self._feedforward: ComputedTorque | None = None
         self.policy = policy
         self.bounds = (lo, hi)
         self.kp = gain_pair("kp", kp)
@@ -269,6 +308,9 @@ class PDAdapter(Controller):
         if self.config.gravity:
             model = env.episode.model.model  # the wearer as identified (AdapterConfig)
             self._gravity = (model, model.createData())
+        self._feedforward = (
+            feedforward_model(env, self.config.wearer_share) if self.config.feedforward else None
+        )
         self._limit = np.asarray(env.config.device.torque_limit, dtype=np.float64)
         self.last_residual = None
         features = getattr(self.policy, "features", None)
@@ -381,9 +423,45 @@ class PDAdapter(Controller):
         tau = scale * pd_torque(arr, self.preview_points, self.kp, self.kd)
         if self._gravity is not None:
             tau = tau + gravity_torque(*self._gravity, arr[0:2])
+        if self._feedforward is not None:
+            tau = tau + desired_feedforward(self._feedforward, arr, info)
         if self.last_residual is not None:
             tau = tau + self.last_residual
+        if isinstance(self._feedforward, WearerShareCT):
+            self._feedforward.applied(tau)
         return tau
+
+
+def feedforward_model(env: ExoLeaderFollowerEnv, wearer_share: bool = False) -> ComputedTorque:
+    """Computed torque on the episode's wearer as identified (``env.episode.model``), reset on
+    ``env``: the model-aware base's feed-forward (:attr:`AdapterConfig.feedforward`); with
+    ``wearer_share`` the share-estimating one (:class:`~controllers.wearer_share.WearerShareCT`)."""
+    from controllers.computed_torque import ComputedTorque
+
+    kind = WearerShareCT if wearer_share else ComputedTorque
+    ct = kind(nominal=env.episode.model, name="feedforward")
+    ct.reset(env)
+    return ct
+
+
+def desired_feedforward(ct: ComputedTorque, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
+    """``ct``'s feed-forward on the desired trajectory of the step's ``info`` [N m] (a
+    :class:`~controllers.wearer_share.WearerShareCT`'s less the wearer's share, its estimator
+    stepped on ``obs``; the caller reports the step's whole torque with its ``applied``)."""
+    try:
+        q_d, v_d, a_d = info["q_des"], info["v_des"], info["a_des"]
+    except KeyError as exc:
+        raise ParameterError(
+            f"the model-aware base needs the desired trajectory in the step's info; {exc} is "
+            "missing (a runtime without it runs the PD base)"
+        ) from None
+    if isinstance(ct, WearerShareCT):
+        return ct.share_feedforward(obs, info)
+    return ct.feedforward(
+        np.asarray(q_d, dtype=np.float64),
+        np.asarray(v_d, dtype=np.float64),
+        np.asarray(a_d, dtype=np.float64),
+    )
 
 
 def gravity_torque(model: Any, data: Any, q: np.ndarray) -> np.ndarray:

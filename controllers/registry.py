@@ -1,9 +1,9 @@
 """Controllers by specification: ``make_controller("td3:PATH")`` and the registry behind it.
 
-``pd``, ``ct[:E]``, ``pdg[:E]``, ``td3[:PATH]``, ``const:A[/B]``, ``transparent[:G]`` and
-``guarded:SPEC`` (the oscillation guard of :mod:`controllers.guard` around ``SPEC``) are built
-in; ``ppo``, ``floor``, ``mpc`` and ``exported`` (an ``exo export`` folder) register themselves
-when their module is first needed (:data:`PLUGINS`); anything else with
+``pd``, ``ct[:E]``, ``pdg[:E]``, ``ctw[:E]``, ``td3[:PATH]``, ``const:A[/B]``,
+``transparent[:G]`` and ``guarded:SPEC`` (the oscillation guard of :mod:`controllers.guard`
+around ``SPEC``) are built in; ``ppo``, ``floor``, ``mpc`` and ``exported`` (an ``exo export``
+folder) register themselves when their module is first needed (:data:`PLUGINS`); anything else with
 :func:`register_controller`.
 """
 
@@ -101,6 +101,12 @@ def _ct(arg: str | None) -> Controller:
     from controllers.computed_torque import ComputedTorque
 
     return ComputedTorque(**_nominal("ct", arg))
+
+
+def _ctw(arg: str | None) -> Controller:
+    from controllers.wearer_share import WearerShareCT
+
+    return WearerShareCT(**_nominal("ctw", arg))
 
 
 def _pdg(arg: str | None) -> Controller:
@@ -215,6 +221,7 @@ for _prefix, _factory in (
     ("pd", _pd),
     ("ct", _ct),
     ("pdg", _pdg),
+    ("ctw", _ctw),
     ("td3", _td3),
     ("td3_safe", _td3_safe),
     ("td3_residual", _td3_residual),
@@ -231,7 +238,9 @@ def make_controller(spec: str) -> Controller:
     ``pd`` (eq. 7), ``ct`` (computed torque, true model), ``ct:E`` (nominal masses and inertias
     ``1 + E`` times the true ones), ``ct:FILE`` (a fixed nominal model: a URDF, e.g. an
     identified one, or a parameters file), ``pdg`` / ``pdg:E`` / ``pdg:FILE`` (PD plus the
-    nominal model's gravity torque, :mod:`controllers.gravity`), ``td3`` (the shipped adapter),
+    nominal model's gravity torque, :mod:`controllers.gravity`), ``ctw`` / ``ctw:E`` /
+    ``ctw:FILE`` (computed torque that leaves the wearer the share of the feed-forward it
+    estimates they give, :mod:`controllers.wearer_share`), ``td3`` (the shipped adapter),
     ``td3:PATH`` (a checkpoint; one trained on the safe task runs with
     :meth:`~controllers.adapter.AdapterConfig.safe`), ``td3_safe`` / ``td3_safe:dense`` (the
     shipped safe adapters, trained on the benchmark suite's training split with the certified

@@ -4,21 +4,21 @@ held-out wearers / held-out gaits, with issue 16's targets per adapter.
 Per condition (``controllers.suite``; split ``controllers.suite.SPLITS``), on ``--episodes``
 evaluation episodes (the same seeds for every controller): ``pd``; ``best_const``, the best
 ``const:a/b`` of a per-joint grid within the condition's certified stability bound
-(``controllers.suite_run``; it knows the condition: an oracle baseline) and
-``best_smooth_const``, the best of the same grid whose torque meets the smoothness targets
-(sign flips, HF fraction, no chatter: what a constant can do within the rules); ``ct`` (true model);
-``pdg``; the adapters ``td3`` (shipped, the paper's task), ``td3_bounded`` (the same policy with
-the bound and linear interpolation, ``controllers.adapter.AdapterConfig``), ``td3_safe`` and
-``td3_safe_dense`` (the safe adapters trained on the training split with the bound and
-smoothness in the loop, ``docs/safe_adaptation.md``), ``td3_residual`` (PD plus a bounded,
-low-passed residual torque, trained the same way), ``ppo`` (shipped), ``ppo_safe`` (PPO on the
-safe task) and ``ppo_residual`` (PPO's residual adapter); and, unless
-``--no-floor``, the optimal-control ``floor`` on the first episode of the ``--floor-conditions``
-(cached under ``--cache`` by ``Condition.key``). Metrics per controller: RMSE per joint and
-summed, its ratio to PD's, sign-flip rate, HF fraction, chatter events, saturation, ROM exits;
-issue 16's targets (``controllers.suite_run.target_checks``) for every controller but PD; per
-condition ``limit``: ct's saturation share, the torque need over the limit
-(:data:`LIMITED_SHARE`) and, with the floor, floor / ct on episode 0.
+(``controllers.suite_run``; it knows the condition: an oracle baseline) and ``best_smooth_const``,
+the best of the same grid whose torque meets the smoothness targets (sign flips, HF fraction, no
+chatter: what a constant can do within the rules); ``ct`` (true model); ``pdg``; ``ctw`` (computed
+torque leaving the wearer the share it estimates online, ``controllers.wearer_share``); the
+adapters ``td3`` (shipped, the paper's task), ``td3_bounded`` (the same policy with the bound and
+linear interpolation, ``controllers.adapter.AdapterConfig``), ``td3_safe`` and ``td3_safe_dense``
+(the safe adapters trained on the training split with the bound and smoothness in the loop,
+``docs/safe_adaptation.md``), ``td3_residual`` (PD plus a bounded, low-passed residual torque,
+trained the same way), ``ppo`` (shipped), ``ppo_safe`` (PPO on the safe task) and ``ppo_residual``
+(PPO's residual adapter); and, unless ``--no-floor``, the optimal-control ``floor`` on the first
+episode of the ``--floor-conditions`` (cached under ``--cache`` by ``Condition.key``). Metrics per
+controller: RMSE per joint and summed, its ratio to PD's, sign-flip rate, HF fraction, chatter
+events, saturation, ROM exits; issue 16's targets (``controllers.suite_run.target_checks``) for
+every controller but PD; per condition ``limit``: ct's saturation share, the torque need over the
+limit (:data:`LIMITED_SHARE`) and, with the floor, floor / ct on episode 0.
 
     python -m tools.bench_suite [--conditions a,b] [--episodes 2] [--no-floor] [--cache DIR]
         [--quick] [--json FILE] [--docs] [--figure FILE] [--floor-conditions a,b]
@@ -57,8 +57,8 @@ from tools.errors import main_for
 
 #: Controllers every condition runs (``best_const`` and ``floor`` besides).
 BASE = (
-    "pd", "ct", "pdg", "td3", "td3_bounded", "td3_safe", "td3_safe_dense", "td3_residual", "ppo",
-    "ppo_safe", "ppo_residual",
+    "pd", "ct", "pdg", "ctw", "td3", "td3_bounded", "td3_safe", "td3_safe_dense", "td3_residual",
+    "ppo", "ppo_safe", "ppo_residual",
 )  # fmt: skip
 #: Adapters whose targets the report counts.
 ADAPTERS = (
@@ -66,7 +66,7 @@ ADAPTERS = (
     "ppo_residual",
 )  # fmt: skip
 #: Column order of the reports.
-COLUMNS = ("pd", "best_const", "best_smooth_const", "ct", "pdg", *ADAPTERS, "floor")
+COLUMNS = ("pd", "best_const", "best_smooth_const", "ct", "pdg", "ctw", *ADAPTERS, "floor")
 #: Registry specifications of the keys that are not one.
 SPECS = {"td3_safe_dense": "td3_safe:dense"}
 #: Conditions of ``--quick`` (episode 1.1 s, one episode).
@@ -251,7 +251,7 @@ def _checks(t: dict[str, Any] | None) -> str:
 
 def markdown(report: dict[str, Any]) -> str:
     """The summary table: per condition the RMSE ratio to PD and the adapters' target checks."""
-    shown = ("ct", "pdg", *ADAPTERS, "floor")
+    shown = ("ct", "pdg", "ctw", *ADAPTERS, "floor")
     head = (
         "| split | condition | PD sum [deg] | best const / smooth | "
         + " | ".join(shown)

@@ -74,8 +74,10 @@ RESIDUAL_FIELDS: dict[str, object] = {"task.safety": "residual", "task.bounds": 
 SAFETY_MODES = ("none", "bound", "fraction", "residual")
 #: ``task.conditions`` values: ``""`` (the task's own env) or a split of the benchmark suite.
 CONDITION_SETS = ("", "train")
-#: ``task.base`` values: the torque the scale multiplies (``"pdg"`` adds the model's gravity).
-BASES = ("pd", "pdg")
+#: ``task.base`` values: the torque the scale multiplies (``"pdg"`` adds the model's gravity,
+#: ``"ct"`` the model's whole feed-forward on the desired trajectory, as computed torque's,
+#: ``"ctw"`` that less the wearer's share estimated online, as ``ctw``'s).
+BASES = ("pd", "pdg", "ct", "ctw")
 
 
 def check_ints(group: Any, names: tuple[str, ...]) -> None:
@@ -123,9 +125,13 @@ class TaskConfig:
             (``safety="bound"`` only; :class:`~controllers.learning.safe_task.SafeAdapterWrapper`).
         conditions: ``""`` (this task's own env) or ``"train"``: each episode draws a
             condition of the suite's training split (``controllers.suite.SPLITS``).
-        base: ``"pd"`` (``tau = a tau_PD``) or ``"pdg"`` (``tau = a tau_PD + G(q)``, the
+        base: ``"pd"`` (``tau = a tau_PD``), ``"pdg"`` (``tau = a tau_PD + G(q)``, the
             gravity of the wearer's identified model unscaled: the model-aware base of issue
-            17); ``"pdg"`` needs a safe task.
+            17) or ``"ct"`` (``tau = a tau_PD + tau_ff``, ``tau_ff`` computed torque's
+            feed-forward on the desired trajectory, ``RNEA(q_d, v_d, a_d)`` plus the device's
+            friction, from the same identified model, unscaled) or ``"ctw"`` (the same less the
+            share of it the wearer is estimated to give, :mod:`controllers.wearer_share`); a
+            model-aware base needs a safe task.
     """
 
     bounds: tuple[float, float]

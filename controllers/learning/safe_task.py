@@ -50,10 +50,13 @@ from controllers.adapter import (
     RESIDUAL_CUTOFF_HZ,
     SCALE_CUTOFF_HZ,
     ScaleSmoother,
+    desired_feedforward,
+    feedforward_model,
     gravity_torque,
 )
 from controllers.learning.config import CONDITION_SETS, SAFETY_MODES
 from controllers.stability import episode_bound
+from controllers.wearer_share import WearerShareCT
 from exo_pin.conventions import CONTROL_RATE
 from exo_pin.exceptions import ParameterError, ShapeError
 from exo_pin.sim.env import ExoLeaderFollowerEnv
@@ -61,6 +64,7 @@ from exo_pin.sim.wrappers import ScaledPD
 
 if TYPE_CHECKING:
     from controllers.base import Controller
+    from controllers.computed_torque import ComputedTorque
     from controllers.learning.config import TaskConfig
     from exo_pin.sim.config import EnvConfig
 
@@ -126,6 +130,8 @@ class SafeAdapterWrapper(ScaledPD, gym.Wrapper[np.ndarray, np.ndarray, np.ndarra
         relative: bool = False,
         gravity: bool = False,
         residual: bool = False,
+        feedforward: bool = False,
+        wearer_share: bool = False,
     ) -> None:
         super().__init__(env)
         from controllers.smoothness import HF_CUTOFF_HZ
@@ -147,6 +153,15 @@ class SafeAdapterWrapper(ScaledPD, gym.Wrapper[np.ndarray, np.ndarray, np.ndarra
         self._limit = np.asarray(config.device.torque_limit, dtype=np.float64)
         self.gravity = bool(gravity)
         self._gravity: tuple[Any, Any] | None = None
+        if feedforward and gravity:
+            raise ParameterError("feedforward and gravity exclude each other (the feed-forward "
+                                 "already holds G)")  # fmt: skip
+        self.feedforward = bool(feedforward)
+        if wearer_share and not feedforward:
+            raise ParameterError("wearer_share needs feedforward")
+        self.wearer_share = bool(wearer_share)
+        self._feedforward: ComputedTorque | None = None
+        self._info: dict[str, Any] = {}
         if not (np.isfinite(smoothness_weight) and smoothness_weight >= 0.0):
             raise ParameterError(f"smoothness_weight={smoothness_weight!r} must be >= 0")
         self.repeat = int(repeat)
@@ -176,8 +191,11 @@ class SafeAdapterWrapper(ScaledPD, gym.Wrapper[np.ndarray, np.ndarray, np.ndarra
         if self.gravity:
             model = base.episode.model.model
             self._gravity = (model, model.createData())
+        if self.feedforward:
+            self._feedforward = feedforward_model(base, self.wearer_share)
         self._prev = None
         self._obs = obs
+        self._info = info
         self._highpass.reset()
         info["bound"] = self._bound.copy()
         return obs, info
@@ -200,7 +218,7 @@ class SafeAdapterWrapper(ScaledPD, gym.Wrapper[np.ndarray, np.ndarray, np.ndarra
         weight = self.smoothness_weight
         total, penalty = 0.0, 0.0
         obs, terminated, truncated = self._obs, False, False
-        info: dict[str, Any] = {}
+        info: dict[str, Any] = self._info
         scale = decision
         pd_scale = np.minimum(1.0, self._bound)
         for _ in range(self.repeat):
@@ -209,8 +227,12 @@ class SafeAdapterWrapper(ScaledPD, gym.Wrapper[np.ndarray, np.ndarray, np.ndarra
             tau = scale * self._pd(obs)
             if self._gravity is not None:
                 tau = tau + gravity_torque(*self._gravity, obs[0:2])
+            if self._feedforward is not None:
+                tau = tau + desired_feedforward(self._feedforward, obs, info)
             if residual is not None:
                 tau = tau + residual
+            if isinstance(self._feedforward, WearerShareCT):
+                self._feedforward.applied(tau)
             obs, reward, terminated, truncated, info = self.env.step(tau)
             high = self._highpass(np.asarray(info.get("tau_applied", tau)))
             cost = weight * float(high @ high)
@@ -220,6 +242,7 @@ class SafeAdapterWrapper(ScaledPD, gym.Wrapper[np.ndarray, np.ndarray, np.ndarra
                 break
         self._prev = decision
         self._obs = obs
+        self._info = info
         info["scale"] = scale
         info["smoothness_penalty"] = penalty
         return obs, total, terminated, truncated, info
@@ -249,6 +272,8 @@ def safe_env(task: TaskConfig, repeat: int) -> SafeAdapterWrapper:
         relative=task.safety == "fraction",
         gravity=task.base == "pdg",
         residual=task.safety == "residual",
+        feedforward=task.base in ("ct", "ctw"),
+        wearer_share=task.base == "ctw",
     )
 
 

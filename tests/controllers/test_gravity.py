@@ -108,7 +108,8 @@ def test_nominal_model_files_in_specs(tmp_path: Path) -> None:
 
 
 def test_identified_model_gives_the_true_model_results(tmp_path: Path, capsys) -> None:
-    """The identification flow: identify a wearer, then run ct and pdg on its identified URDF."""
+    """The identification flow: identify a wearer, then run ct, pdg and ctw (the model-aware
+    adaptive controller) on its identified URDF."""
     import json
 
     from exo_pin.model.parameters import LegParameters
@@ -129,12 +130,12 @@ def test_identified_model_gives_the_true_model_results(tmp_path: Path, capsys) -
     )
     out = tmp_path / "e.json"
     prior = Path(__file__).resolve().parents[2] / "urdf" / "exo_leg.urdf"  # the default subject
-    specs = f"ct,ct:{urdf},pdg,pdg:{urdf},pdg:{prior}"
+    specs = f"ct,ct:{urdf},pdg,pdg:{urdf},pdg:{prior},ctw,ctw:{urdf}"
     args = ["evaluate", "--controllers", specs, "--subject", str(subject), "--subjects", "1"]
     assert main([*args, "--duration", "2.2", "--json", str(out)]) == 0
     capsys.readouterr()
     results = json.loads(out.read_text())["controllers"]
-    for name in ("ct", "pdg"):
+    for name in ("ct", "pdg", "ctw"):
         true_rmse = results[name]["rmse_deg"]
         identified = results[f"{name}:me"]["rmse_deg"]
         for joint in ("hip", "knee"):

@@ -188,14 +188,20 @@ def test_quick_run_json_structure(tmp_path: Path, capsys: pytest.CaptureFixture[
         "ppo_safe",
         "ppo_residual",
     } == adapters
-    assert set(rows) - {"best_smooth_const"} == {"pd", "ct", "pdg", *adapters, "best_const"}
+    assert set(rows) - {"best_smooth_const"} == {"pd", "ct", "pdg", "ctw", *adapters, "best_const"}
     assert rows["pd"]["rmse_vs_pd"] == 1.0
     assert cond["episode_duration_s"] == 1.1
     best = rows["best_const"]
     a, b = (float(x) for x in best["spec"].removeprefix("const:").split("/"))
     assert max(a, b) <= cond["bound"]["common"]
     assert best["rmse_sum_deg"] == min(v for v in cond["grid_rmse_sum_deg"].values())
-    assert set(cond["targets"]) - {"best_smooth_const"} == {"ct", "pdg", *adapters, "best_const"}
+    assert set(cond["targets"]) - {"best_smooth_const"} == {
+        "ct",
+        "pdg",
+        "ctw",
+        *adapters,
+        "best_const",
+    }
     if "best_smooth_const" in rows:  # a constant whose torque meets the smoothness targets
         smooth = cond["targets"]["best_smooth_const"]
         assert smooth["flip_rate"] and smooth["hf_fraction"] and smooth["no_chatter"]

@@ -62,12 +62,14 @@ def _schedule(n: int) -> list[np.ndarray]:
 
 
 @pytest.mark.parametrize(
-    ("relative", "gravity", "residual"),
-    [(False, False, False), (True, False, False), (False, True, False), (False, False, True),
-     (False, True, True)],
+    ("relative", "gravity", "residual", "feedforward", "share"),
+    [(False, False, False, False, False), (True, False, False, False, False),
+     (False, True, False, False, False), (False, False, True, False, False),
+     (False, True, True, False, False), (False, False, True, True, False),
+     (False, False, True, True, True)],
 )  # fmt: skip
 def test_the_training_wrapper_and_the_deployed_adapter_apply_the_same_torque(
-    relative: bool, gravity: bool, residual: bool
+    relative: bool, gravity: bool, residual: bool, feedforward: bool, share: bool
 ) -> None:
     config = EnvConfig(subject=LIGHT, episode_duration=0.6)
     high = 1.0 if relative else 2.0
@@ -79,8 +81,9 @@ def test_the_training_wrapper_and_the_deployed_adapter_apply_the_same_torque(
     env = gym.wrappers.TimeLimit(ExoLeaderFollowerEnv(config), config.max_episode_steps)
     recorder = _Recorder(env)
     wrapper = SafeAdapterWrapper(
-        recorder, bounds, (100.0, 100.0), (50.0, 50.0), 10, 0.0, relative, gravity, residual
-    )
+        recorder, bounds, (100.0, 100.0), (50.0, 50.0), 10, 0.0, relative, gravity, residual,
+        feedforward, share,
+    )  # fmt: skip
     wrapper.reset(seed=11)
     trained = []
     for u in decisions:
@@ -89,7 +92,9 @@ def test_the_training_wrapper_and_the_deployed_adapter_apply_the_same_torque(
         if term or trunc:
             break
     it = iter(decisions)
-    safe = AdapterConfig.safe(relative, gravity=gravity, residual=residual)
+    safe = AdapterConfig.safe(
+        relative, gravity=gravity, residual=residual, feedforward=feedforward, wearer_share=share
+    )
     adapter = PDAdapter(lambda obs: next(it), bounds, hold_steps=10, config=safe)
     ro = run_episode(ExoLeaderFollowerEnv(config), adapter, 11)
     # the deployed adapter's scale at the last step of each decision is the wrapper's, and so
@@ -116,6 +121,40 @@ def test_the_model_aware_base_adds_the_wearers_gravity_unscaled() -> None:
     expected = "base='pdg' needs safety='bound', 'fraction' or 'residual'"
     with pytest.raises(ParameterError, match=expected):
         TaskConfig(bounds=(0.0, 2.0), base="pdg")
+
+
+def test_the_feedforward_base_adds_computed_torques_feedforward_unscaled() -> None:
+    from controllers.computed_torque import ComputedTorque
+
+    env = ExoLeaderFollowerEnv(EnvConfig(subject=LIGHT, episode_duration=0.2))
+    obs, info = env.reset(seed=0)
+    decide = lambda o: np.array([0.2, -0.1])  # noqa: E731
+    safe = AdapterConfig.safe(residual=True)
+    plain = PDAdapter(decide, (-0.3, 0.3), config=safe)
+    model = PDAdapter(
+        decide, (-0.3, 0.3), config=AdapterConfig.safe(residual=True, feedforward=True)
+    )
+    ct = ComputedTorque()
+    for c in (plain, model, ct):
+        c.reset(env)
+    for _ in range(5):  # computed torque is PD plus the feed-forward: the base adds the latter
+        feedback = ct.kp * (info["q_des"] - obs[0:2]) + ct.kd * (info["v_des"] - obs[2:4])
+        ff = ct(obs, info) - feedback
+        np.testing.assert_allclose(model(obs, info), plain(obs, info) + ff, rtol=1e-12)
+        obs, _, _, _, info = env.step(np.zeros(2))
+    assert np.abs(ff).max() > 1.0  # a term that matters
+    with pytest.raises(ParameterError, match="the model-aware base needs the desired trajectory"):
+        model(obs, {})
+    with pytest.raises(ParameterError, match="feedforward=True needs stability_model='episode'"):
+        AdapterConfig(feedforward=True)
+    with pytest.raises(ParameterError, match="gravity=False"):
+        AdapterConfig.safe(gravity=True, feedforward=True)
+    assert AdapterConfig.for_task("residual", "ct") == AdapterConfig.safe(
+        residual=True, feedforward=True
+    )
+    assert AdapterConfig.for_task("residual", "ctw").wearer_share
+    with pytest.raises(ParameterError, match="wearer_share=True needs feedforward=True"):
+        AdapterConfig.safe(residual=True, wearer_share=True)
 
 
 def test_a_scale_above_the_bound_gets_the_bound() -> None:

@@ -1,0 +1,201 @@
+"""Computed torque that leaves the wearer their own share: the share estimated online (``ctw``).
+
+Computed torque (:mod:`controllers.computed_torque`) adds the nominal model's whole inverse
+dynamics on the desired trajectory. A wearer who still produces part of that torque then gets it
+twice: on the suite's 60 %-residual wearer ``ct`` is 1.5x PD's error. The device can measure how
+much the wearer gives. Over each control step the leg obeys
+``M(q) a + h(q, v) + D v + F tanh(v / s) = u + tau_w`` (device torque ``u``, wearer ``tau_w``,
+disturbances in ``tau_w``), so with the nominal model the wearer's torque over the last step is
+
+    tau_w_hat[k] = RNEA(q, v, a)[k] + D v + F tanh(v / s) - u[k - 1]
+
+from the encoders' angle, velocity and acceleration (the observation's ``q``, ``v``, ``a``) and
+the torque the device applied (its own command, saturated at the limit as the driver saturates
+it). Per joint, recursive least squares with exponential forgetting (time constant ``tau_s``)
+fits ``tau_w_hat[k] ~ s_j ff_j[k - 1] + c_j`` on the last step's feed-forward
+``ff = RNEA(q_d, v_d, a_d)`` (and a constant ``c_j`` for the wearer's torque that does not follow
+the gait: passive springs about a rest angle, a steady push). The share ``s_j``, bounded to
+``[0, 1]`` (the wearer neither fights the gait nor gives more than all of it), passes a critically
+damped low-pass (``cutoff_hz``, :class:`~controllers.adapter.ScaleSmoother`) and leaves
+
+    tau = (1 - s) RNEA(q_d, v_d, a_d) + D v_d + F tanh(v_d / s) + Kp (q_d - q) + Kd (v_d - v)
+
+The desired acceleration is the reference spline's, piecewise linear between the leader's 50 Hz
+samples: its kinks every 20 ms put computed torque's command above 25 Hz (on the default
+condition's first episode 2.1e-4 of ``ct``'s commanded hip torque power, PD's 1.3e-5; ``ctw``'s
+1.2e-5; what remains in the *applied* torque is the corners of the driver's saturation, where the
+feed-forward asks for more than the limit). ``ctw`` uses instead the acceleration averaged over one
+leader period centred on the step, ``(v_d(k + 5) - v_d(k - 5)) / (10 dt)``, which cancels those
+harmonics without a lag: the difference ``(v_d(k + 10) - v_d(k)) / (10 dt)`` of the
+observation's first two preview samples (10 control steps apart), kept 5 steps
+(:data:`SMOOTHING_STEPS`; the spline's own ``a_d`` until then, and throughout when the preview is
+not spaced one leader period). The share starts at 0 (``ct`` itself) each episode.
+
+The feedback is the paper's PD, unscaled; the share only scales a feed-forward that depends on the
+reference, so the certified bound of the PD loop (:mod:`controllers.stability`) is the loop's while
+the share is constant. The estimator closes a slow second loop (through the measured acceleration),
+kept apart from the PD loop's time scale by its 1 s forgetting and the 1 Hz filter: argued by that
+separation, not certified.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import pinocchio as pin
+
+from controllers.computed_torque import ComputedTorque
+from exo_pin.conventions import CONTROL_RATE, IMU_RATE
+from exo_pin.exceptions import ParameterError
+from exo_pin.model.parameters import FRICTION_SMOOTHING
+
+if TYPE_CHECKING:
+    from exo_pin.sim.env import ExoLeaderFollowerEnv
+
+#: Forgetting time constant of the share's least squares [s] (about a stride).
+SHARE_TIME_CONSTANT_S = 1.0
+#: Cut-off of the share's low-pass [Hz].
+SHARE_CUTOFF_HZ = 1.0
+#: Control steps per leader sample: the averaging window of the desired acceleration.
+LEADER_PERIOD_STEPS = int(round(CONTROL_RATE / IMU_RATE))
+#: The window's centre lies this many steps behind its newest sample.
+SMOOTHING_STEPS = LEADER_PERIOD_STEPS // 2
+#: Initial covariance of the least squares (a diffuse prior: the first strides decide).
+PRIOR_COVARIANCE = 1.0e2
+
+
+class WearerShareCT(ComputedTorque):
+    """Computed torque with the wearer's share of the feed-forward estimated online (module
+    docstring).
+
+    Args:
+        time_constant: Forgetting time constant of the least squares [s], > 0.
+        cutoff_hz: Cut-off of the share's low-pass [Hz], > 0.
+        nominal, kp, kd, model_error: As :class:`~controllers.computed_torque.ComputedTorque`
+            (the estimator uses the same nominal model as the feed-forward).
+        name: Label; default ``"ctw"`` or ``"ctw:<e>"``.
+
+    Attributes:
+        share: The filtered share (hip, knee) of the last call, in [0, 1].
+        raw_share: The least squares' share before the bound and the filter.
+    """
+
+    def __init__(
+        self,
+        time_constant: float = SHARE_TIME_CONSTANT_S,
+        cutoff_hz: float = SHARE_CUTOFF_HZ,
+        nominal: Any = None,
+        kp: tuple[float, float] | None = None,
+        kd: tuple[float, float] | None = None,
+        model_error: float = 0.0,
+        name: str | None = None,
+    ) -> None:
+        for label, value in (("time_constant", time_constant), ("cutoff_hz", cutoff_hz)):
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise ParameterError(f"{label}={value!r} must be a number > 0")
+            if not (np.isfinite(value) and value > 0.0):
+                raise ParameterError(f"{label}={value!r} must be finite and > 0")
+        gains: dict[str, Any] = {}
+        if kp is not None:
+            gains["kp"] = kp
+        if kd is not None:
+            gains["kd"] = kd
+        super().__init__(nominal=nominal, model_error=model_error, **gains)
+        if name is None:
+            name = "ctw" if self.model_error == 0.0 else f"ctw:{self.model_error:g}"
+        self.name = name
+        self.time_constant = float(time_constant)
+        self.cutoff_hz = float(cutoff_hz)
+        self.share = np.zeros(2)
+        self.raw_share = np.zeros(2)
+
+    def reset(self, env: ExoLeaderFollowerEnv) -> None:
+        from controllers.adapter import ScaleSmoother
+
+        super().reset(env)
+        dt = float(env.config.control_dt)
+        if self.time_constant <= dt:
+            raise ParameterError(
+                f"time_constant={self.time_constant!r} s must exceed the control period {dt} s"
+            )
+        self._dt = dt
+        self._forget = 1.0 - dt / self.time_constant
+        self._cov = np.stack([np.eye(2) * PRIOR_COVARIANCE for _ in range(2)])
+        self._theta = np.zeros((2, 2))
+        self._smoother = ScaleSmoother(self.cutoff_hz, dt)
+        self._smoother.reset(np.zeros(2))
+        self._limit = np.asarray(env.config.device.torque_limit, dtype=np.float64)
+        self._last_u: np.ndarray | None = None
+        self._last_ff = np.zeros(2)
+        self.share = np.zeros(2)
+        self.raw_share = np.zeros(2)
+        offsets = env.config.preview_offsets
+        self._window = len(offsets) > 1 and int(offsets[1]) == LEADER_PERIOD_STEPS
+        p = int(env.config.preview_points)
+        v0 = 6 + 2 * p  # the observation's v_des block: (offset, joint) row-major
+        self._v_now, self._v_next = slice(v0, v0 + 2), slice(v0 + 2, v0 + 4)
+        self._differences: list[np.ndarray] = []
+
+    def wearer_torque(
+        self, q: np.ndarray, v: np.ndarray, a: np.ndarray, u: np.ndarray
+    ) -> np.ndarray:
+        """The wearer's torque the nominal model says the last step took [N m] (module
+        docstring): ``RNEA(q, v, a) + D v + F tanh(v / s) - u``."""
+        tau = np.asarray(pin.rnea(self._pin_model, self._pin_data, q, v, a))
+        friction = self._damping * v + self._friction * np.tanh(v / FRICTION_SMOOTHING)
+        return tau + friction - u
+
+    def _update(self, tau_w: np.ndarray) -> None:
+        """One forgetting least-squares step per joint on ``(ff[k - 1], 1)``."""
+        lam = self._forget
+        for j in range(2):
+            x = np.array([self._last_ff[j], 1.0])
+            cov = self._cov[j]
+            px = cov @ x
+            gain = px / (lam + x @ px)
+            self._theta[j] += gain * (tau_w[j] - x @ self._theta[j])
+            self._cov[j] = (cov - np.outer(gain, px)) / lam
+        self.raw_share = self._theta[:, 0].copy()
+
+    def share_feedforward(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
+        """One step's feed-forward [N m], ``(1 - s) RNEA(q_d, v_d, a_s) + D v_d + F tanh(v_d / s)``,
+        after the estimator has taken the last step (the torque :meth:`applied` last recorded).
+        The base of a learned residual (``task.base="ctw"``) calls this, adds its own terms and
+        reports the total with :meth:`applied`."""
+        if self._model is None:
+            raise RuntimeError(f"{self.name}: call reset(env) before the first step")
+        q = np.asarray(obs[0:2], dtype=np.float64)
+        v = np.asarray(obs[2:4], dtype=np.float64)
+        if self._last_u is not None:
+            a = np.asarray(obs[4:6], dtype=np.float64)
+            self._update(self.wearer_torque(q, v, a, self._last_u))
+        self.share = self._smoother.step(np.clip(self.raw_share, 0.0, 1.0))
+        q_des = np.asarray(info["q_des"], dtype=np.float64)
+        v_des = np.asarray(info["v_des"], dtype=np.float64)
+        a_des = np.asarray(info["a_des"], dtype=np.float64)
+        if self._window:
+            step = LEADER_PERIOD_STEPS * self._dt
+            v_now = np.asarray(obs[self._v_now], dtype=np.float64)
+            v_next = np.asarray(obs[self._v_next], dtype=np.float64)
+            self._differences.append((v_next - v_now) / step)
+            if len(self._differences) > SMOOTHING_STEPS:
+                a_des = self._differences.pop(0)
+        rnea = np.asarray(pin.rnea(self._pin_model, self._pin_data, q_des, v_des, a_des))
+        self._last_ff = rnea
+        friction = self._damping * v_des + self._friction * np.tanh(v_des / FRICTION_SMOOTHING)
+        return (1.0 - self.share) * rnea + friction
+
+    def applied(self, tau: np.ndarray) -> None:
+        """Record the step's whole command [N m] (saturated at the limit, as the driver does):
+        the device torque the next step's estimate subtracts."""
+        self._last_u = np.clip(np.asarray(tau, dtype=np.float64), -self._limit, self._limit)
+
+    def __call__(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
+        obs = self._check_obs(obs)
+        ff = self.share_feedforward(obs, info)
+        q_des = np.asarray(info["q_des"], dtype=np.float64)
+        v_des = np.asarray(info["v_des"], dtype=np.float64)
+        tau = ff + self.kp * (q_des - obs[0:2]) + self.kd * (v_des - obs[2:4])
+        self.applied(tau)
+        return tau

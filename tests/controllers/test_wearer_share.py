@@ -1,0 +1,108 @@
+"""Computed torque with the wearer's share estimated online (``ctw``): the estimate, the torque
+law, the smoothed acceleration, the registry and bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from controllers import make_controller
+from controllers.computed_torque import ComputedTorque
+from controllers.wearer_share import LEADER_PERIOD_STEPS, SMOOTHING_STEPS, WearerShareCT
+from exo_pin.exceptions import ParameterError
+from exo_pin.model.parameters import FRICTION_SMOOTHING
+from exo_pin.sim.config import EnvConfig
+from exo_pin.sim.env import ExoLeaderFollowerEnv
+from exo_pin.sim.wearer import DisturbanceConfig, HumanConfig
+
+
+def _episode(fraction: float, duration: float = 2.2) -> tuple[WearerShareCT, list[np.ndarray]]:
+    config = EnvConfig(
+        human=HumanConfig(residual_fraction=fraction),
+        disturbance=DisturbanceConfig.clean(),
+        episode_duration=duration,
+    )
+    env = ExoLeaderFollowerEnv(config)
+    obs, info = env.reset(seed=2)
+    ctw = WearerShareCT()
+    ctw.reset(env)
+    shares = []
+    for _ in range(config.max_episode_steps):
+        obs, _, term, _, info = env.step(ctw(obs, info))
+        shares.append(ctw.share.copy())
+        assert not term
+    return ctw, shares
+
+
+@pytest.mark.parametrize("fraction", [0.0, 0.3, 0.6])
+def test_the_share_converges_to_the_oracle_wearers_fraction(fraction: float) -> None:
+    """The oracle wearer gives ``f RNEA(q_d, v_d, a_d)`` of the true model (no passive springs
+    by default, no disturbance): the estimate finds ``f`` at both joints within two strides,
+    although the hip is saturated for part of them (the estimator uses the applied torque)."""
+    ctw, shares = _episode(fraction)
+    np.testing.assert_allclose(shares[-1], fraction, atol=0.02)
+    assert np.all((np.array(shares) >= 0.0) & (np.array(shares) <= 1.0))
+    assert shares[0].tolist() == [0.0, 0.0]  # starts as computed torque: no share yet
+
+
+def test_the_first_step_is_computed_torque_and_later_ones_leave_the_share() -> None:
+    env = ExoLeaderFollowerEnv(EnvConfig(episode_duration=0.4))
+    obs, info = env.reset(seed=5)
+    ctw, ct = WearerShareCT(), ComputedTorque()
+    for c in (ctw, ct):
+        c.reset(env)
+    np.testing.assert_allclose(ctw(obs, info), ct(obs, info), rtol=1e-12)
+    history = [obs[6 + 2 * env.config.preview_points :].astype(np.float64)]
+    for k in range(1, 60):
+        obs, _, _, _, info = env.step(ct(obs, info))
+        history.append(obs[6 + 2 * env.config.preview_points :].astype(np.float64))
+        tau = ctw(obs, info)
+        # the law: (1 - s) RNEA(q_d, v_d, a_s) + friction(v_d) + PD, a_s the centred average
+        a_s = np.asarray(info["a_des"])
+        if k >= SMOOTHING_STEPS:
+            v = history[k - SMOOTHING_STEPS]  # v_des preview, (offset, joint) row-major
+            a_s = (v[2:4] - v[0:2]) / (LEADER_PERIOD_STEPS * env.config.control_dt)
+        model = env.episode.model
+        rnea = pin.rnea(model.model, model.model.createData(), info["q_des"], info["v_des"], a_s)
+        dev = model.device
+        friction = np.array(dev.damping) * info["v_des"] + np.array(dev.friction) * np.tanh(
+            info["v_des"] / FRICTION_SMOOTHING
+        )
+        feedback = ctw.kp * (info["q_des"] - obs[0:2]) + ctw.kd * (info["v_des"] - obs[2:4])
+        expected = (1.0 - ctw.share) * rnea + friction + feedback
+        np.testing.assert_allclose(tau, expected, rtol=1e-9, atol=1e-9)
+
+
+def test_the_centred_average_is_the_reference_velocitys_difference_over_a_leader_period() -> None:
+    """What the preview gives equals ``(v_d(k + 5) - v_d(k - 5)) / (10 dt)`` on the reference."""
+    env = ExoLeaderFollowerEnv(EnvConfig(episode_duration=0.4))
+    obs, info = env.reset(seed=1)
+    p = env.config.preview_points
+    dt = env.config.control_dt
+    ref = env.episode.reference
+    for k in range(30):
+        v = obs[6 + 2 * p : 6 + 2 * p + 4]
+        np.testing.assert_allclose(v[0:2], ref.v[k], atol=1e-6)
+        np.testing.assert_allclose(v[2:4], ref.v[k + LEADER_PERIOD_STEPS], atol=1e-6)
+        obs, *_ = env.step(np.zeros(2))
+    k = 40
+    centred = (ref.v[k + 5] - ref.v[k - 5]) / (10 * dt)
+    # within a knot interval of the spline, the average of a piecewise-linear a is its midpoint
+    assert np.all(np.abs(centred - ref.a[k]) < np.abs(ref.a[k + 10] - ref.a[k]) + 1e-9)
+
+
+def test_registry_and_bad_input() -> None:
+    assert make_controller("ctw").name == "ctw"
+    assert make_controller("ctw:0.2").name == "ctw:0.2"
+    assert isinstance(make_controller("ctw"), WearerShareCT)
+    with pytest.raises(ParameterError, match=r"time_constant=0.0 must be finite and > 0"):
+        WearerShareCT(time_constant=0.0)
+    with pytest.raises(ParameterError, match=r"cutoff_hz='fast' must be a number > 0"):
+        WearerShareCT(cutoff_hz="fast")  # type: ignore[arg-type]
+    env = ExoLeaderFollowerEnv(EnvConfig(episode_duration=0.2))
+    env.reset(seed=0)
+    with pytest.raises(ParameterError, match=r"must exceed the control period 0.002 s"):
+        WearerShareCT(time_constant=0.001).reset(env)
+    with pytest.raises(ParameterError, match=r"'ctw:heavy': expected ctw:<model error>"):
+        make_controller("ctw:heavy")
