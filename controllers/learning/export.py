@@ -165,6 +165,14 @@ def export_policy(spec: str, out: str | Path) -> dict[str, Any]:
     """
     ckpt = checkpoint_of(spec)
     policy, meta = scale_policy_from_checkpoint(ckpt)
+    base = meta["config"].get("base", "pd")
+    if base in ("ct", "ctw"):  # checked before anything is written
+        raise ParameterError(
+            f"checkpoint {str(ckpt)!r} was trained over computed torque's feed-forward "
+            f"(task.base={base!r}), which needs the desired acceleration and the nominal "
+            "model's inverse dynamics at every step; the exported contract and the runtime carry "
+            "neither: export an adapter on the 'pd' or 'pdg' base"
+        )
     folder = Path(out)
     folder.mkdir(parents=True, exist_ok=True)
     layout = policy.features.layout

@@ -200,3 +200,22 @@ def test_an_exported_residual_adapter_applies_the_same_torque(tmp_path: Path) ->
         np.abs(theirs.tau_applied - run_episode(env, make_controller("pd"), 3).tau_applied).max()
         > 1.0
     )
+
+
+def test_an_adapter_over_computed_torques_feedforward_is_refused_before_writing(
+    tmp_path: Path,
+) -> None:
+    import json
+    import shutil
+
+    from controllers.registry import SHIPPED_RESIDUAL
+    from exo_pin.exceptions import ParameterError
+
+    ckpt = tmp_path / "ct_base.pt"
+    shutil.copy(SHIPPED_RESIDUAL, ckpt)
+    sidecar = json.loads(SHIPPED_RESIDUAL.with_suffix(".json").read_text())
+    sidecar["config"]["base"] = "ct"  # trained with task.base=ct
+    ckpt.with_suffix(".json").write_text(json.dumps(sidecar))
+    with pytest.raises(ParameterError, match=r"task.base='ct'.*export an adapter on the 'pd'"):
+        export_policy(f"td3:{ckpt}", tmp_path / "out")
+    assert not (tmp_path / "out").exists()
