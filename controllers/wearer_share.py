@@ -31,6 +31,12 @@ observation's first two preview samples (10 control steps apart), kept 5 steps
 (:data:`SMOOTHING_STEPS`; the spline's own ``a_d`` until then, and throughout when the preview is
 not spaced one leader period). The share starts at 0 (``ct`` itself) each episode.
 
+The command is bent smoothly below the torque limit (:func:`soft_limit`, from 30 % of it): where
+the feed-forward asks for more than the hip's limit (a fifth to two thirds of the steps on the
+suite's conditions), a command clipped by the driver has corners that put 3-20x PD's share of
+the torque above 25 Hz; bent, issue 16's HF rule (2x PD's) holds on 15 of the 17 completed
+conditions, for 0-31 % more tracking error (``docs/controllers.md``).
+
 The feedback is the paper's PD, unscaled; the share only scales a feed-forward that depends on the
 reference, so the certified bound of the PD loop (:mod:`controllers.stability`) is the loop's while
 the share is constant. The estimator closes a slow second loop (through the measured acceleration),
@@ -61,6 +67,8 @@ SHARE_CUTOFF_HZ = 1.0
 LEADER_PERIOD_STEPS = int(round(CONTROL_RATE / IMU_RATE))
 #: The window's centre lies this many steps behind its newest sample.
 SMOOTHING_STEPS = LEADER_PERIOD_STEPS // 2
+#: Where the command's smooth limit starts bending, as a fraction of the torque limit.
+SOFT_LIMIT_KNEE = 0.3
 #: Initial covariance of the least squares (a diffuse prior: the first strides decide).
 PRIOR_COVARIANCE = 1.0e2
 
@@ -72,6 +80,9 @@ class WearerShareCT(ComputedTorque):
     Args:
         time_constant: Forgetting time constant of the least squares [s], > 0.
         cutoff_hz: Cut-off of the share's low-pass [Hz], > 0.
+        soft_limit: Where the command starts to bend toward the torque limit, a fraction of it
+            in (0, 1) (:func:`soft_limit`), or ``None``: the command as computed, clipped by the
+            motor driver.
         nominal, kp, kd, model_error: As :class:`~controllers.computed_torque.ComputedTorque`
             (the estimator uses the same nominal model as the feed-forward).
         name: Label; default ``"ctw"`` or ``"ctw:<e>"``.
@@ -85,6 +96,7 @@ class WearerShareCT(ComputedTorque):
         self,
         time_constant: float = SHARE_TIME_CONSTANT_S,
         cutoff_hz: float = SHARE_CUTOFF_HZ,
+        soft_limit: float | None = SOFT_LIMIT_KNEE,
         nominal: Any = None,
         kp: tuple[float, float] | None = None,
         kd: tuple[float, float] | None = None,
@@ -96,6 +108,16 @@ class WearerShareCT(ComputedTorque):
                 raise ParameterError(f"{label}={value!r} must be a number > 0")
             if not (np.isfinite(value) and value > 0.0):
                 raise ParameterError(f"{label}={value!r} must be finite and > 0")
+        if soft_limit is not None and not (
+            isinstance(soft_limit, int | float)
+            and not isinstance(soft_limit, bool)
+            and 0.0 < soft_limit < 1.0
+        ):
+            raise ParameterError(
+                f"soft_limit={soft_limit!r} must be a fraction of the torque limit in (0, 1), "
+                "or None (the driver clips)"
+            )
+        self.soft_limit = None if soft_limit is None else float(soft_limit)
         gains: dict[str, Any] = {}
         if kp is not None:
             gains["kp"] = kp
@@ -197,5 +219,21 @@ class WearerShareCT(ComputedTorque):
         q_des = np.asarray(info["q_des"], dtype=np.float64)
         v_des = np.asarray(info["v_des"], dtype=np.float64)
         tau = ff + self.kp * (q_des - obs[0:2]) + self.kd * (v_des - obs[2:4])
+        if self.soft_limit is not None:
+            tau = soft_limit(tau, self._limit, self.soft_limit)
         self.applied(tau)
         return tau
+
+
+def soft_limit(tau: np.ndarray, limit: np.ndarray, knee: float) -> np.ndarray:
+    """``tau`` [N m] bent smoothly below ``limit`` [N m]: unchanged up to ``a = knee limit``,
+    then ``a + (limit - a) tanh((|tau| - a) / (limit - a))`` with the sign of ``tau``.
+
+    Continuous with two derivatives at ``a`` (``tanh'(0) = 1``, ``tanh''(0) = 0``) and below the
+    limit everywhere, so the driver never clips: a clipped command has a corner each time it
+    meets the limit, which puts torque power above 25 Hz. The cost: the torque between ``a``
+    and the limit is lower than asked (at ``|tau| = limit``, ``a + (limit - a) tanh(1)``:
+    0.83x the limit at ``knee`` 0.3)."""
+    a = knee * limit
+    x = np.abs(tau)
+    return np.sign(tau) * np.where(x <= a, x, a + (limit - a) * np.tanh((x - a) / (limit - a)))

@@ -9,7 +9,13 @@ import pytest
 
 from controllers import make_controller
 from controllers.computed_torque import ComputedTorque
-from controllers.wearer_share import LEADER_PERIOD_STEPS, SMOOTHING_STEPS, WearerShareCT
+from controllers.wearer_share import (
+    LEADER_PERIOD_STEPS,
+    SMOOTHING_STEPS,
+    SOFT_LIMIT_KNEE,
+    WearerShareCT,
+    soft_limit,
+)
 from exo_pin.exceptions import ParameterError
 from exo_pin.model.parameters import FRICTION_SMOOTHING
 from exo_pin.sim.config import EnvConfig
@@ -49,10 +55,13 @@ def test_the_share_converges_to_the_oracle_wearers_fraction(fraction: float) -> 
 def test_the_first_step_is_computed_torque_and_later_ones_leave_the_share() -> None:
     env = ExoLeaderFollowerEnv(EnvConfig(episode_duration=0.4))
     obs, info = env.reset(seed=5)
-    ctw, ct = WearerShareCT(), ComputedTorque()
-    for c in (ctw, ct):
+    ctw, ct, bent = WearerShareCT(soft_limit=None), ComputedTorque(), WearerShareCT()
+    for c in (ctw, ct, bent):
         c.reset(env)
     np.testing.assert_allclose(ctw(obs, info), ct(obs, info), rtol=1e-12)
+    first = bent(obs, info)
+    limit = np.asarray(env.config.device.torque_limit)
+    np.testing.assert_allclose(first, soft_limit(ct(obs, info), limit, SOFT_LIMIT_KNEE))
     history = [obs[6 + 2 * env.config.preview_points :].astype(np.float64)]
     for k in range(1, 60):
         obs, _, _, _, info = env.step(ct(obs, info))
@@ -92,6 +101,23 @@ def test_the_centred_average_is_the_reference_velocitys_difference_over_a_leader
     assert np.all(np.abs(centred - ref.a[k]) < np.abs(ref.a[k + 10] - ref.a[k]) + 1e-9)
 
 
+def test_the_soft_limit_is_smooth_below_the_limit_and_exact_below_its_knee() -> None:
+    limit = np.array([33.8, 25.0])
+    x = np.linspace(-80.0, 80.0, 160001)[:, None] * np.ones(2)
+    y = soft_limit(x, limit, 0.3)
+    assert np.all(np.abs(y) < limit)  # the driver never clips
+    inside = np.abs(x) <= 0.3 * limit
+    np.testing.assert_array_equal(y[inside], x[inside])
+    assert np.all(np.diff(y, axis=0) > 0)  # monotone: more asked, more given
+    # continuous first and second derivatives, the knee included (finite differences)
+    h = x[1, 0] - x[0, 0]
+    d1 = np.diff(y, axis=0) / h
+    d2 = np.diff(d1, axis=0) / h
+    assert np.max(np.abs(np.diff(d1, axis=0))) < 1e-3
+    assert np.max(np.abs(np.diff(d2, axis=0))) < 1e-2
+    np.testing.assert_allclose(soft_limit(limit, limit, 0.3), (0.3 + 0.7 * np.tanh(1.0)) * limit)
+
+
 def test_registry_and_bad_input() -> None:
     assert make_controller("ctw").name == "ctw"
     assert make_controller("ctw:0.2").name == "ctw:0.2"
@@ -104,5 +130,7 @@ def test_registry_and_bad_input() -> None:
     env.reset(seed=0)
     with pytest.raises(ParameterError, match=r"must exceed the control period 0.002 s"):
         WearerShareCT(time_constant=0.001).reset(env)
+    with pytest.raises(ParameterError, match=r"soft_limit=1.0 must be a fraction of the torque"):
+        WearerShareCT(soft_limit=1.0)
     with pytest.raises(ParameterError, match=r"'ctw:heavy': expected ctw:<model error>"):
         make_controller("ctw:heavy")
