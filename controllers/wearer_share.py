@@ -16,7 +16,7 @@ fits ``tau_w_hat[k] ~ s_j ff_j[k - 1] + c_j`` on the last step's feed-forward
 ``ff = RNEA(q_d, v_d, a_d)`` (and a constant ``c_j`` for the wearer's torque that does not follow
 the gait: passive springs about a rest angle, a steady push). The share ``s_j``, bounded to
 ``[0, 1]`` (the wearer neither fights the gait nor gives more than all of it), passes a critically
-damped low-pass (``cutoff_hz``, :class:`~controllers.adapter.ScaleSmoother`) and leaves
+damped low-pass (``cutoff_hz``, :class:`~controllers.filters.ScaleSmoother`) and leaves
 
     tau = (1 - s) RNEA(q_d, v_d, a_d) + D v_d + F tanh(v_d / s) + Kp (q_d - q) + Kd (v_d - v)
 
@@ -52,6 +52,7 @@ import numpy as np
 import pinocchio as pin
 
 from controllers.computed_torque import ComputedTorque
+from controllers.filters import ScaleSmoother
 from exo_pin.conventions import CONTROL_RATE, IMU_RATE
 from exo_pin.exceptions import ParameterError
 from exo_pin.model.parameters import FRICTION_SMOOTHING
@@ -133,8 +134,6 @@ class WearerShareCT(ComputedTorque):
         self.raw_share = np.zeros(2)
 
     def reset(self, env: ExoLeaderFollowerEnv) -> None:
-        from controllers.adapter import ScaleSmoother
-
         super().reset(env)
         dt = float(env.config.control_dt)
         if self.time_constant <= dt:

@@ -7,7 +7,7 @@ reaches at least 5x the single cuffed env's steps per second; in transparency mo
 RMS stays below 10 % of PD's while the wearer moves on their own.
 
 The transparency wearer (this benchmark's, not the env's default): a person who walks the gait
-on their own (:class:`exo_pin.sim.wearer.OwnMotionWearer`), ``tau = RNEA_person(q_i, v_i, a_i) +
+on their own (:class:`exo_pin.sim.own_motion.OwnMotionWearer`), ``tau = RNEA_person(q_i, v_i, a_i) +
 K (q_i - q) + D (v_i - v)`` on the human joints, where ``q_i`` is the desired trajectory
 ``--lag`` seconds late (their own timing) and ``K``, ``D`` a healthy leg's swing impedance;
 PD keeps tracking the controller's reference, so it fights the wearer by the lag.
@@ -32,8 +32,9 @@ from controllers.transparent import Transparent
 from exo_pin.sim.config import EnvConfig, SubjectDistribution
 from exo_pin.sim.cuffs import CuffConfig
 from exo_pin.sim.env import ExoLeaderFollowerEnv
+from exo_pin.sim.own_motion import OwnMotionWearer
 from exo_pin.sim.vector_env import ExoLeaderFollowerVectorEnv
-from exo_pin.sim.wearer import DisturbanceConfig, OwnMotionWearer
+from exo_pin.sim.wearer import DisturbanceConfig
 from tools.bench_env import _best
 
 

@@ -252,7 +252,7 @@ def test_the_cuffed_vector_env_refuses_a_backend_it_would_not_use():
 def test_the_own_motion_wearer_is_the_torque_the_env_applies(cuffs: CuffConfig | None) -> None:
     import pinocchio as pin
 
-    from exo_pin.sim.wearer import OWN_MOTION_DAMPING, OWN_MOTION_STIFFNESS, OwnMotionWearer
+    from exo_pin.sim.own_motion import OWN_MOTION_DAMPING, OWN_MOTION_STIFFNESS, OwnMotionWearer
 
     config = EnvConfig(episode_duration=0.2, cuffs=cuffs)
     env = ExoLeaderFollowerEnv(config)
