@@ -12,11 +12,12 @@ disturbances in ``tau_w``), so with the nominal model the wearer's torque over t
 from the encoders' angle, velocity and acceleration (the observation's ``q``, ``v``, ``a``) and
 the torque the device applied (its own command, saturated at the limit as the driver saturates
 it). Per joint, recursive least squares with exponential forgetting (time constant ``tau_s``)
-fits ``tau_w_hat[k] ~ s_j ff_j[k - 1] + c_j`` on the last step's feed-forward
-``ff = RNEA(q_d, v_d, a_d)`` (and a constant ``c_j`` for the wearer's torque that does not follow
-the gait: passive springs about a rest angle, a steady push). The share ``s_j``, bounded to
-``[0, 1]`` (the wearer neither fights the gait nor gives more than all of it), passes a critically
-damped low-pass (``cutoff_hz``, :class:`~controllers.filters.ScaleSmoother`) and leaves
+fits ``tau_w_hat[k] ~ s_j ff_j[k - 1] + c_j`` on the last step's inverse dynamics of the
+reference, ``ff = RNEA(q_d, v_d, a_d)``, and a constant ``c_j`` for the wearer's torque that does
+not follow the gait (passive springs about a rest angle, a steady push). The share ``s_j``,
+bounded to ``[0, 1]`` (the wearer neither fights the gait nor gives more than all of it), passes
+a critically damped low-pass (``cutoff_hz``, :class:`~controllers.filters.ScaleSmoother`) and
+leaves
 
     tau = (1 - s) RNEA(q_d, v_d, a_d) + D v_d + F tanh(v_d / s) + Kp (q_d - q) + Kd (v_d - v)
 
@@ -24,18 +25,20 @@ The desired acceleration is the reference spline's, piecewise linear between the
 samples: its kinks every 20 ms put computed torque's command above 25 Hz (on the default
 condition's first episode 2.1e-4 of ``ct``'s commanded hip torque power, PD's 1.3e-5; ``ctw``'s
 1.2e-5; what remains in the *applied* torque is the corners of the driver's saturation, where the
-feed-forward asks for more than the limit). ``ctw`` uses instead the acceleration averaged over one
-leader period centred on the step, ``(v_d(k + 5) - v_d(k - 5)) / (10 dt)``, which cancels those
-harmonics without a lag: the difference ``(v_d(k + 10) - v_d(k)) / (10 dt)`` of the
-observation's first two preview samples (10 control steps apart), kept 5 steps
-(:data:`SMOOTHING_STEPS`; the spline's own ``a_d`` until then, and throughout when the preview is
-not spaced one leader period). The share starts at 0 (``ct`` itself) each episode.
+feed-forward asks for more than the limit). ``ctw`` uses instead the acceleration averaged over two
+leader periods centred on the step, ``(v_d(k + 10) - v_d(k - 10)) / (20 dt)``: the observation's
+second preview sample (10 control steps ahead) less the first one of 10 steps before
+(:data:`WINDOW_STEPS`; the spline's own ``a_d`` until then, and throughout when the preview is
+not spaced one leader period). Whole leader periods cancel the kinks' harmonics, the centring
+adds no lag, and two periods also smooth the phase-delay reference's re-timing (on the suite's
+stop-and-go walk one period left the hip's command at 3.7x PD's share above 25 Hz, two at
+0.8x). The share starts at 0 (``ct`` itself) each episode.
 
 The command is bent smoothly below the torque limit (:func:`soft_limit`, from 30 % of it): where
 the feed-forward asks for more than the hip's limit (a fifth to two thirds of the steps on the
 suite's conditions), a command clipped by the driver has corners that put 3-20x PD's share of
-the torque above 25 Hz; bent, issue 16's HF rule (2x PD's) holds on 15 of the 17 completed
-conditions, for 0-31 % more tracking error (``docs/controllers.md``).
+the torque above 25 Hz; bent, issue 16's HF rule (2x PD's) holds on 16 of the 17 completed
+conditions, for -5 % to +26 % tracking error (``docs/controllers.md``).
 
 The feedback is the paper's PD, unscaled; the share only scales a feed-forward that depends on the
 reference, so the certified bound of the PD loop (:mod:`controllers.stability`) is the loop's while
@@ -66,8 +69,8 @@ SHARE_TIME_CONSTANT_S = 1.0
 SHARE_CUTOFF_HZ = 1.0
 #: Control steps per leader sample: the averaging window of the desired acceleration.
 LEADER_PERIOD_STEPS = int(round(CONTROL_RATE / IMU_RATE))
-#: The window's centre lies this many steps behind its newest sample.
-SMOOTHING_STEPS = LEADER_PERIOD_STEPS // 2
+#: Half the averaging window of the desired acceleration: two leader periods, centred.
+WINDOW_STEPS = LEADER_PERIOD_STEPS
 #: Where the command's smooth limit starts bending, as a fraction of the torque limit.
 SOFT_LIMIT_KNEE = 0.3
 #: Initial covariance of the least squares (a diffuse prior: the first strides decide).
@@ -156,7 +159,7 @@ class WearerShareCT(ComputedTorque):
         p = int(env.config.preview_points)
         v0 = 6 + 2 * p  # the observation's v_des block: (offset, joint) row-major
         self._v_now, self._v_next = slice(v0, v0 + 2), slice(v0 + 2, v0 + 4)
-        self._differences: list[np.ndarray] = []
+        self._past_v: list[np.ndarray] = []
 
     def wearer_torque(
         self, q: np.ndarray, v: np.ndarray, a: np.ndarray, u: np.ndarray
@@ -194,16 +197,19 @@ class WearerShareCT(ComputedTorque):
         self.share = self._smoother.step(np.clip(self.raw_share, 0.0, 1.0))
         q_des = np.asarray(info["q_des"], dtype=np.float64)
         v_des = np.asarray(info["v_des"], dtype=np.float64)
-        a_des = np.asarray(info["a_des"], dtype=np.float64)
+        a_spline = np.asarray(info["a_des"], dtype=np.float64)
+        # the regressor: the reference's own inverse dynamics (what the gait needs, the spline's
+        # a_d); the command: the same with the averaged acceleration
+        self._last_ff = np.asarray(
+            pin.rnea(self._pin_model, self._pin_data, q_des, v_des, a_spline)
+        ).copy()
+        rnea = self._last_ff
         if self._window:
-            step = LEADER_PERIOD_STEPS * self._dt
-            v_now = np.asarray(obs[self._v_now], dtype=np.float64)
-            v_next = np.asarray(obs[self._v_next], dtype=np.float64)
-            self._differences.append((v_next - v_now) / step)
-            if len(self._differences) > SMOOTHING_STEPS:
-                a_des = self._differences.pop(0)
-        rnea = np.asarray(pin.rnea(self._pin_model, self._pin_data, q_des, v_des, a_des))
-        self._last_ff = rnea
+            self._past_v.append(np.asarray(obs[self._v_now], dtype=np.float64))
+            if len(self._past_v) > WINDOW_STEPS:
+                v_next = np.asarray(obs[self._v_next], dtype=np.float64)
+                a_des = (v_next - self._past_v.pop(0)) / (2 * WINDOW_STEPS * self._dt)
+                rnea = np.asarray(pin.rnea(self._pin_model, self._pin_data, q_des, v_des, a_des))
         friction = self._damping * v_des + self._friction * np.tanh(v_des / FRICTION_SMOOTHING)
         return (1.0 - self.share) * rnea + friction
 

@@ -11,8 +11,8 @@ from controllers import make_controller
 from controllers.computed_torque import ComputedTorque
 from controllers.wearer_share import (
     LEADER_PERIOD_STEPS,
-    SMOOTHING_STEPS,
     SOFT_LIMIT_KNEE,
+    WINDOW_STEPS,
     WearerShareCT,
     soft_limit,
 )
@@ -69,9 +69,9 @@ def test_the_first_step_is_computed_torque_and_later_ones_leave_the_share() -> N
         tau = ctw(obs, info)
         # the law: (1 - s) RNEA(q_d, v_d, a_s) + friction(v_d) + PD, a_s the centred average
         a_s = np.asarray(info["a_des"])
-        if k >= SMOOTHING_STEPS:
-            v = history[k - SMOOTHING_STEPS]  # v_des preview, (offset, joint) row-major
-            a_s = (v[2:4] - v[0:2]) / (LEADER_PERIOD_STEPS * env.config.control_dt)
+        if k >= WINDOW_STEPS:  # v_des preview, (offset, joint) row-major
+            ahead, behind = history[k][2:4], history[k - WINDOW_STEPS][0:2]
+            a_s = (ahead - behind) / (2 * WINDOW_STEPS * env.config.control_dt)
         model = env.episode.model
         rnea = pin.rnea(model.model, model.model.createData(), info["q_des"], info["v_des"], a_s)
         dev = model.device
@@ -95,10 +95,11 @@ def test_the_centred_average_is_the_reference_velocitys_difference_over_a_leader
         np.testing.assert_allclose(v[0:2], ref.v[k], atol=1e-6)
         np.testing.assert_allclose(v[2:4], ref.v[k + LEADER_PERIOD_STEPS], atol=1e-6)
         obs, *_ = env.step(np.zeros(2))
+    # the window's average is the spline's acceleration averaged over its 20 steps
     k = 40
-    centred = (ref.v[k + 5] - ref.v[k - 5]) / (10 * dt)
-    # within a knot interval of the spline, the average of a piecewise-linear a is its midpoint
-    assert np.all(np.abs(centred - ref.a[k]) < np.abs(ref.a[k + 10] - ref.a[k]) + 1e-9)
+    centred = (ref.v[k + 10] - ref.v[k - 10]) / (20 * dt)
+    trapezoid = (ref.a[k - 10 : k + 10].sum(axis=0) + ref.a[k - 9 : k + 11].sum(axis=0)) / 40
+    np.testing.assert_allclose(centred, trapezoid, rtol=1e-3, atol=1e-3)
 
 
 def test_the_soft_limit_is_smooth_below_the_limit_and_exact_below_its_knee() -> None:
