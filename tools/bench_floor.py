@@ -12,7 +12,8 @@ applied torque's smoothness by the project's definitions (``controllers/smoothne
 all episodes: ``max_torque_step_nm``, ``roughness`` (RMS of the second difference over the RMS,
 the first version's figure) and ``at_limit_fraction`` (``|tau| >= 0.999 limit``).
 
-Controllers: ``pd``, ``ct`` (true model), ``td3`` and ``ppo`` (shipped), ``mpc`` (as shipped,
+Controllers: ``pd``, ``ct`` (true model), ``ctw`` (computed torque leaving the wearer their
+estimated share), ``td3``, ``td3_residual`` and ``ppo`` (shipped), ``mpc`` (as shipped,
 20 ms deadline timed on this machine: a late plan is discarded), ``mpc_unbounded`` (the same
 with no deadline: what it tracks given the compute), ``mpc_observer`` (the wearer estimate held
 constant), ``mpc_v1`` (the first version, the baseline: zero-order-hold knots, observer, effort
@@ -137,7 +138,9 @@ def _floor_report(floor: FloorController) -> dict[str, Any]:
 KEYS = (
     "pd",
     "ct",
+    "ctw",
     "td3",
+    "td3_residual",
     "ppo",
     "mpc",
     "mpc_unbounded",
@@ -150,7 +153,7 @@ KEYS = (
 
 def make(key: str, cache: Path | None) -> Controller:
     """The benchmark's controller ``key`` (module docstring)."""
-    if key in ("pd", "ct", "td3", "ppo"):
+    if key in ("pd", "ct", "ctw", "td3", "td3_residual", "ppo"):
         return make_controller(key)
     return {
         "mpc": lambda: PreviewMPC(),
