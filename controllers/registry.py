@@ -109,6 +109,23 @@ def _ctw(arg: str | None) -> Controller:
     return WearerShareCT(**_nominal("ctw", arg))
 
 
+def _ctw_cuffs(arg: str | None) -> Controller:
+    from controllers.wearer_share import STRAP_COMPLIANCE, WearerShareCT
+
+    if arg is None:
+        gain = STRAP_COMPLIANCE
+    else:
+        try:
+            gain = float(arg)
+        except ValueError:
+            raise ParameterError(
+                f"'ctw_cuffs:{arg}': expected ctw_cuffs:<gain in [0, 1]>, e.g. ctw_cuffs:0.15"
+            ) from None
+    return WearerShareCT(
+        strap_compliance=gain, name="ctw_cuffs" if arg is None else f"ctw_cuffs:{arg}"
+    )
+
+
 def _pdg(arg: str | None) -> Controller:
     from controllers.gravity import PDGravity
 
@@ -222,6 +239,7 @@ for _prefix, _factory in (
     ("ct", _ct),
     ("pdg", _pdg),
     ("ctw", _ctw),
+    ("ctw_cuffs", _ctw_cuffs),
     ("td3", _td3),
     ("td3_safe", _td3_safe),
     ("td3_residual", _td3_residual),

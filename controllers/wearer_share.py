@@ -73,6 +73,8 @@ LEADER_PERIOD_STEPS = int(round(CONTROL_RATE / IMU_RATE))
 WINDOW_STEPS = LEADER_PERIOD_STEPS
 #: Where the command's smooth limit starts bending, as a fraction of the torque limit.
 SOFT_LIMIT_KNEE = 0.3
+#: ``ctw_cuffs``'s default :attr:`WearerShareCT.strap_compliance`.
+STRAP_COMPLIANCE = 0.15
 #: Initial covariance of the least squares (a diffuse prior: the first strides decide).
 PRIOR_COVARIANCE = 1.0e2
 
@@ -87,6 +89,8 @@ class WearerShareCT(ComputedTorque):
         soft_limit: Where the command starts to bend toward the torque limit, a fraction of it
             in (0, 1) (:func:`soft_limit`), or ``None``: the command as computed, clipped by the
             motor driver.
+        strap_compliance: With a cuffed wearer, lead the PD's reference by this share of the
+            strap stretch the person's motion needs (:meth:`strap_lead`), in [0, 1]; 0: off.
         nominal, kp, kd, model_error: As :class:`~controllers.computed_torque.ComputedTorque`
             (the estimator uses the same nominal model as the feed-forward).
         name: Label; default ``"ctw"`` or ``"ctw:<e>"``.
@@ -101,6 +105,7 @@ class WearerShareCT(ComputedTorque):
         time_constant: float = SHARE_TIME_CONSTANT_S,
         cutoff_hz: float = SHARE_CUTOFF_HZ,
         soft_limit: float | None = SOFT_LIMIT_KNEE,
+        strap_compliance: float = 0.0,
         nominal: Any = None,
         kp: tuple[float, float] | None = None,
         kd: tuple[float, float] | None = None,
@@ -122,6 +127,15 @@ class WearerShareCT(ComputedTorque):
                 "or None (the driver clips)"
             )
         self.soft_limit = None if soft_limit is None else float(soft_limit)
+        if (
+            isinstance(strap_compliance, bool)
+            or not isinstance(strap_compliance, int | float)
+            or not (np.isfinite(strap_compliance) and 0.0 <= strap_compliance <= 1.0)
+        ):
+            raise ParameterError(
+                f"strap_compliance={strap_compliance!r} must be a gain in [0, 1] (0: off)"
+            )
+        self.strap_compliance = float(strap_compliance)
         gains: dict[str, Any] = {}
         if kp is not None:
             gains["kp"] = kp
@@ -160,6 +174,26 @@ class WearerShareCT(ComputedTorque):
         v0 = 6 + 2 * p  # the observation's v_des block: (offset, joint) row-major
         self._v_now, self._v_next = slice(v0, v0 + 2), slice(v0 + 2, v0 + 4)
         self._past_v: list[np.ndarray] = []
+        self._straps: tuple[Any, Any, Any, float] | None = None
+        self._rnea_cmd = np.zeros(2)
+        if self.strap_compliance > 0.0:
+            cuffs = env.config.cuffs
+            if cuffs is None:
+                raise ParameterError(
+                    f"{self.name}: strap_compliance={self.strap_compliance} needs a cuffed "
+                    "wearer (--wearer cuffs): the straps' stiffness and positions"
+                )
+            from exo_pin.model.cuffed import CuffedLeg
+
+            # the device's view: its identified leg split at its own link masses, the straps
+            # where it fastens them, the axes aligned (the misalignment is not known)
+            model = self._model
+            assert model is not None
+            leg = CuffedLeg(
+                model.parameters, model.device, (0.0, 0.0), cuffs.thigh_cuff, cuffs.shank_cuff
+            )
+            human = leg.human.model
+            self._straps = (leg, human, human.createData(), float(cuffs.stiffness))
 
     def wearer_torque(
         self, q: np.ndarray, v: np.ndarray, a: np.ndarray, u: np.ndarray
@@ -198,6 +232,7 @@ class WearerShareCT(ComputedTorque):
         q_des = np.asarray(info["q_des"], dtype=np.float64)
         v_des = np.asarray(info["v_des"], dtype=np.float64)
         a_spline = np.asarray(info["a_des"], dtype=np.float64)
+        a_des = a_spline
         # the regressor: the reference's own inverse dynamics (what the gait needs, the spline's
         # a_d); the command: the same with the averaged acceleration
         self._last_ff = np.asarray(
@@ -210,8 +245,32 @@ class WearerShareCT(ComputedTorque):
                 v_next = np.asarray(obs[self._v_next], dtype=np.float64)
                 a_des = (v_next - self._past_v.pop(0)) / (2 * WINDOW_STEPS * self._dt)
                 rnea = np.asarray(pin.rnea(self._pin_model, self._pin_data, q_des, v_des, a_des))
+        self._rnea_cmd, self._a_cmd = np.array(rnea), a_des
         friction = self._damping * v_des + self._friction * np.tanh(v_des / FRICTION_SMOOTHING)
         return (1.0 - self.share) * rnea + friction
+
+    def strap_lead(self, q_des: np.ndarray, v_des: np.ndarray) -> np.ndarray:
+        """The exo's lead over the person [rad] that stretches the straps by what the person's
+        motion needs, times :attr:`strap_compliance`.
+
+        The straps must carry the torque of the person's segments that the wearer does not give,
+        ``tau_s = RNEA_person(q_d, v_d, a) - s ff`` (the aligned split of the nominal leg; ``ff``
+        and ``a`` this step's command's); with the exo ahead by ``dq`` they carry
+        ``k J^T J dq`` (``J``: the cuff points' Jacobian at ``q_d``, ``k`` the straps'
+        stiffness), so ``dq = (k J^T J)^-1 tau_s``. The gain below 1 leaves the damping, the
+        misalignment and the model's error their margin."""
+        assert self._straps is not None
+        leg, human, data, k = self._straps
+        tau_s = np.asarray(pin.rnea(human, data, q_des, v_des, self._a_cmd))
+        tau_s = tau_s - self.share * self._rnea_cmd
+        eps = 1e-6
+        jac = np.empty((4, 2))
+        base = leg.cuff_offsets(q_des, q_des).ravel()
+        for j in range(2):
+            dq = np.zeros(2)
+            dq[j] = eps
+            jac[:, j] = (base - leg.cuff_offsets(q_des + dq, q_des).ravel()) / eps
+        return self.strap_compliance * np.linalg.solve(k * jac.T @ jac, tau_s)
 
     def applied(self, tau: np.ndarray) -> None:
         """Record the step's whole command [N m] (saturated at the limit, as the driver does):
@@ -223,7 +282,8 @@ class WearerShareCT(ComputedTorque):
         ff = self.share_feedforward(obs, info)
         q_des = np.asarray(info["q_des"], dtype=np.float64)
         v_des = np.asarray(info["v_des"], dtype=np.float64)
-        tau = ff + self.kp * (q_des - obs[0:2]) + self.kd * (v_des - obs[2:4])
+        q_ref = q_des if self._straps is None else q_des + self.strap_lead(q_des, v_des)
+        tau = ff + self.kp * (q_ref - obs[0:2]) + self.kd * (v_des - obs[2:4])
         if self.soft_limit is not None:
             tau = soft_limit(tau, self._limit, self.soft_limit)
         self.applied(tau)

@@ -135,3 +135,51 @@ def test_registry_and_bad_input() -> None:
         WearerShareCT(soft_limit=1.0)
     with pytest.raises(ParameterError, match=r"'ctw:heavy': expected ctw:<model error>"):
         make_controller("ctw:heavy")
+
+
+def test_the_strap_lead_stretches_the_straps_by_what_the_person_needs() -> None:
+    """``ctw_cuffs``: the PD reference leads by ``g (k J^T J)^-1 tau_s``, tau_s the person's
+    inverse dynamics less the wearer's share; checked against the straps' own torque law: an exo
+    ahead by the lead makes the aligned cuffs carry ``g tau_s`` to the person's joints (to first
+    order: at a small gain; at gain 1 the lead is degrees and the straps' geometry bends it)."""
+    from exo_pin.model.cuffed import CuffedLeg
+    from exo_pin.sim.cuffs import CuffConfig, CuffGeometry, cuff_torques
+
+    cuffs = CuffConfig(misalignment_m=(0.02, 0.0))
+    config = EnvConfig(episode_duration=0.4, cuffs=cuffs)
+    env = ExoLeaderFollowerEnv(config)
+    obs, info = env.reset(seed=3)
+    full = WearerShareCT(strap_compliance=1.0)
+    full.reset(env)
+    for _ in range(30):  # past the averaging window
+        tau = full(obs, info)
+        obs, _, _, _, info = env.step(tau)
+    full.share_feedforward(obs, info)  # this step's command terms
+    q_d, v_d = np.asarray(info["q_des"]), np.asarray(info["v_des"])
+    lead = full.strap_lead(q_d, v_d)
+    model = env.episode.model
+    leg = CuffedLeg(model.parameters, model.device, (0.0, 0.0), cuffs.thigh_cuff, cuffs.shank_cuff)
+    person = leg.human.model
+    need = pin.rnea(person, person.createData(), q_d, v_d, full._a_cmd)
+    need = need - full.share * full._rnea_cmd
+    # small-stretch law: the straps' torque on the person for the exo at q_d + lead, at rest
+    small = 0.01 * lead  # the lead at gain 0.01
+    _, on_person = cuff_torques(
+        CuffGeometry.of([leg]), cuffs.stiffness, 0.0, (q_d + small)[None, :], np.zeros((1, 2)),
+        q_d[None, :], np.zeros((1, 2)),
+    )  # fmt: skip
+    np.testing.assert_allclose(on_person[0], 0.01 * need, rtol=0.02)
+    assert np.abs(lead).max() > 1e-3  # a lead that matters (a few tenths of a degree or more)
+    half = WearerShareCT(strap_compliance=0.5)
+    half.reset(env)
+    half.share, half._a_cmd, half._rnea_cmd = full.share, full._a_cmd, full._rnea_cmd
+    np.testing.assert_allclose(half.strap_lead(q_d, v_d), 0.5 * lead, rtol=1e-9)
+    rigid = ExoLeaderFollowerEnv(EnvConfig(episode_duration=0.2))
+    rigid.reset(seed=0)
+    with pytest.raises(ParameterError, match=r"strap_compliance=0.15 needs a cuffed wearer"):
+        make_controller("ctw_cuffs").reset(rigid)
+    with pytest.raises(ParameterError, match=r"strap_compliance=1.5 must be a gain in \[0, 1\]"):
+        WearerShareCT(strap_compliance=1.5)
+    with pytest.raises(ParameterError, match=r"'ctw_cuffs:high': expected ctw_cuffs:<gain"):
+        make_controller("ctw_cuffs:high")
+    assert make_controller("ctw_cuffs:0.3").name == "ctw_cuffs:0.3"
