@@ -42,7 +42,6 @@ from controllers.base import Controller, gain_pair
 from controllers.filters import ScaleSmoother
 from controllers.learning.checkpoint import load_checkpoint
 from controllers.learning.networks import NumpyScalePolicy, ScalePolicy
-from controllers.wearer_share import WearerShareCT
 from exo_pin.conventions import CONTROL_RATE, PAPER_KD, PAPER_KP, TD3_BOUNDS
 from exo_pin.exceptions import CheckpointError, ParameterError, ShapeError
 from exo_pin.sim.wrappers import pd_torque
@@ -428,7 +427,7 @@ class PDAdapter(Controller):
             tau = tau + desired_feedforward(self._feedforward, arr, info)
         if self.last_residual is not None:
             tau = tau + self.last_residual
-        if isinstance(self._feedforward, WearerShareCT):
+        if self._feedforward is not None:
             self._feedforward.applied(tau)
         return tau
 
@@ -438,6 +437,7 @@ def feedforward_model(env: ExoLeaderFollowerEnv, wearer_share: bool = False) -> 
     ``env``: the model-aware base's feed-forward (:attr:`AdapterConfig.feedforward`); with
     ``wearer_share`` the share-estimating one (:class:`~controllers.wearer_share.WearerShareCT`)."""
     from controllers.computed_torque import ComputedTorque
+    from controllers.wearer_share import WearerShareCT
 
     kind = WearerShareCT if wearer_share else ComputedTorque
     ct = kind(nominal=env.episode.model, name="feedforward")
@@ -446,23 +446,17 @@ def feedforward_model(env: ExoLeaderFollowerEnv, wearer_share: bool = False) -> 
 
 
 def desired_feedforward(ct: ComputedTorque, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
-    """``ct``'s feed-forward on the desired trajectory of the step's ``info`` [N m] (a
+    """``ct``'s feed-forward for this step [N m] (:meth:`ComputedTorque.step_feedforward
+    <controllers.computed_torque.ComputedTorque.step_feedforward>`: a
     :class:`~controllers.wearer_share.WearerShareCT`'s less the wearer's share, its estimator
-    stepped on ``obs``; the caller reports the step's whole torque with its ``applied``)."""
-    try:
-        q_d, v_d, a_d = info["q_des"], info["v_des"], info["a_des"]
-    except KeyError as exc:
+    stepped on ``obs``); the caller reports the step's whole torque with ``ct.applied``."""
+    missing = [key for key in ("q_des", "v_des", "a_des") if key not in info]
+    if missing:
         raise ParameterError(
-            f"the model-aware base needs the desired trajectory in the step's info; {exc} is "
-            "missing (a runtime without it runs the PD base)"
-        ) from None
-    if isinstance(ct, WearerShareCT):
-        return ct.share_feedforward(obs, info)
-    return ct.feedforward(
-        np.asarray(q_d, dtype=np.float64),
-        np.asarray(v_d, dtype=np.float64),
-        np.asarray(a_d, dtype=np.float64),
-    )
+            f"the model-aware base needs the desired trajectory in the step's info; "
+            f"{missing[0]!r} is missing (a runtime without it runs the PD base)"
+        )
+    return ct.step_feedforward(obs, info)
 
 
 def gravity_torque(model: Any, data: Any, q: np.ndarray) -> np.ndarray:

@@ -117,11 +117,28 @@ class ComputedTorque(Controller):
             raise RuntimeError(f"{self.name}: call reset(env) before the first step")
         return self._model
 
+    def joint_friction(self, v: np.ndarray) -> np.ndarray:
+        """The device's joint friction at velocity ``v``, ``D v + F tanh(v / s)`` [N m]."""
+        return self._damping * v + self._friction * np.tanh(v / FRICTION_SMOOTHING)
+
     def feedforward(self, q_des: np.ndarray, v_des: np.ndarray, a_des: np.ndarray) -> np.ndarray:
         """``RNEA_nominal(q_des, v_des, a_des) + D v_des + F tanh(v_des / s)`` [N m]."""
         tau = pin.rnea(self._pin_model, self._pin_data, q_des, v_des, a_des)
-        friction = self._friction * np.tanh(v_des / FRICTION_SMOOTHING)
-        return np.asarray(tau) + self._damping * v_des + friction
+        return np.asarray(tau) + self.joint_friction(v_des)
+
+    def step_feedforward(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
+        """This step's feed-forward [N m] on the desired trajectory of the step's ``info``: the
+        model-aware base a learned residual adds to (``task.base="ct"``); the caller reports the
+        step's whole command with :meth:`applied`."""
+        return self.feedforward(
+            np.asarray(info["q_des"], dtype=np.float64),
+            np.asarray(info["v_des"], dtype=np.float64),
+            np.asarray(info["a_des"], dtype=np.float64),
+        )
+
+    def applied(self, tau: np.ndarray) -> None:
+        """The step's whole command [N m]; computed torque keeps nothing of it (a controller
+        that estimates from it, :class:`~controllers.wearer_share.WearerShareCT`, does)."""
 
     def __call__(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
         obs = self._check_obs(obs)

@@ -58,7 +58,6 @@ from controllers.computed_torque import ComputedTorque
 from controllers.filters import ScaleSmoother
 from exo_pin.conventions import CONTROL_RATE, IMU_RATE
 from exo_pin.exceptions import ParameterError
-from exo_pin.model.parameters import FRICTION_SMOOTHING
 
 if TYPE_CHECKING:
     from exo_pin.sim.env import ExoLeaderFollowerEnv
@@ -201,8 +200,7 @@ class WearerShareCT(ComputedTorque):
         """The wearer's torque the nominal model says the last step took [N m] (module
         docstring): ``RNEA(q, v, a) + D v + F tanh(v / s) - u``."""
         tau = np.asarray(pin.rnea(self._pin_model, self._pin_data, q, v, a))
-        friction = self._damping * v + self._friction * np.tanh(v / FRICTION_SMOOTHING)
-        return tau + friction - u
+        return tau + self.joint_friction(v) - u
 
     def _update(self, tau_w: np.ndarray) -> None:
         """One forgetting least-squares step per joint on ``(ff[k - 1], 1)``."""
@@ -216,7 +214,7 @@ class WearerShareCT(ComputedTorque):
             self._cov[j] = (cov - np.outer(gain, px)) / lam
         self.raw_share = self._theta[:, 0].copy()
 
-    def share_feedforward(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
+    def step_feedforward(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
         """One step's feed-forward [N m], ``(1 - s) RNEA(q_d, v_d, a_s) + D v_d + F tanh(v_d / s)``,
         after the estimator has taken the last step (the torque :meth:`applied` last recorded).
         The base of a learned residual (``task.base="ctw"``) calls this, adds its own terms and
@@ -231,12 +229,11 @@ class WearerShareCT(ComputedTorque):
         self.share = self._smoother.step(np.clip(self.raw_share, 0.0, 1.0))
         q_des = np.asarray(info["q_des"], dtype=np.float64)
         v_des = np.asarray(info["v_des"], dtype=np.float64)
-        a_spline = np.asarray(info["a_des"], dtype=np.float64)
-        a_des = a_spline
+        a_des = np.asarray(info["a_des"], dtype=np.float64)
         # the regressor: the reference's own inverse dynamics (what the gait needs, the spline's
         # a_d); the command: the same with the averaged acceleration
         self._last_ff = np.asarray(
-            pin.rnea(self._pin_model, self._pin_data, q_des, v_des, a_spline)
+            pin.rnea(self._pin_model, self._pin_data, q_des, v_des, a_des)
         ).copy()
         rnea = self._last_ff
         if self._window:
@@ -246,8 +243,7 @@ class WearerShareCT(ComputedTorque):
                 a_des = (v_next - self._past_v.pop(0)) / (2 * WINDOW_STEPS * self._dt)
                 rnea = np.asarray(pin.rnea(self._pin_model, self._pin_data, q_des, v_des, a_des))
         self._rnea_cmd, self._a_cmd = np.array(rnea), a_des
-        friction = self._damping * v_des + self._friction * np.tanh(v_des / FRICTION_SMOOTHING)
-        return (1.0 - self.share) * rnea + friction
+        return (1.0 - self.share) * rnea + self.joint_friction(v_des)
 
     def strap_lead(self, q_des: np.ndarray, v_des: np.ndarray) -> np.ndarray:
         """The exo's lead over the person [rad] that stretches the straps by what the person's
@@ -279,7 +275,7 @@ class WearerShareCT(ComputedTorque):
 
     def __call__(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
         obs = self._check_obs(obs)
-        ff = self.share_feedforward(obs, info)
+        ff = self.step_feedforward(obs, info)
         q_des = np.asarray(info["q_des"], dtype=np.float64)
         v_des = np.asarray(info["v_des"], dtype=np.float64)
         q_ref = q_des if self._straps is None else q_des + self.strap_lead(q_des, v_des)

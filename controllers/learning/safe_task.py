@@ -56,7 +56,6 @@ from controllers.adapter import (
 )
 from controllers.learning.config import CONDITION_SETS, SAFETY_MODES
 from controllers.stability import episode_bound
-from controllers.wearer_share import WearerShareCT
 from exo_pin.conventions import CONTROL_RATE
 from exo_pin.exceptions import ParameterError, ShapeError
 from exo_pin.sim.env import ExoLeaderFollowerEnv
@@ -231,7 +230,7 @@ class SafeAdapterWrapper(ScaledPD, gym.Wrapper[np.ndarray, np.ndarray, np.ndarra
                 tau = tau + desired_feedforward(self._feedforward, obs, info)
             if residual is not None:
                 tau = tau + residual
-            if isinstance(self._feedforward, WearerShareCT):
+            if self._feedforward is not None:
                 self._feedforward.applied(tau)
             obs, reward, terminated, truncated, info = self.env.step(tau)
             high = self._highpass(np.asarray(info.get("tau_applied", tau)))

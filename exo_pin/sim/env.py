@@ -10,7 +10,7 @@ import gymnasium as gym
 import numpy as np
 import pinocchio as pin
 
-from exo_pin.exceptions import ShapeError
+from exo_pin.exceptions import ParameterError, ShapeError
 from exo_pin.model.parameters import FRICTION_SMOOTHING, LegParameters
 from exo_pin.sim.config import EnvConfig
 from exo_pin.sim.cuffed_step import CuffedStepper, cuff_info
@@ -256,8 +256,6 @@ class ExoLeaderFollowerEnv(gym.Env[np.ndarray, np.ndarray]):
             ShapeError: ``residual`` not of the reference's shape, or not finite.
             ParameterError: a negative or non-finite stiffness or damping, a non-finite rest angle.
         """
-        from exo_pin.exceptions import ParameterError
-
         if self._episode is None:
             raise RuntimeError("call reset() before set_wearer_torque()")
         res = np.asarray(residual, dtype=np.float64)

@@ -154,7 +154,7 @@ def test_the_strap_lead_stretches_the_straps_by_what_the_person_needs() -> None:
     for _ in range(30):  # past the averaging window
         tau = full(obs, info)
         obs, _, _, _, info = env.step(tau)
-    full.share_feedforward(obs, info)  # this step's command terms
+    full.step_feedforward(obs, info)  # this step's command terms
     q_d, v_d = np.asarray(info["q_des"]), np.asarray(info["v_des"])
     lead = full.strap_lead(q_d, v_d)
     model = env.episode.model
