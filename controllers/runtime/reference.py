@@ -5,8 +5,12 @@ causal C2 quasi-interpolant of the samples, delayed by half a cycle, through the
 feasibility map into the range of motion, evaluated by the same function
 (:func:`exo_pin.gait.trajectory.desired_from_samples`), block by block: half a cycle of delay
 makes ~240 control steps known ahead of the preview, so a block as long as the samples allow is
-computed once the known part runs within ``EXTEND_MARGIN`` steps of the preview's end (about one
-cycle in 150, outside the cost of the others). The affine map needs the leader's range over
+computed once, when the first samples arrive; after it, each control step computes the one step
+that enters its margin (``EXTEND_MARGIN`` steps past the preview's end), in plain floats
+(:class:`_StepMap`, the same formulas as the vectorised block, equal to 1e-12: tested). A block of
+~150 steps every ~150 cycles cost 280-480 us in the loop (cold after the sleep), the largest
+compute of any cycle; one step costs a few microseconds every cycle. The affine map needs the
+leader's range over
 a cycle (``leader_range``), measured before the run (on the simulated device: the reference's
 ``leader_min`` / ``leader_max``). The gait-phase estimator of :mod:`exo_pin.gait.phase` runs on
 the same samples, one control period after each arrives (:meth:`OnlineReference.add`).
@@ -15,6 +19,7 @@ the same samples, one control period after each arrives (:meth:`OnlineReference.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -23,12 +28,98 @@ from exo_pin.conventions import N_JOINTS
 from exo_pin.device.protocol import LeaderSample
 from exo_pin.exceptions import ParameterError
 from exo_pin.gait.phase import PhaseEstimate, make_estimator
+from exo_pin.gait.smoothing import affine_rescale
 from exo_pin.gait.trajectory import LOOKAHEAD_SAMPLES, ReferenceConfig, desired_from_samples
 from exo_pin.model.parameters import DeviceParameters
 
-#: Extend the computed trajectory (as far as the samples allow) once fewer than this many
-#: control steps past the preview are known: one block every ~150 cycles, not one per sample.
+#: Control steps known past the preview's end: each control step computes the steps that enter
+#: this margin (one a cycle once running; at most ``CATCH_UP_STEPS`` after a gap in the samples).
 EXTEND_MARGIN = 50
+#: The most steps one control step computes (a leader back after a gap catches up gradually).
+CATCH_UP_STEPS = 4
+
+
+def _softplus(z: float) -> float:
+    """``log(1 + exp(z))`` without overflow (``numpy.logaddexp(0, z)``)."""
+    return max(z, 0.0) + math.log1p(math.exp(-abs(z)))
+
+
+def _expit(z: float) -> float:
+    """The logistic function without overflow (``scipy.special.expit``)."""
+    if z >= 0.0:
+        return 1.0 / (1.0 + math.exp(-z))
+    e = math.exp(z)
+    return e / (1.0 + e)
+
+
+class _StepMap:
+    """One control step of :func:`~exo_pin.gait.trajectory.desired_from_samples` in plain floats.
+
+    The quasi-interpolant (:func:`~exo_pin.gait.smoothing.quasi_interpolate`), then the
+    feasibility map of ``_feasible`` (the affine rescale's gain and offset are taken from
+    :func:`~exo_pin.gait.smoothing.affine_rescale` itself, with its checks; the soft saturation
+    is :func:`~exo_pin.gait.smoothing.soft_saturate`'s formula), per joint.
+    """
+
+    def __init__(
+        self,
+        config: ReferenceConfig,
+        device: DeviceParameters,
+        leader_range: tuple[np.ndarray, np.ndarray],
+    ) -> None:
+        self.h = 1.0 / config.imu_rate
+        one, zero = np.ones(N_JOINTS), np.zeros(N_JOINTS)
+        lower, upper = device.lower + config.rom_margin, device.upper - config.rom_margin
+        # (lo, cmin, gain) per joint of the affine map: q -> lo + (q - cmin) gain
+        self.affine: list[tuple[float, float, float]] | None = None
+        # (lower, upper, width) per joint of the soft saturation
+        self.soft: list[tuple[float, float, float]] | None = None
+        if config.feasibility in ("affine", "fit"):
+            cmin = np.asarray(leader_range[0], dtype=float)
+            lo, gain, _ = affine_rescale(
+                cmin, one, zero, cmin, np.asarray(leader_range[1], dtype=float), lower, upper,
+                fit_outside=config.feasibility == "fit",
+            )  # fmt: skip
+            self.affine = [(float(lo[j]), float(cmin[j]), float(gain[j])) for j in range(N_JOINTS)]
+            if config.rom_margin > 0.0:
+                width = config.rom_margin / 4.0
+                self.soft = [
+                    (float(device.lower[j]), float(device.upper[j]), width) for j in range(N_JOINTS)
+                ]
+        elif config.feasibility == "soft":
+            self.soft = [
+                (float(lower[j]), float(upper[j]), config.soft_width) for j in range(N_JOINTS)
+            ]
+
+    def __call__(self, u: float, y: Sequence[float], j: int) -> tuple[float, float]:
+        """Desired (q, v) of joint ``j`` at ``u`` sample periods, from the six samples
+        ``y`` = samples ``floor(u) - 2 .. floor(u) + 3``."""
+        h = self.h
+        f = u - math.floor(u)
+        g = 1.0 - f
+        f2, f3 = f * f, f * f * f
+        y0, y1, y2, y3, y4, y5 = y
+        p0 = (-y0 + 8.0 * y1 - y2) / 6.0
+        p1 = (-y1 + 8.0 * y2 - y3) / 6.0
+        p2 = (-y2 + 8.0 * y3 - y4) / 6.0
+        p3 = (-y3 + 8.0 * y4 - y5) / 6.0
+        x = (g**3 * p0 + (3 * f3 - 6 * f2 + 4) * p1 + (-3 * f3 + 3 * f2 + 3 * f + 1) * p2
+             + f3 * p3) / 6.0  # fmt: skip
+        dx = (-(g**2) * p0 + (3 * f2 - 4 * f) * p1 + (-3 * f2 + 2 * f + 1) * p2 + f2 * p3) / (
+            2.0 * h
+        )
+        if self.affine is not None:
+            lo, cmin, gain = self.affine[j]
+            x, dx = lo + (x - cmin) * gain, dx * gain
+        if self.soft is not None:
+            lower, upper, width = self.soft[j]
+            z_lo, z_hi = (x - lower) / width, (x - upper) / width
+            if x < 0.5 * (lower + upper):
+                y_out = lower + width * (_softplus(z_lo) - _softplus(z_hi))
+            else:
+                y_out = upper + width * (_softplus(-z_lo) - _softplus(-z_hi))
+            x, dx = y_out, (_expit(z_lo) - _expit(z_hi)) * dx
+        return x, dx
 
 
 class OnlineReference:
@@ -66,6 +157,9 @@ class OnlineReference:
         n_total = n_steps + int(self.offsets.max()) + 1
         n_samples = n_total // self.ratio + LOOKAHEAD_SAMPLES + 4  # every sample of the run
         self._samples = np.full((n_samples - self.first_index, N_JOINTS), np.nan)
+        # the same samples as floats per joint, for the one-step path (no NumPy scalars)
+        self._ys = [[math.nan] * len(self._samples) for _ in range(N_JOINTS)]
+        self._map = _StepMap(config, device, leader_range)
         self._q = np.full((n_total, N_JOINTS), np.nan)
         self._v = np.full((n_total, N_JOINTS), np.nan)
         self._known = 0  # control steps computed so far
@@ -91,7 +185,9 @@ class OnlineReference:
             j = sample_index(s.sequence)
             if j <= self.latest_index or j - self.first_index >= len(self._samples):
                 continue  # a repeat (frozen leader) or past the run's end
-            self._samples[j - self.first_index] = (s.hip, s.knee)
+            i = j - self.first_index
+            self._samples[i] = (s.hip, s.knee)
+            self._ys[0][i], self._ys[1][i] = float(s.hip), float(s.knee)
             self.latest_index, grew = j, True
             self.latest_time = j / self.config.imu_rate
             self.samples_received += 1
@@ -125,6 +221,25 @@ class OnlineReference:
         self._q[m0 : last + 1], self._v[m0 : last + 1] = q, v
         self._known = last + 1
 
+    def _extend_steps(self, until: int) -> None:
+        """Compute steps ``_known ..`` up to ``until`` (at most ``CATCH_UP_STEPS``), one at a
+        time, as far as the samples allow (step m reads samples up to
+        ``floor((m - delay) / ratio) + LOOKAHEAD_SAMPLES``)."""
+        m = self._known
+        stop = min(until, m + CATCH_UP_STEPS - 1, len(self._q) - 1)
+        step_map, ys, first = self._map, self._ys, self.first_index
+        q_out, v_out = self._q, self._v
+        while m <= stop:
+            u = (m - self.delay_steps) * self.dt / step_map.h  # as quasi_interpolate's s / h
+            seg = math.floor(u)
+            if seg + LOOKAHEAD_SAMPLES > self.latest_index:
+                break
+            i = seg - 2 - first
+            for j in range(N_JOINTS):
+                q_out[m, j], v_out[m, j] = step_map(u, ys[j][i : i + 6], j)
+            m += 1
+        self._known = m
+
     def age(self, t: float) -> float:
         """Age of the newest sample at run time ``t`` [s]: ``t`` minus its measurement time
         (its index over the IMU rate); ``inf`` before the first."""
@@ -134,8 +249,10 @@ class OnlineReference:
         """Desired angles and velocities at ``k + offsets`` ((P, 2) each), and whether all were
         known (if not, the unknown ones hold the last known sample)."""
         idx = k + self.offsets
-        if idx[-1] + EXTEND_MARGIN >= self._known:
-            self._extend()
+        if idx[-1] >= self._known:  # the preview itself is short (the start, a leader gap)
+            self._extend()  # as far as the samples allow, in one block
+        elif idx[-1] + EXTEND_MARGIN >= self._known:
+            self._extend_steps(int(idx[-1]) + EXTEND_MARGIN)
         ok = bool(idx[-1] < self._known)
         if not ok:
             idx = np.minimum(idx, max(self._known - 1, 0))

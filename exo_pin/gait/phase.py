@@ -71,6 +71,31 @@ class PhaseEstimate:
         return float(self.phase % 1.0)
 
 
+def parabola_fit(x: list[float], y: list[float]) -> tuple[float, float]:
+    """``(a, b)`` of the least-squares parabola ``a x^2 + b x + c`` through the points (at least
+    three, not all at two abscissae): the normal equations solved by Cramer's rule in plain
+    floats, without ``numpy.polyfit``'s SVD (the runtime's phase estimator fits one at each
+    stride, inside a 500 Hz control cycle, where the SVD cost 0.4-1.9 ms). The normal equations
+    square the problem's condition number: on evenly spaced abscissae (the estimator's samples,
+    condition number about 3) it is ``numpy.polyfit(x, y, 2)[:2]`` to rounding (tested)."""
+    s0 = float(len(x))
+    s1 = s2 = s3 = s4 = t0 = t1 = t2 = 0.0
+    for xi, yi in zip(x, y, strict=True):
+        x2 = xi * xi
+        s1, s2, s3, s4 = s1 + xi, s2 + x2, s3 + x2 * xi, s4 + x2 * x2
+        t0, t1, t2 = t0 + yi, t1 + xi * yi, t2 + x2 * yi
+    # | s4 s3 s2 | |a|   |t2|
+    # | s3 s2 s1 | |b| = |t1|
+    # | s2 s1 s0 | |c|   |t0|
+    m11, m12, m13 = s2 * s0 - s1 * s1, s3 * s0 - s1 * s2, s3 * s1 - s2 * s2
+    det = s4 * m11 - s3 * m12 + s2 * m13
+    if det == 0.0:
+        raise ParameterError(f"a parabola needs three distinct abscissae; got {x!r}")
+    a = (t2 * m11 - s3 * (t1 * s0 - s1 * t0) + s2 * (t1 * s1 - s2 * t0)) / det
+    b = (s4 * (t1 * s0 - s1 * t0) - t2 * m12 + s2 * (s3 * t0 - t1 * s2)) / det
+    return a, b
+
+
 def template_phases(template: np.ndarray) -> tuple[float, float]:
     """Phase [strides] of the hip-flexion peak and of the hip's fundamental in a template cycle.
 
@@ -322,10 +347,9 @@ class EventPhaseEstimator(PhaseEstimator):
         """Vertex of the least-squares parabola through the maximum and its neighbours."""
         samples = list(self._recent)[-(2 * FIT_HALF_WIDTH + 1) :]
         t_best = samples[FIT_HALF_WIDTH][0]
-        tau = np.array([(ti - t_best) / self.dt for ti, _ in samples])
-        a, b, _ = np.polyfit(tau, np.array([y for _, y in samples]), 2)
+        a, b = parabola_fit([(ti - t_best) / self.dt for ti, _ in samples], [y for _, y in samples])
         vertex = -b / (2.0 * a) if a < 0 else 0.0
-        return t_best + float(np.clip(vertex, -1.5, 1.5)) * self.dt
+        return t_best + min(max(vertex, -1.5), 1.5) * self.dt
 
     def _add_event(self, t_peak: float) -> None:
         """Record a peak (measured or coasted) and rewrite the closed strides' history."""
@@ -352,7 +376,7 @@ class EventPhaseEstimator(PhaseEstimator):
             d_n = ev[-1] - ev[-2]
             rate = d_n - (ev[-2] - ev[-3]) if len(ev) >= 4 else 0.0
             self.period_rate = rate
-            self.period = float(np.clip(d_n + self.trend_gain * rate, 0.8 * d_n, 1.2 * d_n))
+            self.period = min(max(d_n + self.trend_gain * rate, 0.8 * d_n), 1.2 * d_n)
 
     def predict(self, t: float) -> float:
         """Phase [strides] predicted at ``t``: linear from the last peak at the predicted rate."""

@@ -13,6 +13,7 @@ from exo_pin.gait.phase import (
     EventPhaseEstimator,
     OscillatorPhaseEstimator,
     make_estimator,
+    parabola_fit,
     template_phases,
 )
 
@@ -180,3 +181,19 @@ def test_a_held_run_is_coasted_not_taken_as_a_stop_or_a_peak(cls):
     _run(est, t[:500], y[:500])
     if cls is EventPhaseEstimator:
         assert est.update(t[500], 9.0, 9.0, held=True).phase == pytest.approx(est.predict(t[500]))
+
+
+def test_the_peak_parabola_is_numpys_least_squares_fit() -> None:
+    """The estimator's parabola (Cramer's rule on the normal equations, no SVD) equals
+    ``numpy.polyfit`` on evenly spaced samples, 3 to 7 of them, and refuses a degenerate set."""
+    rng = np.random.default_rng(0)
+    for n in (3, 5, 7):
+        for _ in range(200):
+            x = np.arange(n) - n // 2 + rng.normal(scale=1e-6, size=n)
+            y = rng.normal(size=n)
+            a, b = parabola_fit(list(x), list(y))
+            expected_a, expected_b, _ = np.polyfit(x, y, 2)
+            assert a == pytest.approx(expected_a, rel=1e-12, abs=1e-12)
+            assert b == pytest.approx(expected_b, rel=1e-12, abs=1e-12)
+    with pytest.raises(ParameterError, match="three distinct abscissae"):
+        parabola_fit([0.0, 1.0, 1.0], [0.0, 1.0, 2.0])

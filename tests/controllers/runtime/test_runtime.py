@@ -292,6 +292,49 @@ def test_the_phase_estimator_takes_each_sample_one_control_period_later() -> Non
     assert known and np.allclose(q_des[0], ref_traj.q[0], atol=1e-9)  # the env's reference
 
 
+@pytest.mark.parametrize("feasibility", ["affine", "fit", "soft"])
+def test_the_online_reference_step_by_step_equals_the_block_reference(feasibility: str) -> None:
+    """After its first block the online reference computes one step a cycle in plain floats;
+    fed one sample per IMU period, every step it computed equals the vectorised
+    ``desired_from_samples`` on all the samples, and with the default map the env's reference."""
+    import dataclasses
+
+    from controllers.runtime.reference import OnlineReference
+    from exo_pin.device.protocol import LeaderSample
+    from exo_pin.gait.trajectory import desired_from_samples
+    from exo_pin.sim.config import EnvConfig
+
+    env = ExoLeaderFollowerEnv(EnvConfig(episode_duration=3.0))
+    env.reset(seed=0)
+    ref_traj, config = env.episode.reference, env.config
+    reference = dataclasses.replace(config.reference, feasibility=feasibility)
+    first = int(round(ref_traj.imu_time[0] * reference.imu_rate))
+    leader_range = (np.array(ref_traj.leader_min), np.array(ref_traj.leader_max))
+    device = env.episode.model.device
+    online = OnlineReference(
+        reference, device, leader_range, config.max_episode_steps, config.preview_offsets, first
+    )
+    imu = np.asarray(ref_traj.imu_q)
+    k, known_after_first_block = 0, None
+    for i, (hip, knee) in enumerate(imu):
+        online.add([LeaderSample(float(hip), float(knee), (first + i) % (1 << 16), 0)])
+        for _ in range(online.ratio if first + i >= 0 else 0):
+            if k < config.max_episode_steps:
+                assert online.preview(k)[2]  # always known
+                known_after_first_block = known_after_first_block or online._known
+                k += 1
+    n = online._known
+    assert known_after_first_block is not None and n > known_after_first_block + 1000
+    q, v, _ = desired_from_samples(
+        reference, imu, first, n, online.delay_steps, device=device, leader_range=leader_range
+    )
+    assert np.abs(online._q[:n] - q).max() < 1e-12
+    assert np.abs(online._v[:n] - v).max() < 1e-12
+    if feasibility == "affine":  # the env's own reference (built offline from the same samples)
+        m = min(n, len(ref_traj.q))
+        assert np.abs(online._q[:m] - ref_traj.q[:m]).max() < 1e-9
+
+
 class _SlowBus(can.BusABC):  # type: ignore[misc]
     """python-can's virtual bus whose send and recv each take at least ``delay`` [s]."""
 
