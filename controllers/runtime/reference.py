@@ -19,7 +19,6 @@ the same samples, one control period after each arrives (:meth:`OnlineReference.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 
 import numpy as np
 
@@ -55,8 +54,10 @@ def _expit(z: float) -> float:
 class _StepMap:
     """One control step of :func:`~exo_pin.gait.trajectory.desired_from_samples` in plain floats.
 
-    The quasi-interpolant (:func:`~exo_pin.gait.smoothing.quasi_interpolate`), then the
-    feasibility map of ``_feasible`` (the affine rescale's gain and offset are taken from
+    The quasi-interpolant (:func:`~exo_pin.gait.smoothing.quasi_interpolate`) as a weighted sum
+    of six samples (the weights of each of a segment's control steps computed once,
+    :func:`_sample_weights`), then the feasibility map of ``_feasible`` (the affine rescale's
+    gain and offset are taken from
     :func:`~exo_pin.gait.smoothing.affine_rescale` itself, with its checks; the soft saturation
     is :func:`~exo_pin.gait.smoothing.soft_saturate`'s formula), per joint.
     """
@@ -68,6 +69,11 @@ class _StepMap:
         leader_range: tuple[np.ndarray, np.ndarray],
     ) -> None:
         self.h = 1.0 / config.imu_rate
+        #: per step of a segment (``r`` control steps into it): the six samples' weights
+        self.weights = [
+            _sample_weights(r / config.steps_per_sample, self.h)
+            for r in range(config.steps_per_sample)
+        ]
         one, zero = np.ones(N_JOINTS), np.zeros(N_JOINTS)
         lower, upper = device.lower + config.rom_margin, device.upper - config.rom_margin
         # (lo, cmin, gain) per joint of the affine map: q -> lo + (q - cmin) gain
@@ -91,23 +97,13 @@ class _StepMap:
                 (float(lower[j]), float(upper[j]), config.soft_width) for j in range(N_JOINTS)
             ]
 
-    def __call__(self, u: float, y: Sequence[float], j: int) -> tuple[float, float]:
-        """Desired (q, v) of joint ``j`` at ``u`` sample periods, from the six samples
-        ``y`` = samples ``floor(u) - 2 .. floor(u) + 3``."""
-        h = self.h
-        f = u - math.floor(u)
-        g = 1.0 - f
-        f2, f3 = f * f, f * f * f
-        y0, y1, y2, y3, y4, y5 = y
-        p0 = (-y0 + 8.0 * y1 - y2) / 6.0
-        p1 = (-y1 + 8.0 * y2 - y3) / 6.0
-        p2 = (-y2 + 8.0 * y3 - y4) / 6.0
-        p3 = (-y3 + 8.0 * y4 - y5) / 6.0
-        x = (g**3 * p0 + (3 * f3 - 6 * f2 + 4) * p1 + (-3 * f3 + 3 * f2 + 3 * f + 1) * p2
-             + f3 * p3) / 6.0  # fmt: skip
-        dx = (-(g**2) * p0 + (3 * f2 - 4 * f) * p1 + (-3 * f2 + 2 * f + 1) * p2 + f2 * p3) / (
-            2.0 * h
-        )
+    def __call__(self, r: int, y: list[float], i: int, j: int) -> tuple[float, float]:
+        """Desired (q, v) of joint ``j`` at ``r / ratio`` of the way into its segment, from the
+        six samples ``y[i : i + 6]`` (the segment's first sample is ``y[i + 2]``)."""
+        wx, wv = self.weights[r]
+        y0, y1, y2, y3, y4, y5 = y[i], y[i + 1], y[i + 2], y[i + 3], y[i + 4], y[i + 5]
+        x = wx[0] * y0 + wx[1] * y1 + wx[2] * y2 + wx[3] * y3 + wx[4] * y4 + wx[5] * y5
+        dx = wv[0] * y0 + wv[1] * y1 + wv[2] * y2 + wv[3] * y3 + wv[4] * y4 + wv[5] * y5
         if self.affine is not None:
             lo, cmin, gain = self.affine[j]
             x, dx = lo + (x - cmin) * gain, dx * gain
@@ -120,6 +116,27 @@ class _StepMap:
                 y_out = upper + width * (_softplus(-z_lo) - _softplus(-z_hi))
             x, dx = y_out, (_expit(z_lo) - _expit(z_hi)) * dx
         return x, dx
+
+
+def _sample_weights(f: float, h: float) -> tuple[list[float], list[float]]:
+    """Weights of six consecutive samples in the value and the first derivative of the
+    quasi-interpolant at ``f`` into the segment of the third (:func:`~exo_pin.gait.smoothing.
+    quasi_interpolate`: control points ``(-y_{j-1} + 8 y_j - y_{j+1}) / 6``, then
+    :func:`~exo_pin.gait.smoothing.bspline_segment`'s basis)."""
+    g, f2, f3 = 1.0 - f, f * f, f * f * f
+    basis_x = (
+        g**3 / 6.0,
+        (3 * f3 - 6 * f2 + 4) / 6.0,
+        (-3 * f3 + 3 * f2 + 3 * f + 1) / 6.0,
+        f3 / 6.0,
+    )
+    basis_v = (-(g**2), 3 * f2 - 4 * f, -3 * f2 + 2 * f + 1, f2)
+    wx, wv = [0.0] * 6, [0.0] * 6
+    for k in range(4):  # control point k reads samples k, k + 1, k + 2 with (-1, 8, -1) / 6
+        for m, c in ((0, -1.0), (1, 8.0), (2, -1.0)):
+            wx[k + m] += basis_x[k] * c / 6.0
+            wv[k + m] += basis_v[k] * c / 6.0 / (2.0 * h)
+    return wx, wv
 
 
 class OnlineReference:
@@ -230,13 +247,12 @@ class OnlineReference:
         step_map, ys, first = self._map, self._ys, self.first_index
         q_out, v_out = self._q, self._v
         while m <= stop:
-            u = (m - self.delay_steps) * self.dt / step_map.h  # as quasi_interpolate's s / h
-            seg = math.floor(u)
+            seg, r = divmod(m - self.delay_steps, self.ratio)  # the sample segment, steps in
             if seg + LOOKAHEAD_SAMPLES > self.latest_index:
                 break
             i = seg - 2 - first
             for j in range(N_JOINTS):
-                q_out[m, j], v_out[m, j] = step_map(u, ys[j][i : i + 6], j)
+                q_out[m, j], v_out[m, j] = step_map(r, ys[j], i, j)
             m += 1
         self._known = m
 
