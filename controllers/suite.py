@@ -305,6 +305,18 @@ register_condition(
     )
 )
 
+for _cm in (1, 3):
+    register_condition(
+        Condition(
+            f"cuffs_{_cm}cm",
+            scenario=f"cuffs_{_cm}cm",
+            description="randomised wearers as their own thigh and shank in spring-damper cuffs, "
+            f"the knee axis {_cm} cm anterior of the exo's; errors on the human joints (training: "
+            "cuffs_misaligned's 2 cm is held out between them)",
+            source="exo_pin.sim.scenarios, docs/cuffs.md",
+        )
+    )
+
 #: The suite's split (condition names): train on part of the wearer and gait space, report the
 #: held-out wearers (outside the training masses and heights) and gait shapes separately.
 SPLITS: dict[str, tuple[str, ...]] = {
@@ -324,6 +336,15 @@ SPLITS: dict[str, tuple[str, ...]] = {
     "heldout_gaits": ("eq8", "slow_stance", "crouch"),
     "heldout_wearer_models": ("cuffs_misaligned",),
 }
+#: The condition sets a training run can draw its episodes from (``TaskConfig.conditions``):
+#: the suite's training part (every shipped adapter's), that part plus the cuffed wearers at
+#: 1 and 3 cm of misalignment, and those two alone. ``cuffs_misaligned`` (2 cm) is in none:
+#: it stays held out between them.
+TRAINING_SETS: dict[str, tuple[str, ...]] = {
+    "train": SPLITS["train"],
+    "train_cuffs": (*SPLITS["train"], "cuffs_1cm", "cuffs_3cm"),
+    "cuffs": ("cuffs_1cm", "cuffs_3cm"),
+}
 #: The training part's wearer ranges (the default distribution's): body mass [kg], height [m].
 TRAINING_BODY_MASS = SubjectDistribution().body_mass
 TRAINING_HEIGHT = SubjectDistribution().height
@@ -334,6 +355,7 @@ __all__ = [
     "DEFAULT",
     "DERIVED_GAITS",
     "SPLITS",
+    "TRAINING_SETS",
     "SUITE_VERSION",
     "TRAINING_BODY_MASS",
     "TRAINING_HEIGHT",

@@ -25,7 +25,7 @@ from exo_pin.conventions import CYCLE_DURATION, EPISODE_DURATION, PAPER_KD, PAPE
 from exo_pin.exceptions import ParameterError
 from exo_pin.gait.reference import ReferenceConfig
 from exo_pin.gait.trajectory import DELAY_MODES
-from exo_pin.sim.config import EnvConfig, SubjectDistribution
+from exo_pin.sim.config import TRACKING_JOINTS, EnvConfig, SubjectDistribution
 from exo_pin.sim.scenarios import DEFAULT_SCENARIO, apply_scenario, get_scenario
 
 __all__ = [
@@ -51,6 +51,7 @@ OMITTED_AT_DEFAULT: dict[str, Any] = {
     "smoothness_weight": 0.0,
     "conditions": "",
     "base": "pd",
+    "tracking_joints": "device",
 }
 
 
@@ -73,7 +74,7 @@ RESIDUAL_FIELDS: dict[str, object] = {"task.safety": "residual", "task.bounds": 
 #: ``"residual"`` (the safe task, :mod:`controllers.learning.safe_task`).
 SAFETY_MODES = ("none", "bound", "fraction", "residual")
 #: ``task.conditions`` values: ``""`` (the task's own env) or a split of the benchmark suite.
-CONDITION_SETS = ("", "train")
+CONDITION_SETS = ("", "train", "train_cuffs", "cuffs")
 #: ``task.base`` values: the torque the scale multiplies (``"pdg"`` adds the model's gravity,
 #: ``"ct"`` the model's whole feed-forward on the desired trajectory, as computed torque's,
 #: ``"ctw"`` that less the wearer's share estimated online, as ``ctw``'s).
@@ -123,8 +124,10 @@ class TaskConfig:
             ``bounds`` within ``[-1, 1]``; :attr:`controllers.adapter.AdapterConfig.residual`).
         smoothness_weight: Reward per (N m)^2 of applied torque above 25 Hz, per control step
             (``safety="bound"`` only; :class:`~controllers.learning.safe_task.SafeAdapterWrapper`).
-        conditions: ``""`` (this task's own env) or ``"train"``: each episode draws a
-            condition of the suite's training split (``controllers.suite.SPLITS``).
+        conditions: ``""`` (this task's own env) or a condition set of
+            ``controllers.suite.TRAINING_SETS``: each episode draws one of its conditions
+            (``"train"``: the suite's training split, every shipped adapter's; ``"train_cuffs"``:
+            it plus the cuffed wearers at 1 and 3 cm of misalignment; ``"cuffs"``: those two).
         base: ``"pd"`` (``tau = a tau_PD``), ``"pdg"`` (``tau = a tau_PD + G(q)``, the
             gravity of the wearer's identified model unscaled: the model-aware base of issue
             17) or ``"ct"`` (``tau = a tau_PD + tau_ff``, ``tau_ff`` computed torque's
@@ -132,6 +135,10 @@ class TaskConfig:
             friction, from the same identified model, unscaled) or ``"ctw"`` (the same less the
             share of it the wearer is estimated to give, :mod:`controllers.wearer_share`); a
             model-aware base needs a safe task.
+        tracking_joints: Whose joints the reward tracks (:attr:`EnvConfig.tracking_joints
+            <exo_pin.sim.config.EnvConfig.tracking_joints>`): ``"device"`` (the shipped
+            adapters' until 2026-12-21) or ``"person"`` (in cuffs, the person's own joints; the
+            same joints elsewhere). Left out of the JSON record while ``"device"``.
     """
 
     bounds: tuple[float, float]
@@ -151,8 +158,13 @@ class TaskConfig:
     smoothness_weight: float = 0.0
     conditions: str = ""
     base: str = "pd"
+    tracking_joints: str = "device"
 
     def __post_init__(self) -> None:
+        if self.tracking_joints not in TRACKING_JOINTS:
+            raise ParameterError(
+                f"tracking_joints={self.tracking_joints!r} must be one of {TRACKING_JOINTS}"
+            )
         if self.safety not in SAFETY_MODES:
             raise ParameterError(f"safety={self.safety!r} must be one of {SAFETY_MODES}")
         if self.conditions not in CONDITION_SETS:
@@ -213,6 +225,7 @@ class TaskConfig:
             reward_mode=self.reward,
             reward_scale=self.reward_scale,
             episode_duration=self.episode_duration,
+            tracking_joints=self.tracking_joints,
         )
         return apply_scenario(config, self.scenario)
 

@@ -280,16 +280,17 @@ def mixture_configs(task: TaskConfig) -> list[tuple[str, EnvConfig]]:
     """``(condition, env config)`` of the task's condition set, with the task's reward."""
     if task.conditions == "":
         return [("task", task.env_config())]
-    from controllers.suite import SPLITS, condition
+    from controllers.suite import TRAINING_SETS, condition
 
     out = []
-    for name in SPLITS[task.conditions]:
+    for name in TRAINING_SETS[task.conditions]:
         cfg = condition(name).env_config(task.episode_duration)
         cfg = replace(
             cfg,
             reward_mode=task.reward,
             reward_scale=task.reward_scale,
             episode_duration=task.episode_duration,
+            tracking_joints=task.tracking_joints,
         )
         out.append((name, cfg))
     return out
@@ -347,7 +348,8 @@ class ConditionMixture(gym.Env[np.ndarray, np.ndarray]):
 
 
 def mixture_validation(controller: Controller, task: TaskConfig, episodes: int) -> dict[str, Any]:
-    """Validation over the task's conditions: episode ``i`` on condition ``i mod n``.
+    """Validation over the task's conditions: episode ``i`` on condition ``i mod n``; the
+    errors on the joints the task's reward tracks (``tracking_joints``: in cuffs, the person's).
 
     The figures of :func:`controllers.evaluation.validation_metrics` pooled over the episodes,
     plus ``torque_hf_fraction`` per joint (pooled) and ``chatter_events``.
@@ -364,7 +366,8 @@ def mixture_validation(controller: Controller, task: TaskConfig, episodes: int) 
         _, cfg = configs[i % len(configs)]
         res = evaluate_controller(controller, cfg, [validation_seed(i)])
         r = res["rollouts"][0]
-        errors.append(r.error)
+        person = task.tracking_joints == "person" and "q_human" in r.extras
+        errors.append(r.q_des - r.extras["q_human"] if person else r.error)
         returns.append(res["return_mean"])
         rom += int(res["rom_violations"])
         h, t = hf_power(r.tau_applied, cfg.control_dt)

@@ -30,6 +30,8 @@ from exo_pin.sim.wearer import DisturbanceConfig, HumanConfig
 REWARD_MODES = ("dense", "sparse")
 #: Action modes: torque [N m], or the fraction of the device's maximum torque in [-1, 1].
 ACTION_MODES = ("torque", "normalized")
+#: Whose joints the tracking reward measures (:attr:`EnvConfig.tracking_joints`).
+TRACKING_JOINTS = ("device", "person")
 
 
 @dataclass(frozen=True)
@@ -133,6 +135,11 @@ class EnvConfig:
             (the :class:`~exo_pin.conventions.ObservationLayout` is unchanged before it).
         interaction_weight: Weight of the reward's ``interaction`` term per newton of cuff force
             (``-w (|F_thigh| + |F_shank|)``) [1/N], >= 0; 0 (the default) leaves today's reward.
+        tracking_joints: Whose joints the reward's tracking term measures: ``"device"`` (the
+            default: the exoskeleton's, as its encoders read them) or ``"person"`` (with
+            ``cuffs``, the person's own hip and knee, the simulator's truth: what the metrics
+            of a cuffed wearer report; a controller still observes only the device). Without
+            cuffs the two are the same joints.
     """
 
     reference: ReferenceConfig = field(default_factory=ReferenceConfig)
@@ -160,8 +167,13 @@ class EnvConfig:
     cuffs: CuffConfig | None = None
     cuff_sensor: bool = False
     interaction_weight: float = 0.0
+    tracking_joints: str = "device"
 
     def __post_init__(self) -> None:
+        if self.tracking_joints not in TRACKING_JOINTS:
+            raise ParameterError(
+                f"tracking_joints={self.tracking_joints!r} must be one of {TRACKING_JOINTS}"
+            )
         if self.action_mode not in ACTION_MODES:
             raise ParameterError(f"action_mode={self.action_mode!r} must be one of {ACTION_MODES}")
         if self.reward_mode not in REWARD_MODES:

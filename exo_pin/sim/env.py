@@ -368,7 +368,8 @@ class ExoLeaderFollowerEnv(gym.Env[np.ndarray, np.ndarray]):
         self._k = k = k + 1
         self._cuff = cuff_info(stepper, state, work)
         q_des = ep.reference.q
-        e0, e1 = float(q_des[k, 0]) - state[0], float(q_des[k, 1]) - state[1]
+        j = 4 if cfg.tracking_joints == "person" else 0  # the person's joints, or the exo's
+        e0, e1 = float(q_des[k, 0]) - state[j], float(q_des[k, 1]) - state[j + 1]
         magnitude = self._cuff["cuff_force_magnitude"]  # |F_thigh|, |F_shank| (>= 0)
         force = float(magnitude[0] + magnitude[1])
         terms = reward_terms(

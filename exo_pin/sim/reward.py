@@ -10,6 +10,9 @@ As Gymnasium's MuJoCo environments do, the reward is a sum of named terms, each 
 | range of motion | ``rom_penalty`` (-1000) when an angle left the range of motion |
 | interaction | ``-interaction_weight * (abs(F_thigh) + abs(F_shank))`` [N] (cuffs; 0 by default) |
 
+``q`` is the device's joints; with cuffs and ``EnvConfig.tracking_joints="person"``, the
+person's own (the simulator's truth: the reward may know it, the observation does not).
+
 The sparse cadence sets the tracking weight ``w``: ``-reward_scale`` every step (``"dense"``), or
 ``-reward_scale * sparse_period`` on the steps where a leader IMU sample is due and 0 on the
 others (``"sparse"``: "10 actions with one reward"). The same function serves Python floats (the

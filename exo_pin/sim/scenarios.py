@@ -91,6 +91,18 @@ _BUILTIN: tuple[WearerScenario, ...] = (
         "knee axis 2 cm anterior of the exoskeleton's",
         cuffs=CuffConfig(misalignment_m=(0.02, 0.0)),
     ),
+    WearerScenario(
+        "cuffs_1cm",
+        "as cuffs_misaligned with the human knee axis 1 cm anterior of the exoskeleton's "
+        "(a training wearer: cuffs_misaligned's 2 cm stays held out)",
+        cuffs=CuffConfig(misalignment_m=(0.01, 0.0)),
+    ),
+    WearerScenario(
+        "cuffs_3cm",
+        "as cuffs_misaligned with the human knee axis 3 cm anterior of the exoskeleton's "
+        "(a training wearer)",
+        cuffs=CuffConfig(misalignment_m=(0.03, 0.0)),
+    ),
 )
 
 #: Every scenario by name (read-only).

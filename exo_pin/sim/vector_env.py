@@ -302,7 +302,8 @@ class ExoLeaderFollowerVectorEnv(VectorEnv):
         self._cuff_now = cuff = self._cuff_state()
         magnitude = np.sqrt((cuff.force**2).sum(axis=2)).sum(axis=1)
         kk = self._k
-        err = np.abs(self._ref_q[rows, kk] - self._q).sum(axis=1)
+        tracked = self._qh if cfg.tracking_joints == "person" else self._q
+        err = np.abs(self._ref_q[rows, kk] - tracked).sum(axis=1)
         terms = reward_terms(cfg, err, self._sparse[rows, kk], clip.sum(axis=1), exited, magnitude)
         self._terms = RewardTerms(*(np.where(active, term, 0.0) for term in terms))
         reward = np.where(active, terms.total, 0.0)

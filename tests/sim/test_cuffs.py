@@ -190,7 +190,8 @@ def test_cuff_sensor_must_be_a_bool(value: object) -> None:
         EnvConfig(cuffs=CuffConfig(), cuff_sensor=value)  # type: ignore[arg-type]
 
 
-def test_vector_env_matches_single_env_with_cuffs() -> None:
+@pytest.mark.parametrize("tracking", ["device", "person"])
+def test_vector_env_matches_single_env_with_cuffs(tracking: str) -> None:
     from exo_pin.sim.config import SubjectDistribution
     from exo_pin.sim.vector_env import ExoLeaderFollowerVectorEnv
 
@@ -200,6 +201,7 @@ def test_vector_env_matches_single_env_with_cuffs() -> None:
         subjects=SubjectDistribution(),
         interaction_weight=0.01,
         episode_duration=0.4,
+        tracking_joints=tracking,
     )
     n, seed = 3, 5
     vec = ExoLeaderFollowerVectorEnv(n, cfg)
@@ -222,6 +224,53 @@ def test_vector_env_matches_single_env_with_cuffs() -> None:
             assert term_v[i] == term
         if term_v.any():
             break
+
+
+@pytest.mark.parametrize("tracking", ["device", "person"])
+def test_the_tracking_reward_measures_the_chosen_joints(tracking: str) -> None:
+    """``tracking_joints``: the reward's tracking term is the device's error or, in cuffs, the
+    person's (2 cm misalignment: the two differ by degrees); the observation is the device's
+    either way, and without cuffs the choice changes nothing."""
+    cfg = EnvConfig(
+        cuffs=CuffConfig(misalignment_m=(0.02, 0.0)),
+        episode_duration=0.3,
+        reward_mode="dense",
+        tracking_joints=tracking,
+    )
+    env = ExoLeaderFollowerEnv(cfg)
+    env.reset(seed=3)
+    controller = PD()
+    controller.reset(env)
+    obs, info = env.reset(seed=3)
+    gaps = []
+    for k in range(cfg.max_episode_steps):
+        obs, _, terminated, _, info = env.step(controller(obs, info))
+        q_des = env.episode.reference.q[k + 1]
+        joints = info["q_human"] if tracking == "person" else info["q"]
+        expected = -cfg.reward_scale * float(np.abs(q_des - joints).sum())
+        assert info["reward_tracking"] == pytest.approx(expected, rel=1e-12, abs=1e-15)
+        np.testing.assert_array_equal(obs[:2], np.asarray(info["q"], dtype=obs.dtype))
+        gaps.append(float(np.abs(np.asarray(info["q"]) - info["q_human"]).max()))
+        assert not terminated
+    assert max(gaps) > np.radians(0.5)  # the two measures really differ here
+    rigid = [
+        ExoLeaderFollowerEnv(replace(cfg, cuffs=None, tracking_joints=t))
+        for t in ("device", tracking)
+    ]
+    rewards: list[list[float]] = []
+    for env in rigid:
+        obs, info = env.reset(seed=3)
+        controller.reset(env)
+        rewards.append([])
+        for _ in range(20):
+            obs, reward, _, _, info = env.step(controller(obs, info))
+            rewards[-1].append(reward)
+    assert rewards[0] == rewards[1]
+
+
+def test_tracking_joints_must_be_named() -> None:
+    with pytest.raises(ParameterError, match=r"tracking_joints='human' must be one of"):
+        EnvConfig(tracking_joints="human")
 
 
 def test_the_stage_torques_equal_the_full_cuff_state() -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import gymnasium as gym
 import numpy as np
@@ -275,6 +276,24 @@ def test_the_mixture_draws_the_training_conditions_by_seed() -> None:
     mix.reset(seed=8)
     mix.reset(seed=7)
     assert mix.condition == first
+
+
+def test_the_mixture_tracks_the_persons_joints_when_told() -> None:
+    """``task.tracking_joints="person"`` reaches every condition's env (the cuffed ones track
+    the person's joints); the default stays the device's, and a bad name is refused."""
+    task = TD3Config(**SAFE_TASK).task
+    assert {cfg.tracking_joints for _, cfg in mixture_configs(task)} == {"device"}
+    person = replace(task, tracking_joints="person")
+    configs = mixture_configs(person)
+    assert {cfg.tracking_joints for _, cfg in configs} == {"person"}
+    assert all(cfg.cuffs is None for _, cfg in configs)  # the suite's training split
+    for conditions in ("train_cuffs", "cuffs"):
+        configs = mixture_configs(replace(person, conditions=conditions))
+        cuffed = [name for name, cfg in configs if cfg.cuffs is not None]
+        assert cuffed == ["cuffs_1cm", "cuffs_3cm"]  # cuffs_misaligned (2 cm) stays held out
+        assert len(configs) == (12 if conditions == "train_cuffs" else 2)
+    with pytest.raises(ParameterError, match=r"tracking_joints='exo' must be one of"):
+        TaskConfig(bounds=(0.0, 2.0), tracking_joints="exo")
 
 
 def test_bad_safe_task_settings_are_refused() -> None:
