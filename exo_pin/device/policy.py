@@ -15,6 +15,7 @@ runs. :class:`MlpScalePolicy` is the arithmetic, shared with the training side's
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -43,10 +44,13 @@ class MlpScalePolicy:
 
     The features (:meth:`features`) are linear in the observation except ``arcsinh`` of the
     acceleration, so the first layer is folded with them once: ``W_1 f(obs) = A obs + W_a
-    arcsinh(a / s_a)``. A decision is then one matrix-vector product per layer (about four times
-    fewer NumPy calls than computing the features first; the same numbers to rounding, tested),
-    which matters in the runtime, where a decision runs once every ten control periods with its
-    caches cold.
+    arcsinh(a / s_a)``, and since ``A``'s acceleration columns are zero, ``W_a`` goes into them:
+    the observation with its two accelerations replaced by ``arcsinh(a / s_a)`` (plain floats)
+    times one matrix. A decision is then one matrix-vector product per layer and the output's
+    ``tanh`` in floats (the same numbers to rounding, tested). That matters in the runtime,
+    where a decision runs once every ten control periods after the loop's sleep: there each
+    NumPy call costs several times its hot time (a 2-element product 8 us at p50 after a
+    sleep-then-spin against 1.2 us hot), and plain float arithmetic does not.
 
     Args:
         preview_points: The observation's preview size ``P``.
@@ -69,7 +73,7 @@ class MlpScalePolicy:
         self._fold()
 
     def _fold(self) -> None:
-        """``A`` and ``W_a`` of the folded first layer (class docstring)."""
+        """The folded first layer's matrix (class docstring)."""
         a_slice = self._slices["a"]
         # column i of the linear part is the features of the i-th unit observation; the
         # acceleration's columns are left zero (it enters through arcsinh only, as the features
@@ -79,10 +83,15 @@ class MlpScalePolicy:
         linear = np.stack([self.features(column) for column in basis], axis=1)
         weight, bias = self._layers[0]
         first = 2 * N_JOINTS
-        self._a_slice = a_slice
-        self._first_linear = weight @ linear
-        self._first_asinh = weight[:, first : first + N_JOINTS].copy()
+        # the one matrix of the first layer: A, whose (zero) acceleration columns hold W_a
+        self._first = weight @ linear
+        self._first[:, a_slice] = weight[:, first : first + N_JOINTS]
         self._first_bias = bias
+        self._a_index = tuple(range(a_slice.start, a_slice.stop))
+        self._a_scale = float(self._scales[2])
+        self._out = [
+            (float(lo), float(hi - lo)) for lo, hi in zip(self._low, self._high, strict=True)
+        ]
 
     def features(self, obs: np.ndarray) -> np.ndarray:
         """The normalised features of one flat observation."""
@@ -103,14 +112,23 @@ class MlpScalePolicy:
         )
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        x = np.asarray(obs, dtype=np.float64)
-        h = self._first_linear @ x
-        h += self._first_asinh @ np.arcsinh(x[self._a_slice] / self._scales[2])
+        x = np.array(obs, dtype=np.float64)  # a copy: the accelerations are replaced
+        s = self._a_scale
+        for i in self._a_index:
+            x[i] = math.asinh(float(x[i]) / s)
+        h = self._first @ x
         h += self._first_bias
         for weight, bias in self._layers[1:]:
             np.maximum(h, 0.0, out=h)
-            h = weight @ h + bias
-        return self._low + (self._high - self._low) * (np.tanh(h) + 1.0) * 0.5
+            h = weight @ h
+            h += bias
+        (lo0, span0), (lo1, span1) = self._out
+        return np.array(
+            [
+                lo0 + span0 * (math.tanh(float(h[0])) + 1.0) * 0.5,
+                lo1 + span1 * (math.tanh(float(h[1])) + 1.0) * 0.5,
+            ]
+        )
 
 
 def read_contract(folder: str | Path) -> dict[str, Any]:

@@ -55,6 +55,22 @@ def test_onnx_and_numpy_match_torch_over_10000_observations(exported: Path) -> N
     assert np.ptp(want, axis=0).min() > 0.5  # the observations exercise the whole scale range
 
 
+def test_the_folded_first_layer_is_the_features_then_the_network(exported: Path) -> None:
+    """The NumPy policy's single first-layer matrix (accelerations through arcsinh in floats,
+    the output's tanh in floats) equals the features followed by the unfolded layers, to
+    rounding, on observations spanning the env's."""
+    mlp = ExportedPolicy(exported, "numpy")._mlp
+    assert mlp is not None
+    worst = 0.0
+    for obs in observations(500, mlp.preview_points, seed=3).astype(np.float64):
+        h = mlp.features(obs)
+        for i, (weight, bias) in enumerate(mlp._layers):
+            h = weight @ (np.maximum(h, 0.0) if i else h) + bias
+        want = mlp._low + (mlp._high - mlp._low) * (np.tanh(h) + 1.0) * 0.5
+        worst = max(worst, float(np.abs(mlp(obs) - want).max()))
+    assert worst < 1e-12
+
+
 def test_the_contract_describes_the_observation_gains_bounds_and_rates(exported: Path) -> None:
     contract = read_contract(exported)
     policy, meta = scale_policy_from_checkpoint(SHIPPED_TD3)
