@@ -67,6 +67,12 @@ def _rounded(pair: dict[str, float] | None, digits: int = 4) -> dict[str, float]
     return None if pair is None else {j: round(float(pair[j]), digits) for j in JOINTS}
 
 
+def _significant(pair: dict[str, float] | None, digits: int = 4) -> dict[str, float] | None:
+    """Rounded to ``digits`` significant digits: the smoothness fractions are compared with
+    PD's (issue 16's rules), whose HF fraction at the hip is about 4e-5, 0.0 to four decimals."""
+    return None if pair is None else {j: float(f"{float(pair[j]):.{digits}g}") for j in JOINTS}
+
+
 def torque_quality(result: dict[str, Any], limit: np.ndarray) -> dict[str, Any]:
     """Smoothness (module docstring) and saturation of the applied torque, over the episodes.
 
@@ -77,8 +83,8 @@ def torque_quality(result: dict[str, Any], limit: np.ndarray) -> dict[str, Any]:
     tau = np.concatenate(taus)
     d2 = np.concatenate([np.diff(t, n=2, axis=0) for t in taus])
     return {
-        "torque_sign_flip_rate": _rounded(result["torque_sign_flip_rate"]),
-        "torque_hf_fraction": _rounded(result["torque_hf_fraction"]),
+        "torque_sign_flip_rate": _significant(result["torque_sign_flip_rate"]),
+        "torque_hf_fraction": _significant(result["torque_hf_fraction"]),
         "chatter_events": result["chatter_events"],
         "torque_rate_rms_nm_s": _rounded(result["torque_rate_rms_nm_s"], 1),
         "max_torque_step_nm": _pair(np.abs(np.diff(tau, axis=0)).max(axis=0), 3),

@@ -64,8 +64,11 @@ from exo_pin.sim.wearer import HumanConfig
 if TYPE_CHECKING:
     from exo_pin.sim.env import ExoLeaderFollowerEnv
 
-#: Default weight of the torque-rate cost on ramp knots [1/((N m/s)^2 s)].
-RATE_WEIGHT = 1e-6
+#: Default weight of the torque-rate cost on ramp knots [1/((N m/s)^2 s)]. 1e-6 tracked to
+#: 0.40 deg summed on the benchmark's episodes with 19x / 3.6x PD's torque power above 25 Hz
+#: (the ramps' slope changes every 20 ms); 5e-5 tracks to 0.57 deg inside issue 16's rule of
+#: 2x PD's (docs/optimal_control.md).
+RATE_WEIGHT = 5e-5
 #: Step lengths a replan's line search tries (Crocoddyl's default is ten, 1 down to 2^-9). A
 #: replan that backtracks that far costs about three times the median one and set the p99; with
 #: four the p99 halved and the tracking was the same (docs/optimal_control.md).

@@ -12,6 +12,7 @@ from controllers.optimal.mpc import PreviewMPC
 from controllers.optimal.problem import PassiveTorque, TrackingProblem, TrackingWeights
 from controllers.optimal.ramp import RampKnotModel
 from controllers.optimal.wearer_estimate import WearerEstimate
+from controllers.pd import PD
 from controllers.registry import make_controller
 from exo_pin.exceptions import ParameterError
 from exo_pin.sim.env import ExoLeaderFollowerEnv
@@ -100,7 +101,8 @@ def test_replans_do_not_step_the_torque() -> None:
     zoh, _ = _replan_steps(PreviewMPC(deadline=10.0, rate_weight=None))
     assert np.all(ramp < 3.0), ramp
     assert np.max(zoh) > 10.0, zoh  # the premise: without the ramp it does step
-    assert ramp_rmse < 1.0
+    pd = evaluate_controller(PD(), evaluation_config("gait", episode_duration=0.4), [SEED])
+    assert ramp_rmse < 0.5 * (pd["rmse_deg"]["hip"] + pd["rmse_deg"]["knee"])  # and it tracks
 
 
 def test_share_estimate_finds_the_wearers_share() -> None:
