@@ -49,7 +49,7 @@ class MlpScalePolicy:
     times one matrix. A decision is then one matrix-vector product per layer and the output's
     ``tanh`` in floats (the same numbers to rounding, tested). That matters in the runtime,
     where a decision runs once every ten control periods after the loop's sleep: there each
-    NumPy call costs several times its hot time (a 2-element product 8 us at p50 after a
+    NumPy call costs several times its hot time (a 2-element product 5-8 us at p50 after a
     sleep-then-spin against 1.2 us hot), and plain float arithmetic does not.
 
     Args:
