@@ -46,8 +46,10 @@ class MlpScalePolicy:
     acceleration, so the first layer is folded with them once: ``W_1 f(obs) = A obs + W_a
     arcsinh(a / s_a)``, and since ``A``'s acceleration columns are zero, ``W_a`` goes into them:
     the observation with its two accelerations replaced by ``arcsinh(a / s_a)`` (plain floats)
-    times one matrix. A decision is then one matrix-vector product per layer and the output's
-    ``tanh`` in floats (the same numbers to rounding, tested). That matters in the runtime,
+    times one matrix. Each layer's bias is its matrix's last column, on an input buffer that
+    ends with a constant 1: a decision is one matrix-vector product per layer into reused
+    buffers, two ReLUs and the output's ``tanh`` in floats (the same numbers to rounding,
+    tested). That matters in the runtime,
     where a decision runs once every ten control periods after the loop's sleep: there each
     NumPy call costs several times its hot time (a 2-element product 5-8 us at p50 after a
     sleep-then-spin against 1.2 us hot), and plain float arithmetic does not.
@@ -87,6 +89,12 @@ class MlpScalePolicy:
         self._first = weight @ linear
         self._first[:, a_slice] = weight[:, first : first + N_JOINTS]
         self._first_bias = bias
+        # each layer with its bias as a last column, on inputs that end with a constant 1
+        # (buffers reused across decisions: three products and two ReLUs, nothing else)
+        self._augmented = [np.hstack([self._first, bias[:, None]])] + [
+            np.hstack([w, b[:, None]]) for w, b in self._layers[1:]
+        ]
+        self._inputs = [np.ones(m.shape[1]) for m in self._augmented]
         self._a_index = tuple(range(a_slice.start, a_slice.stop))
         self._a_scale = float(self._scales[2])
         self._out = [
@@ -112,16 +120,18 @@ class MlpScalePolicy:
         )
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        x = np.array(obs, dtype=np.float64)  # a copy: the accelerations are replaced
+        inputs, layers = self._inputs, self._augmented
+        x = inputs[0]
+        x[:-1] = obs  # the input buffer (its last entry is the bias's 1)
         s = self._a_scale
         for i in self._a_index:
             x[i] = math.asinh(float(x[i]) / s)
-        h = self._first @ x
-        h += self._first_bias
-        for weight, bias in self._layers[1:]:
+        for k in range(1, len(layers)):
+            h = inputs[k][:-1]  # the next layer's input buffer, before its 1
+            np.matmul(layers[k - 1], x, out=h)
             np.maximum(h, 0.0, out=h)
-            h = weight @ h
-            h += bias
+            x = inputs[k]
+        h = layers[-1] @ x
         (lo0, span0), (lo1, span1) = self._out
         return np.array(
             [
