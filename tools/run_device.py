@@ -96,6 +96,13 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     )
     parser.add_argument("--json", type=Path, default=None, help="write the results ('-': stdout)")
     parser.add_argument("--rrd", type=Path, default=None, help="write a Rerun recording")
+    parser.add_argument(
+        "--live",
+        default=None,
+        metavar="URL",
+        help="stream the run's angles and torques to a Rerun viewer while it runs (50 Hz), "
+        "e.g. rerun+http://127.0.0.1:9876/proxy (start the viewer with `rerun`)",
+    )
     parser.epilog = "exit codes: 0 done; 2 bad input; 3 the episode ended early"
     return parser
 
@@ -135,6 +142,7 @@ def run(args: argparse.Namespace) -> int:
             supervisor=None if args.no_supervisor else standard_supervisor,
             realtime_priority=args.realtime,
             bus=args.bus,
+            live=args.live,
         )
     except ExoPinError as exc:
         print(f"error: {exc}", file=sys.stderr)

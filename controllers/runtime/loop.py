@@ -206,6 +206,10 @@ class RuntimeLoop:
         spin: Time spun before each deadline [s].
         torque_limit: Without a supervisor, the torque is saturated at this (hip, knee) [N m]
             (default: Table 1's), as the motor driver and the simulation saturate it.
+        on_cycle: Called after each episode cycle's commands are sent, with ``(k, t, q,
+            q_des, tau_controller, tau_sent)`` (the live view,
+            :class:`exo_pin.record.rerun_live.LiveView`); its time is outside the cycle's
+            compute.
     """
 
     def __init__(
@@ -222,7 +226,9 @@ class RuntimeLoop:
         rate: float = 500.0,
         spin: float = 4e-4,
         torque_limit: np.ndarray | None = None,
+        on_cycle: Callable[[int, float, Any, Any, Any, Any], None] | None = None,
     ) -> None:
+        self.on_cycle = on_cycle
         self.transport, self.reference, self.controller = transport, reference, controller
         self.layout, self.supervisor, self.idle, self.held = layout, supervisor, idle, held
         self.faults = tuple(faults)
@@ -351,6 +357,8 @@ class RuntimeLoop:
             sent[k] = tau_safe if send_ok[k] else np.nan
             wanted[k] = tau
             self.monitor.observe(t, motor_age, leader_age, m.glitches, not send_ok[k], late)
+            if self.on_cycle is not None:
+                self.on_cycle(k, t, m.q, q_des[0], tau, sent[k])
             if self.idle is not None:
                 self.idle()
             c += 1

@@ -168,6 +168,7 @@ def run_virtual(
     subject: Any = None,
     realtime_priority: int | None = None,
     bus: str = "virtual",
+    live: str | None = None,
 ) -> dict[str, Any]:
     """Run ``controller`` for one episode of ``env_config`` on the simulated device.
 
@@ -185,6 +186,8 @@ def run_virtual(
         subject: A subject for the episode (as ``exo evaluate --subject``).
         realtime_priority: Run the loop under ``SCHED_FIFO`` at this priority
             (:func:`~controllers.runtime.clock.realtime`); ``None``: the normal scheduler.
+        live: A Rerun viewer's gRPC URL: the run's angles and torques are streamed to it while
+            it runs (:class:`exo_pin.record.rerun_live.LiveView`, 50 Hz); ``None``: no live view.
 
     Returns:
         ``loop``, ``stages``, ``controllers`` (``{name: metrics}`` as ``exo evaluate``),
@@ -260,6 +263,11 @@ def run_virtual(
             steps["k"] = k + 1
             device.service()
 
+        view = None
+        if live is not None:
+            from exo_pin.record.rerun_live import LiveView
+
+            view = LiveView(live, f"run_{ctrl.name}")
         reference.add(_handshake(transport, device, ENTER_MOTOR_MODE, 0.0))
         loop = RuntimeLoop(
             transport,
@@ -273,9 +281,14 @@ def run_virtual(
             rate=1.0 / env_config.control_dt,
             spin=spin,
             torque_limit=np.asarray(dev_params.max_torque),
+            on_cycle=view,
         )
-        with realtime(realtime_priority), pinned(cpu):
-            result = loop.run(device.n_steps)
+        try:
+            with realtime(realtime_priority), pinned(cpu):
+                result = loop.run(device.n_steps)
+        finally:
+            if view is not None:
+                view.close()
         transport.bus_off = False  # the goodbye: zero torque, then out of motor mode
         exit_confirmed = _goodbye(transport, device, result["loop"]["cycles"] * device.dt)
         reference.flush()  # the estimator's last samples
