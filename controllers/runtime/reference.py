@@ -27,7 +27,7 @@ from exo_pin.conventions import N_JOINTS
 from exo_pin.device.protocol import LeaderSample
 from exo_pin.exceptions import ParameterError
 from exo_pin.gait.phase import PhaseEstimate, make_estimator
-from exo_pin.gait.smoothing import affine_rescale
+from exo_pin.gait.smoothing import affine_rescale, bspline_segment
 from exo_pin.gait.trajectory import LOOKAHEAD_SAMPLES, ReferenceConfig, desired_from_samples
 from exo_pin.model.parameters import DeviceParameters
 
@@ -122,20 +122,14 @@ def _sample_weights(f: float, h: float) -> tuple[list[float], list[float]]:
     """Weights of six consecutive samples in the value and the first derivative of the
     quasi-interpolant at ``f`` into the segment of the third (:func:`~exo_pin.gait.smoothing.
     quasi_interpolate`: control points ``(-y_{j-1} + 8 y_j - y_{j+1}) / 6``, then
-    :func:`~exo_pin.gait.smoothing.bspline_segment`'s basis)."""
-    g, f2, f3 = 1.0 - f, f * f, f * f * f
-    basis_x = (
-        g**3 / 6.0,
-        (3 * f3 - 6 * f2 + 4) / 6.0,
-        (-3 * f3 + 3 * f2 + 3 * f + 1) / 6.0,
-        f3 / 6.0,
-    )
-    basis_v = (-(g**2), 3 * f2 - 4 * f, -3 * f2 + 2 * f + 1, f2)
+    :func:`~exo_pin.gait.smoothing.bspline_segment`'s basis, evaluated on unit control points)."""
     wx, wv = [0.0] * 6, [0.0] * 6
     for k in range(4):  # control point k reads samples k, k + 1, k + 2 with (-1, 8, -1) / 6
+        p0, p1, p2, p3 = (np.array(1.0 if i == k else 0.0) for i in range(4))
+        bx, bv, _ = (float(b) for b in bspline_segment(p0, p1, p2, p3, np.array(f), h))
         for m, c in ((0, -1.0), (1, 8.0), (2, -1.0)):
-            wx[k + m] += basis_x[k] * c / 6.0
-            wv[k + m] += basis_v[k] * c / 6.0 / (2.0 * h)
+            wx[k + m] += bx * c / 6.0
+            wv[k + m] += bv * c / 6.0
     return wx, wv
 
 
