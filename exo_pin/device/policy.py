@@ -86,12 +86,11 @@ class MlpScalePolicy:
         weight, bias = self._layers[0]
         first = 2 * N_JOINTS
         # the one matrix of the first layer: A, whose (zero) acceleration columns hold W_a
-        self._first = weight @ linear
-        self._first[:, a_slice] = weight[:, first : first + N_JOINTS]
-        self._first_bias = bias
+        folded = weight @ linear
+        folded[:, a_slice] = weight[:, first : first + N_JOINTS]
         # each layer with its bias as a last column, on inputs that end with a constant 1
         # (buffers reused across decisions: three products and two ReLUs, nothing else)
-        self._augmented = [np.hstack([self._first, bias[:, None]])] + [
+        self._augmented = [np.hstack([folded, bias[:, None]])] + [
             np.hstack([w, b[:, None]]) for w, b in self._layers[1:]
         ]
         self._inputs = [np.ones(m.shape[1]) for m in self._augmented]
