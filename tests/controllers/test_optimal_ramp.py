@@ -102,7 +102,7 @@ def test_replans_do_not_step_the_torque() -> None:
     assert np.all(ramp < 3.0), ramp
     assert np.max(zoh) > 10.0, zoh  # the premise: without the ramp it does step
     pd = evaluate_controller(PD(), evaluation_config("gait", episode_duration=0.4), [SEED])
-    assert ramp_rmse < 0.5 * (pd["rmse_deg"]["hip"] + pd["rmse_deg"]["knee"])  # and it tracks
+    assert ramp_rmse < 0.4 * (pd["rmse_deg"]["hip"] + pd["rmse_deg"]["knee"])  # and it tracks
 
 
 def test_share_estimate_finds_the_wearers_share() -> None:
