@@ -68,11 +68,10 @@ class _StepMap:
         device: DeviceParameters,
         leader_range: tuple[np.ndarray, np.ndarray],
     ) -> None:
-        self.h = 1.0 / config.imu_rate
+        h = 1.0 / config.imu_rate
         #: per step of a segment (``r`` control steps into it): the six samples' weights
         self.weights = [
-            _sample_weights(r / config.steps_per_sample, self.h)
-            for r in range(config.steps_per_sample)
+            _sample_weights(r / config.steps_per_sample, h) for r in range(config.steps_per_sample)
         ]
         one, zero = np.ones(N_JOINTS), np.zeros(N_JOINTS)
         lower, upper = device.lower + config.rom_margin, device.upper - config.rom_margin
@@ -167,9 +166,10 @@ class OnlineReference:
         self.first_index = int(first_index)
         n_total = n_steps + int(self.offsets.max()) + 1
         n_samples = n_total // self.ratio + LOOKAHEAD_SAMPLES + 4  # every sample of the run
-        self._samples = np.full((n_samples - self.first_index, N_JOINTS), np.nan)
-        # the same samples as floats per joint, for the one-step path (no NumPy scalars)
-        self._ys = [[math.nan] * len(self._samples) for _ in range(N_JOINTS)]
+        # every sample of the run as floats per joint (the one-step path reads them as they
+        # are; a block stacks its window); NaN until it arrives
+        self._n_samples = n_samples - self.first_index
+        self._ys = [[math.nan] * self._n_samples for _ in range(N_JOINTS)]
         self._map = _StepMap(config, device, leader_range)
         self._q = np.full((n_total, N_JOINTS), np.nan)
         self._v = np.full((n_total, N_JOINTS), np.nan)
@@ -194,10 +194,9 @@ class OnlineReference:
         grew = False
         for s in samples:
             j = sample_index(s.sequence)
-            if j <= self.latest_index or j - self.first_index >= len(self._samples):
+            if j <= self.latest_index or j - self.first_index >= self._n_samples:
                 continue  # a repeat (frozen leader) or past the run's end
             i = j - self.first_index
-            self._samples[i] = (s.hip, s.knee)
             self._ys[0][i], self._ys[1][i] = float(s.hip), float(s.knee)
             self.latest_index, grew = j, True
             self.latest_time = j / self.config.imu_rate
@@ -223,8 +222,9 @@ class OnlineReference:
         # one sample of slack each side: floor(s / h) may round an exact knot down
         j_lo = max((m0 - self.delay_steps) // self.ratio - 3, self.first_index)
         j_hi = (last - self.delay_steps) // self.ratio + LOOKAHEAD_SAMPLES + 1
-        j_hi = min(j_hi, self.first_index + len(self._samples) - 1)
-        window = self._samples[j_lo - self.first_index : j_hi - self.first_index + 1]
+        j_hi = min(j_hi, self.first_index + self._n_samples - 1)
+        lo, hi = j_lo - self.first_index, j_hi - self.first_index + 1
+        window = np.column_stack([ys[lo:hi] for ys in self._ys])
         q, v, _ = desired_from_samples(
             self.config, window, j_lo, n, self.delay_steps - m0,
             device=self.device, leader_range=self.leader_range,
