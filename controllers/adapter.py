@@ -428,7 +428,7 @@ class PDAdapter(Controller):
         if self.last_residual is not None:
             tau = tau + self.last_residual
         if self._feedforward is not None:
-            self._feedforward.applied(tau)
+            tau = self._feedforward.command(tau)
         return tau
 
 
@@ -449,7 +449,7 @@ def desired_feedforward(ct: ComputedTorque, obs: np.ndarray, info: dict[str, Any
     """``ct``'s feed-forward for this step [N m] (:meth:`ComputedTorque.step_feedforward
     <controllers.computed_torque.ComputedTorque.step_feedforward>`: a
     :class:`~controllers.wearer_share.WearerShareCT`'s less the wearer's share, its estimator
-    stepped on ``obs``); the caller reports the step's whole torque with ``ct.applied``."""
+    stepped on ``obs``); the caller reports the step's whole torque with ``ct.command``."""
     missing = [key for key in ("q_des", "v_des", "a_des") if key not in info]
     if missing:
         raise ParameterError(

@@ -129,16 +129,18 @@ class ComputedTorque(Controller):
     def step_feedforward(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
         """This step's feed-forward [N m] on the desired trajectory of the step's ``info``: the
         model-aware base a learned residual adds to (``task.base="ct"``); the caller reports the
-        step's whole command with :meth:`applied`."""
+        step's whole command with :meth:`command`."""
         return self.feedforward(
             np.asarray(info["q_des"], dtype=np.float64),
             np.asarray(info["v_des"], dtype=np.float64),
             np.asarray(info["a_des"], dtype=np.float64),
         )
 
-    def applied(self, tau: np.ndarray) -> None:
-        """The step's whole command [N m]; computed torque keeps nothing of it (a controller
-        that estimates from it, :class:`~controllers.wearer_share.WearerShareCT`, does)."""
+    def command(self, tau: np.ndarray) -> np.ndarray:
+        """The step's whole command [N m] as it is sent: computed torque sends it as it is and
+        keeps nothing of it (:class:`~controllers.wearer_share.WearerShareCT` bends it below the
+        torque limit and records it for its estimate)."""
+        return tau
 
     def __call__(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
         obs = self._check_obs(obs)

@@ -216,9 +216,9 @@ class WearerShareCT(ComputedTorque):
 
     def step_feedforward(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
         """One step's feed-forward [N m], ``(1 - s) RNEA(q_d, v_d, a_s) + D v_d + F tanh(v_d / s)``,
-        after the estimator has taken the last step (the torque :meth:`applied` last recorded).
+        after the estimator has taken the last step (the torque :meth:`command` last recorded).
         The base of a learned residual (``task.base="ctw"``) calls this, adds its own terms and
-        reports the total with :meth:`applied`."""
+        reports the total with :meth:`command`."""
         if self._model is None:
             raise RuntimeError(f"{self.name}: call reset(env) before the first step")
         q = np.asarray(obs[0:2], dtype=np.float64)
@@ -268,10 +268,16 @@ class WearerShareCT(ComputedTorque):
             jac[:, j] = (base - leg.cuff_offsets(q_des + dq, q_des).ravel()) / eps
         return self.strap_compliance * np.linalg.solve(k * jac.T @ jac, tau_s)
 
-    def applied(self, tau: np.ndarray) -> None:
-        """Record the step's whole command [N m] (saturated at the limit, as the driver does):
-        the device torque the next step's estimate subtracts."""
+    def command(self, tau: np.ndarray) -> np.ndarray:
+        """The step's whole command [N m] as sent: bent below the torque limit
+        (:func:`soft_limit`, unless :attr:`soft_limit` is ``None``) and recorded, saturated at
+        the limit as the driver does, as the device torque the next step's estimate subtracts.
+        A learned residual over this base (``task.base="ctw"``) sends its total through here,
+        so the driver never clips it either."""
+        if self.soft_limit is not None:
+            tau = soft_limit(tau, self._limit, self.soft_limit)
         self._last_u = np.clip(np.asarray(tau, dtype=np.float64), -self._limit, self._limit)
+        return tau
 
     def __call__(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
         obs = self._check_obs(obs)
@@ -279,11 +285,7 @@ class WearerShareCT(ComputedTorque):
         q_des = np.asarray(info["q_des"], dtype=np.float64)
         v_des = np.asarray(info["v_des"], dtype=np.float64)
         q_ref = q_des if self._straps is None else q_des + self.strap_lead(q_des, v_des)
-        tau = ff + self.kp * (q_ref - obs[0:2]) + self.kd * (v_des - obs[2:4])
-        if self.soft_limit is not None:
-            tau = soft_limit(tau, self._limit, self.soft_limit)
-        self.applied(tau)
-        return tau
+        return self.command(ff + self.kp * (q_ref - obs[0:2]) + self.kd * (v_des - obs[2:4]))
 
 
 def soft_limit(tau: np.ndarray, limit: np.ndarray, knee: float) -> np.ndarray:

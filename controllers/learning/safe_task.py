@@ -231,7 +231,7 @@ class SafeAdapterWrapper(ScaledPD, gym.Wrapper[np.ndarray, np.ndarray, np.ndarra
             if residual is not None:
                 tau = tau + residual
             if self._feedforward is not None:
-                self._feedforward.applied(tau)
+                tau = self._feedforward.command(tau)
             obs, reward, terminated, truncated, info = self.env.step(tau)
             high = self._highpass(np.asarray(info.get("tau_applied", tau)))
             cost = weight * float(high @ high)

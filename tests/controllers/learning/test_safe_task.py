@@ -543,3 +543,25 @@ def test_told_a_delay_the_safe_adapters_bound_is_the_delayed_loops() -> None:
     pd = make_controller("pd")
     pd.set_measurement_delay(25)
     pd.reset(env)
+
+
+def test_the_ctw_base_is_ctw_at_zero_residual_and_its_total_is_bent_below_the_limit() -> None:
+    from controllers.wearer_share import WearerShareCT
+
+    heavy = subject_from_anthropometry(110.0, 1.9)  # certified bound above 1: PD unscaled
+    config = EnvConfig(subject=heavy, episode_duration=0.6)
+    limit = np.asarray(config.device.torque_limit)
+    base = AdapterConfig.for_task("residual", "ctw")
+    ctw = run_episode(ExoLeaderFollowerEnv(config), WearerShareCT(), 3)
+    zero = PDAdapter(lambda o: np.zeros(2), (-0.45, 0.45), hold_steps=10, config=base)
+    ro = run_episode(ExoLeaderFollowerEnv(config), zero, 3)
+    # equal but for the PD term's reference: the adapter reads it from the float32 observation's
+    # preview, ctw from the step's info (float64), 1e-7 rad apart
+    np.testing.assert_allclose(ro.tau_applied, ctw.tau_applied, rtol=0.0, atol=1e-4)
+    assert np.abs(ctw.tau_applied).max() > 1.0
+    # a residual at its bound on top: the total is bent as ctw's own command, never clipped
+    push = PDAdapter(lambda o: np.full(2, 0.45), (-0.45, 0.45), hold_steps=10, config=base)
+    pushed = run_episode(ExoLeaderFollowerEnv(config), push, 3)
+    peak = np.abs(pushed.tau_applied).max(axis=0)
+    assert np.all(peak > 0.5 * limit)  # the bend is where the command is
+    assert np.all(peak < limit)
