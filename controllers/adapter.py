@@ -240,6 +240,10 @@ class PDAdapter(Controller):
             (:attr:`controllers.learning.td3.TD3Config.action_repeat`); the PD torque is recomputed
             every step.
         config: Safety options (:class:`AdapterConfig`; default: none, today's adapter).
+        nominal: With ``config.stability_model="episode"``, a fixed model of the wearer (e.g. an
+            identified URDF, ``td3_ctw:FILE``) in place of each episode's identified one: the
+            model-aware base's terms and the certified bound come from it. ``None``: the
+            episode's.
     """
 
     def __init__(
@@ -251,6 +255,7 @@ class PDAdapter(Controller):
         name: str = "adapter",
         hold_steps: int = 1,
         config: AdapterConfig | None = None,
+        nominal: ExoLegModel | LegParameters | None = None,
     ) -> None:
         if not callable(policy):
             raise ParameterError(f"policy is a {type(policy).__name__}; expected a callable")
@@ -261,6 +266,24 @@ class PDAdapter(Controller):
             raise ParameterError(f"hold_steps={hold_steps!r} must be an integer >= 1")
         self.hold_steps = hold_steps
         self.config = config if config is not None else AdapterConfig()
+        if nominal is not None:
+            from exo_pin.model.leg import ExoLegModel, load_model
+            from exo_pin.model.parameters import LegParameters
+
+            if not isinstance(nominal, ExoLegModel | LegParameters):
+                raise ParameterError(
+                    f"nominal is a {type(nominal).__name__}; expected None, ExoLegModel or "
+                    "LegParameters"
+                )
+            if self.config.stability_model != "episode":
+                raise ParameterError(
+                    "nominal needs config.stability_model='episode' (the safe task's options; "
+                    "it replaces the episode's identified model), got "
+                    f"{self.config.stability_model!r}"
+                )
+            if isinstance(nominal, LegParameters):
+                nominal = load_model(nominal)
+        self.nominal: ExoLegModel | None = nominal
         if self.config.residual and not -1.0 <= lo < hi <= 1.0:
             raise ParameterError(
                 f"bounds={bounds!r}: a residual is a fraction of the torque limit, within [-1, 1]"
@@ -306,10 +329,13 @@ class PDAdapter(Controller):
             self._pd_scale = np.minimum(1.0, self.scale_high)
         self._gravity = None
         if self.config.gravity:
-            model = env.episode.model.model  # the wearer as identified (AdapterConfig)
+            # the wearer as identified (AdapterConfig), or the fixed nominal model
+            model = (env.episode.model if self.nominal is None else self.nominal).model
             self._gravity = (model, model.createData())
         self._feedforward = (
-            feedforward_model(env, self.config.wearer_share) if self.config.feedforward else None
+            feedforward_model(env, self.config.wearer_share, self.nominal)
+            if self.config.feedforward
+            else None
         )
         self._limit = np.asarray(env.config.device.torque_limit, dtype=np.float64)
         self.last_residual = None
@@ -362,7 +388,7 @@ class PDAdapter(Controller):
                     f"arrive {delay} control periods late (the certificate covers 0-"
                     f"{MAX_CERTIFIED_DELAY}); lower the latency or run a controller without one"
                 )
-            bound = episode_bound(env, self.kp, self.kd, delay)
+            bound = episode_bound(env, self.kp, self.kd, delay, self.nominal)
             return bound if self._raw_bound else np.minimum(self.bounds[1], bound)
         if model is None:
             model = nominal_model(env)
@@ -432,15 +458,18 @@ class PDAdapter(Controller):
         return tau
 
 
-def feedforward_model(env: ExoLeaderFollowerEnv, wearer_share: bool = False) -> ComputedTorque:
-    """Computed torque on the episode's wearer as identified (``env.episode.model``), reset on
-    ``env``: the model-aware base's feed-forward (:attr:`AdapterConfig.feedforward`); with
-    ``wearer_share`` the share-estimating one (:class:`~controllers.wearer_share.WearerShareCT`)."""
+def feedforward_model(
+    env: ExoLeaderFollowerEnv, wearer_share: bool = False, nominal: ExoLegModel | None = None
+) -> ComputedTorque:
+    """Computed torque on the episode's wearer as identified (``env.episode.model``, or the fixed
+    ``nominal``), reset on ``env``: the model-aware base's feed-forward
+    (:attr:`AdapterConfig.feedforward`); with ``wearer_share`` the share-estimating one
+    (:class:`~controllers.wearer_share.WearerShareCT`)."""
     from controllers.computed_torque import ComputedTorque
     from controllers.wearer_share import WearerShareCT
 
     kind = WearerShareCT if wearer_share else ComputedTorque
-    ct = kind(nominal=env.episode.model, name="feedforward")
+    ct = kind(nominal=env.episode.model if nominal is None else nominal, name="feedforward")
     ct.reset(env)
     return ct
 

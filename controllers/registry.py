@@ -31,6 +31,12 @@ SHIPPED_SAFE = {
 #: The shipped residual adapter (``td3_residual``: PD plus a bounded, filtered residual torque,
 #: ``docs/safe_adaptation.md``).
 SHIPPED_RESIDUAL = Path(__file__).resolve().parent / "checkpoints" / "td3_residual_sparse.pt"
+#: The shipped model-aware residual adapter (``td3_ctw``: ``ctw``'s feed-forward and PD plus a
+#: bounded, filtered residual torque, the whole command bent below the limit; issue 17,
+#: ``docs/controllers.md``).
+SHIPPED_RESIDUAL_CTW = (
+    Path(__file__).resolve().parent / "checkpoints" / "td3_residual_ctw_sparse.pt"
+)
 
 
 _FACTORIES: dict[str, Callable[[str | None], Controller]] = {}
@@ -137,7 +143,10 @@ def _td3(arg: str | None) -> Controller:
 
 
 def td3_adapter(
-    path: Path | None = None, config: AdapterConfig | None = None, name: str | None = None
+    path: Path | None = None,
+    config: AdapterConfig | None = None,
+    name: str | None = None,
+    nominal: Any = None,
 ) -> Controller:
     """The TD3 adapter of checkpoint ``path`` (default the shipped one), with ``config``.
 
@@ -148,6 +157,8 @@ def td3_adapter(
         path: A scale-policy checkpoint; ``None``: :data:`SHIPPED_TD3` (named ``"td3"``).
         config: The adapter's safety options (:class:`controllers.adapter.AdapterConfig`).
         name: Label for reports; default ``"td3"`` or ``"td3:<checkpoint stem>"``.
+        nominal: A fixed model of the wearer for a safe-task checkpoint
+            (:class:`~controllers.adapter.PDAdapter`'s ``nominal``); ``None``: each episode's.
     """
     from controllers.adapter import AdapterConfig, PDAdapter, scale_policy_from_checkpoint
 
@@ -170,6 +181,7 @@ def td3_adapter(
         name=name if name is not None else ("td3" if path is None else f"td3:{path.stem}"),
         hold_steps=meta["hold_steps"],
         config=config,
+        nominal=nominal,
     )
 
 
@@ -180,6 +192,22 @@ def _td3_residual(arg: str | None) -> Controller:
             "another residual checkpoint runs as td3:PATH"
         )
     return td3_adapter(SHIPPED_RESIDUAL, name="td3_residual")
+
+
+def _td3_ctw(arg: str | None) -> Controller:
+    """``td3_ctw`` (the episode's identified model) or ``td3_ctw:FILE`` (a fixed one)."""
+    if arg is None:
+        return td3_adapter(SHIPPED_RESIDUAL_CTW, name="td3_ctw")
+    path = Path(arg)
+    if path.suffix not in MODEL_SUFFIXES:
+        raise ParameterError(
+            f"'td3_ctw:{arg}': expected td3_ctw (the shipped model-aware residual adapter) or "
+            f"td3_ctw:<model file> ({', '.join(MODEL_SUFFIXES)}), e.g. an identified URDF; "
+            "another checkpoint runs as td3:PATH"
+        )
+    nominal = _nominal("td3_ctw", arg)
+    adapter = td3_adapter(SHIPPED_RESIDUAL_CTW, name=nominal["name"], nominal=nominal["nominal"])
+    return adapter
 
 
 def _td3_safe(arg: str | None) -> Controller:
@@ -243,6 +271,7 @@ for _prefix, _factory in (
     ("td3", _td3),
     ("td3_safe", _td3_safe),
     ("td3_residual", _td3_residual),
+    ("td3_ctw", _td3_ctw),
     ("const", _constant),
     ("transparent", _transparent),
     ("guarded", _guarded),
@@ -263,9 +292,12 @@ def make_controller(spec: str) -> Controller:
     :meth:`~controllers.adapter.AdapterConfig.safe`), ``td3_safe`` / ``td3_safe:dense`` (the
     shipped safe adapters, trained on the benchmark suite's training split with the certified
     bound and smoothness in the loop), ``td3_residual`` (the shipped residual adapter: PD plus a
-    bounded, low-passed residual torque), ``ppo_safe`` / ``ppo_residual`` (PPO's), ``const:A`` or
-    ``const:A_HIP/A_KNEE`` (PD with a constant scale), ``guarded:SPEC`` (``SPEC`` with the
-    oscillation guard, :class:`controllers.guard.GuardedController`), and any prefix added with
+    bounded, low-passed residual torque), ``td3_ctw`` / ``td3_ctw:FILE`` (the shipped model-aware
+    residual adapter: the same residual over ``ctw``'s feed-forward, its model the episode's
+    identified one or a fixed file), ``ppo_safe`` / ``ppo_residual``
+    (PPO's), ``const:A`` or ``const:A_HIP/A_KNEE`` (PD with a constant scale),
+    ``guarded:SPEC`` (``SPEC`` with the oscillation guard,
+    :class:`controllers.guard.GuardedController`), and any prefix added with
     :func:`register_controller` (e.g. ``ppo``).
 
     Raises:

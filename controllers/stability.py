@@ -303,7 +303,13 @@ _BOUNDS: dict[tuple[Any, ...], tuple[float, float]] = {}
 _BOUNDS_SIZE = 256
 
 
-def episode_bound(env: ExoLeaderFollowerEnv, kp: Any, kd: Any, delay_steps: int = 0) -> np.ndarray:
+def episode_bound(
+    env: ExoLeaderFollowerEnv,
+    kp: Any,
+    kd: Any,
+    delay_steps: int = 0,
+    nominal: ExoLegModel | None = None,
+) -> np.ndarray:
     """The certified per-joint scale bound of the env's current wearer (hip, knee) [-].
 
     :func:`controllers.stability.stability_bound` of the episode's leg (the model a device has
@@ -315,12 +321,18 @@ def episode_bound(env: ExoLeaderFollowerEnv, kp: Any, kd: Any, delay_steps: int 
     against 1.70 on the default wearer; without it the safe adapter chattered in cuffs). With
     ``delay_steps`` the loop's read-compute-write delay (a device's bus latency, 1 on a real
     device): about half the delay-free bound (0.93 against 1.86 on the default wearer). Cached
-    per model and delay.
+    per model and delay. With ``nominal`` (a fixed model of the wearer, e.g. an identified URDF)
+    that model's leg instead of the episode's; on the rigid wearer only.
     """
+    if nominal is not None and env.episode.cuffed is not None:
+        raise ParameterError(
+            "a fixed nominal model of the wearer is a rigid leg; with cuffs the bound is the "
+            "exoskeleton chain's, which comes from the episode"
+        )
     dt = float(env.config.control_dt)
     kp_t = (float(kp[0]), float(kp[1]))
     kd_t = (float(kd[0]), float(kd[1]))
-    model = driven_chain(env)
+    model = driven_chain(env) if nominal is None else nominal
     armature = tuple(float(a) for a in model.model.armature)
     key = (env.episode.cuffed is None, model.parameters, armature, dt, kp_t, kd_t, int(delay_steps))
     if key not in _BOUNDS:

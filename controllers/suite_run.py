@@ -234,6 +234,34 @@ def target_checks(row: dict[str, Any], pd: dict[str, Any], ct: dict[str, Any]) -
     return {**checks, "all": all(checks.values()), "rmse_rule": rule}
 
 
+def model_aware_checks(
+    row: dict[str, Any], pd: dict[str, Any], ct: dict[str, Any]
+) -> dict[str, Any]:
+    """Issue 17's per-condition targets of a model-aware controller's ``row`` (rows as
+    :func:`target_checks` takes them): summed RMSE ``<= 0.5`` PD's where computed torque with
+    the true model reaches that, else ``<= 1.1`` ct's; PD-like smoothness (issue 16's sign-flip
+    and HF rules, :func:`pd_like_smoothness`) and no chatter. A failed episode fails.
+
+    Returns:
+        ``{check: bool}``, ``"all"`` and ``"rmse_rule"`` (the RMSE target applied).
+    """
+    ok = row.get("rmse_deg") is not None and pd.get("rmse_sum_deg") is not None
+    ct_sum = ct.get("rmse_sum_deg")
+    if ok and ct_sum is not None and ct_sum <= 0.5 * pd["rmse_sum_deg"]:
+        rule, rmse = "sum <= 0.5 PD", row["rmse_sum_deg"] <= 0.5 * pd["rmse_sum_deg"]
+    else:
+        rule = "sum <= 1.1 ct"
+        rmse = ok and ct_sum is not None and row["rmse_sum_deg"] <= 1.1 * ct_sum
+    flips, hf = pd_like_smoothness(row, pd) if ok else (False, False)
+    checks = {
+        "rmse_sum": bool(rmse),
+        "flip_rate": bool(flips),
+        "hf_fraction": bool(hf),
+        "no_chatter": row.get("chatter_events") == 0,
+    }
+    return {**checks, "all": all(checks.values()), "rmse_rule": rule}
+
+
 def check_split(splits: dict[str, tuple[str, ...]] = SPLITS) -> None:
     """Refuse a split that is not a partition of the registered suite conditions it names, or
     whose held-out wearers lie inside the training ranges (:data:`TRAINING_BODY_MASS`,

@@ -43,6 +43,7 @@ from controllers.suite_run import (
     check_split,
     condition_bound,
     constant_grid,
+    model_aware_checks,
     pd_like_smoothness,
     person_summary,
     person_table,
@@ -58,13 +59,18 @@ from tools.errors import main_for
 #: Controllers every condition runs (``best_const`` and ``floor`` besides).
 BASE = (
     "pd", "ct", "pdg", "ctw", "td3", "td3_bounded", "td3_safe", "td3_safe_dense", "td3_residual",
-    "ppo", "ppo_safe", "ppo_residual",
+    "td3_ctw", "ppo", "ppo_safe", "ppo_residual",
 )  # fmt: skip
 #: Adapters whose targets the report counts.
 ADAPTERS = (
-    "td3", "td3_bounded", "td3_safe", "td3_safe_dense", "td3_residual", "ppo", "ppo_safe",
-    "ppo_residual",
+    "td3", "td3_bounded", "td3_safe", "td3_safe_dense", "td3_residual", "td3_ctw", "ppo",
+    "ppo_safe", "ppo_residual",
 )  # fmt: skip
+#: Model-aware controllers whose issue-17 targets the report counts
+#: (:func:`controllers.suite_run.model_aware_checks`).
+MODEL_AWARE = ("pdg", "ctw", "td3_ctw")
+#: Issue 17 asks ``pdg`` to beat PD where the wearer's residual voluntary torque is at most this.
+PDG_RESIDUAL = 0.3
 #: Column order of the reports.
 COLUMNS = ("pd", "best_const", "best_smooth_const", "ct", "pdg", "ctw", *ADAPTERS, "floor")
 #: Registry specifications of the keys that are not one.
@@ -168,6 +174,14 @@ def run_condition(
             row["rmse_vs_pd"] = _ratio(row["rmse_sum_deg"], pd["rmse_sum_deg"])
     targets = {k: target_checks(rows[k], pd, rows["ct"]) for k in rows if k not in ("pd", "floor")}
     ct = rows["ct"]
+    model_aware = {k: model_aware_checks(rows[k], pd, ct) for k in MODEL_AWARE}
+    pdg_sum, pd_sum = rows["pdg"]["rmse_sum_deg"], pd["rmse_sum_deg"]
+    pdg = {
+        "residual_fraction": cond.residual_fraction,
+        "scenario": cond.scenario,
+        "asked": cond.residual_fraction <= PDG_RESIDUAL,
+        "beats_pd": pdg_sum is not None and pd_sum is not None and pdg_sum < pd_sum,
+    }
     limit: dict[str, Any] = {"ct_saturation_fraction": ct["saturation_fraction"], "need": need}
     over = None if need is None else max(need["over_limit_fraction"].values())
     limit["torque_limited"] = over is not None and over > LIMITED_SHARE
@@ -185,6 +199,8 @@ def run_condition(
         "grid_rmse_sum_deg": grid,
         "controllers": rows,
         "targets": targets,
+        "model_aware_targets": model_aware,
+        "pdg_vs_pd": pdg,
         "limit": limit,
         "wall_s": round(time.perf_counter() - t0, 1),
     }
@@ -223,7 +239,21 @@ def split_summary(conditions: dict[str, Any]) -> dict[str, Any]:
             a: sum(bool(conditions[n]["targets"].get(a, {}).get("all")) for n in ran)
             for a in ADAPTERS
         }
-        out[part] = {"conditions": ran, "mean_rmse_vs_pd": ratios, "all_targets_met": passes}
+        aware = {
+            a: sum(bool(conditions[n]["model_aware_targets"][a]["all"]) for n in ran)
+            for a in MODEL_AWARE
+        }
+        asked = [n for n in ran if conditions[n]["pdg_vs_pd"]["asked"]]
+        out[part] = {
+            "conditions": ran,
+            "mean_rmse_vs_pd": ratios,
+            "all_targets_met": passes,
+            "model_aware_targets_met": aware,
+            "pdg_beats_pd": {
+                "asked": len(asked),
+                "met": sum(conditions[n]["pdg_vs_pd"]["beats_pd"] for n in asked),
+            },
+        }
     return out
 
 
@@ -295,6 +325,16 @@ def markdown(report: dict[str, Any]) -> str:
         cells = [part, *("-" if r[k] is None else f"{r[k]:.2f}" for k in COLUMNS)]
         total = len(s["conditions"])
         cells += [f"{s['all_targets_met'][a]}/{total}" for a in ADAPTERS]
+        lines.append("| " + " | ".join(cells) + " |")
+    lines.append("")
+    aware = " | ".join(f"{a}: issue 17" for a in MODEL_AWARE)
+    lines.append(f"| split | {aware} | `pdg` beats PD (residual <= {PDG_RESIDUAL}) |")
+    lines.append("|" + "---|" * (len(MODEL_AWARE) + 2))
+    for part, s in report["splits"].items():
+        total = len(s["conditions"])
+        cells = [part, *(f"{s['model_aware_targets_met'][a]}/{total}" for a in MODEL_AWARE)]
+        asked = s["pdg_beats_pd"]
+        cells.append(f"{asked['met']}/{asked['asked']}")
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 

@@ -108,8 +108,8 @@ def test_nominal_model_files_in_specs(tmp_path: Path) -> None:
 
 
 def test_identified_model_gives_the_true_model_results(tmp_path: Path, capsys) -> None:
-    """The identification flow: identify a wearer, then run ct, pdg and ctw (the model-aware
-    adaptive controller) on its identified URDF."""
+    """The identification flow: identify a wearer, then run ct, pdg, ctw (the model-aware
+    adaptive controller) and td3_ctw (the model-aware learned adapter) on its identified URDF."""
     import json
 
     from exo_pin.model.parameters import LegParameters
@@ -130,12 +130,13 @@ def test_identified_model_gives_the_true_model_results(tmp_path: Path, capsys) -
     )
     out = tmp_path / "e.json"
     prior = Path(__file__).resolve().parents[2] / "urdf" / "exo_leg.urdf"  # the default subject
-    specs = f"ct,ct:{urdf},pdg,pdg:{urdf},pdg:{prior},ctw,ctw:{urdf}"
+    specs = f"ct,ct:{urdf},pdg,pdg:{urdf},pdg:{prior},ctw,ctw:{urdf},td3_ctw,td3_ctw:{urdf}"
+    specs += f",td3_ctw:{prior}"
     args = ["evaluate", "--controllers", specs, "--subject", str(subject), "--subjects", "1"]
     assert main([*args, "--duration", "2.2", "--json", str(out)]) == 0
     capsys.readouterr()
     results = json.loads(out.read_text())["controllers"]
-    for name in ("ct", "pdg", "ctw"):
+    for name in ("ct", "pdg", "ctw", "td3_ctw"):
         true_rmse = results[name]["rmse_deg"]
         identified = results[f"{name}:me"]["rmse_deg"]
         for joint in ("hip", "knee"):
@@ -143,3 +144,7 @@ def test_identified_model_gives_the_true_model_results(tmp_path: Path, capsys) -
     # the test can fail: the prior's (wrong) model is more than 5 % off
     wrong = results["pdg:exo_leg"]["rmse_deg"]["hip"] / results["pdg"]["rmse_deg"]["hip"]
     assert abs(wrong - 1.0) > 0.05, wrong
+    # td3_ctw runs on the file's model (its share estimate absorbs most of the prior's error:
+    # 0.7 % at the hip)
+    wrong = results["td3_ctw:exo_leg"]["rmse_deg"]["hip"] / results["td3_ctw"]["rmse_deg"]["hip"]
+    assert abs(wrong - 1.0) > 1e-3, wrong

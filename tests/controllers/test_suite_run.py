@@ -30,6 +30,7 @@ from controllers.suite_run import (
     derived_slow_csv_text,
     derived_slow_cycle,
     grid_values,
+    model_aware_checks,
     target_checks,
 )
 from exo_pin.exceptions import ParameterError
@@ -169,6 +170,32 @@ def test_target_checks_on_hand_made_rows() -> None:
     assert not out["no_joint_worse_than_pd"] and not out["no_rom_exit"] and not out["all"]
 
 
+def test_model_aware_checks_on_hand_made_rows() -> None:
+    pd = {
+        "rmse_deg": {"hip": 2.0, "knee": 1.0},
+        "rmse_sum_deg": 4.0,
+        "torque_sign_flip_rate": {"hip": 0.02, "knee": 0.02},
+        "torque_hf_fraction": {"hip": 0.01, "knee": 0.01},
+        "chatter_events": 0,
+        "rom_violations": 0,
+    }
+    ct = {**pd, "rmse_sum_deg": 2.0}  # ct reaches 0.5 PD: the adapter must too
+    at = {**pd, "rmse_sum_deg": 2.0}
+    out = model_aware_checks(at, pd, ct)
+    assert out["all"] and out["rmse_rule"] == "sum <= 0.5 PD"
+    assert not model_aware_checks({**at, "rmse_sum_deg": 2.01}, pd, ct)["rmse_sum"]
+    far = {**pd, "rmse_sum_deg": 3.0}  # ct at 0.75 PD: within 1.1 ct (3.3) instead
+    rule = model_aware_checks({**at, "rmse_sum_deg": 3.3}, pd, far)
+    assert rule["rmse_rule"] == "sum <= 1.1 ct" and rule["all"]
+    assert not model_aware_checks({**at, "rmse_sum_deg": 3.31}, pd, far)["rmse_sum"]
+    rough = {**at, "torque_hf_fraction": {"hip": 0.01, "knee": 0.0201}}
+    assert not model_aware_checks(rough, pd, ct)["hf_fraction"]
+    assert not model_aware_checks(rough, pd, ct)["all"]
+    failed = {**at, "rmse_deg": None, "rmse_sum_deg": None}
+    assert not model_aware_checks(failed, pd, ct)["all"]
+    assert not model_aware_checks(at, pd, {**ct, "rmse_sum_deg": None})["rmse_sum"]
+
+
 @pytest.mark.slow
 def test_quick_run_json_structure(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "suite.json"
@@ -184,6 +211,7 @@ def test_quick_run_json_structure(tmp_path: Path, capsys: pytest.CaptureFixture[
         "td3_safe",
         "td3_safe_dense",
         "td3_residual",
+        "td3_ctw",
         "ppo",
         "ppo_safe",
         "ppo_residual",
@@ -207,6 +235,12 @@ def test_quick_run_json_structure(tmp_path: Path, capsys: pytest.CaptureFixture[
         assert smooth["flip_rate"] and smooth["hf_fraction"] and smooth["no_chatter"]
         assert rows["best_smooth_const"]["rmse_sum_deg"] >= best["rmse_sum_deg"]
     assert set(cond["targets"]["td3"]) >= {"all", "flip_rate", "hf_fraction", "rmse_sum"}
+    assert set(cond["model_aware_targets"]) == {"pdg", "ctw", "td3_ctw"}
+    assert cond["pdg_vs_pd"]["asked"] is True  # the oracle wearer's 30 %
+    beats = rows["pdg"]["rmse_sum_deg"] < rows["pd"]["rmse_sum_deg"]
+    assert cond["pdg_vs_pd"]["beats_pd"] is beats
+    assert report["splits"]["heldout_wearers"]["pdg_beats_pd"] == {"asked": 1, "met": int(beats)}
+    assert "td3_ctw: issue 17" in report["table_md"]
     assert report["splits"]["heldout_wearers"]["conditions"] == ["45kg_1.50m"]
     assert "| heldout_wearers | 45kg_1.50m |" in report["table_md"]
     assert main(["--conditions", "nowhere", "--quick"]) == 2  # bad input

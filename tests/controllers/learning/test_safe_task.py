@@ -488,6 +488,57 @@ def test_the_shipped_residual_adapter_is_the_residual_preset_and_runs_as_trained
         make_controller("td3_residual:x")
 
 
+def test_the_shipped_model_aware_residual_adapter() -> None:
+    from controllers.learning.td3_config import RESIDUAL_TASK
+    from controllers.registry import SHIPPED_RESIDUAL_CTW, make_controller
+
+    record = json.loads(SHIPPED_RESIDUAL_CTW.with_suffix(".json").read_text())
+    # the residual adapter's recipe over ctw's base, within 20 % of the limit
+    preset = TD3Config(
+        **{
+            **RESIDUAL_TASK,
+            "seed": 0,
+            "collector.total_frames": record["config"]["total_frames"],
+            "collector.pipelined": True,
+            "task.base": "ctw",
+            "task.bounds": (-0.2, 0.2),
+        }
+    )
+    assert preset.differing_fields(record["config"]) == []
+    adapter = make_controller("td3_ctw")
+    assert isinstance(adapter, PDAdapter) and adapter.name == "td3_ctw"
+    assert adapter.config == AdapterConfig.for_task("residual", "ctw")
+    heavy = subject_from_anthropometry(110.0, 1.9)
+    config = EnvConfig(subject=heavy, episode_duration=0.6)
+    env = ExoLeaderFollowerEnv(config)
+    obs, info = env.reset(seed=2)
+    adapter.reset(env)
+    limit = np.asarray(env.config.device.torque_limit)
+    residuals = []
+    for _ in range(300):
+        tau = adapter(obs, info)
+        assert np.all(np.abs(tau) < limit)  # bent below the limit, never clipped
+        residuals.append(adapter.last_residual)
+        obs, _, _, _, info = env.step(tau)
+    assert np.all(np.abs(residuals) <= 0.2 * limit + 1e-9)
+    assert np.abs(residuals).max() > 0.5  # the policy's residual is there
+    with pytest.raises(ParameterError, match=r"'td3_ctw:x': expected td3_ctw .* or td3_ctw:<model"):
+        make_controller("td3_ctw:x")
+    with pytest.raises(ParameterError, match=r"nominal model file 'no.urdf' does not exist"):
+        make_controller("td3_ctw:no.urdf")
+    with pytest.raises(ParameterError, match=r"nominal is a str; expected None, ExoLegModel"):
+        PDAdapter(lambda o: np.zeros(2), (-0.2, 0.2), config=adapter.config, nominal="leg")
+    with pytest.raises(ParameterError, match=r"nominal needs config.stability_model='episode'"):
+        PDAdapter(lambda o: np.zeros(2), nominal=heavy)
+    from exo_pin.sim.cuffs import CuffConfig
+
+    fixed = PDAdapter(lambda o: np.zeros(2), (-0.2, 0.2), config=adapter.config, nominal=heavy)
+    cuffed = ExoLeaderFollowerEnv(EnvConfig(subject=heavy, cuffs=CuffConfig()))
+    cuffed.reset(seed=0)
+    with pytest.raises(ParameterError, match=r"with cuffs the bound is the exoskeleton chain"):
+        fixed.reset(cuffed)
+
+
 def test_exo_train_td3_residual_starts_from_the_residual_preset(tmp_path, capsys) -> None:
     from tools.train import main
 
