@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -145,15 +146,20 @@ def test_derived_slow_cycle_matches_its_definition_and_the_committed_file() -> N
     assert np.all(gain < 1.0)  # slower walking: a smaller range
 
 
-def test_target_checks_on_hand_made_rows() -> None:
-    pd = {
+def _pd_row(rmse_sum: float) -> dict[str, Any]:
+    """A hand-made PD summary row (the figures :func:`target_checks` reads)."""
+    return {
         "rmse_deg": {"hip": 2.0, "knee": 1.0},
-        "rmse_sum_deg": 3.0,
+        "rmse_sum_deg": rmse_sum,
         "torque_sign_flip_rate": {"hip": 0.02, "knee": 0.02},
         "torque_hf_fraction": {"hip": 0.01, "knee": 0.01},
         "chatter_events": 0,
         "rom_violations": 0,
     }
+
+
+def test_target_checks_on_hand_made_rows() -> None:
+    pd = _pd_row(3.0)
     ct = {**pd, "rmse_sum_deg": 1.5}  # ct reaches 0.5 PD: the 0.7 PD rule applies
     good = {**pd, "rmse_deg": {"hip": 1.2, "knee": 0.8}, "rmse_sum_deg": 2.0}
     assert target_checks(good, pd, ct)["all"] and target_checks(good, pd, ct)["rmse_rule"] == (
@@ -171,14 +177,7 @@ def test_target_checks_on_hand_made_rows() -> None:
 
 
 def test_model_aware_checks_on_hand_made_rows() -> None:
-    pd = {
-        "rmse_deg": {"hip": 2.0, "knee": 1.0},
-        "rmse_sum_deg": 4.0,
-        "torque_sign_flip_rate": {"hip": 0.02, "knee": 0.02},
-        "torque_hf_fraction": {"hip": 0.01, "knee": 0.01},
-        "chatter_events": 0,
-        "rom_violations": 0,
-    }
+    pd = _pd_row(4.0)
     ct = {**pd, "rmse_sum_deg": 2.0}  # ct reaches 0.5 PD: the adapter must too
     at = {**pd, "rmse_sum_deg": 2.0}
     out = model_aware_checks(at, pd, ct)
