@@ -48,6 +48,7 @@ from exo_pin.sim.wrappers import pd_torque
 
 if TYPE_CHECKING:
     from controllers.computed_torque import ComputedTorque
+    from controllers.wearer_share import WearerShareCT
     from exo_pin.model.leg import ExoLegModel
     from exo_pin.model.parameters import LegParameters
     from exo_pin.sim.env import ExoLeaderFollowerEnv
@@ -100,6 +101,9 @@ class AdapterConfig:
             to give (``task.base="ctw"``: the feed-forward of
             :class:`controllers.wearer_share.WearerShareCT`, its estimator fed the whole torque
             the adapter sends).
+        base_inputs: With ``wearer_share``, the policy reads the share estimator's state
+            after the observation (``task.base="ctw_est"``,
+            :meth:`controllers.wearer_share.WearerShareCT.estimator_inputs`).
         scale_relative: The policy's output is a fraction of the bound, not the scale: the
             scale is ``u * b_j`` (the safe task, :mod:`controllers.learning.safe_task`); needs
             ``stability_bound``.
@@ -130,20 +134,24 @@ class AdapterConfig:
     residual: bool = False
     feedforward: bool = False
     wearer_share: bool = False
+    base_inputs: bool = False
 
     @classmethod
     def for_task(cls, safety: str, base: str = "pd") -> AdapterConfig | None:
         """The options a run with ``task.safety = safety`` and ``task.base = base`` trains
         with (``None``: the paper's task); what every loader of a checkpoint or an export
         runs it with."""
+        from controllers.learning.config import BASE_INPUTS, FEEDFORWARD_BASES, SHARE_BASES
+
         if safety == "none":
             return None
         return cls.safe(
             safety == "fraction",
             gravity=base == "pdg",
             residual=safety == "residual",
-            feedforward=base in ("ct", "ctw"),
-            wearer_share=base == "ctw",
+            feedforward=base in FEEDFORWARD_BASES,
+            wearer_share=base in SHARE_BASES,
+            base_inputs=base in BASE_INPUTS,
         )
 
     @classmethod
@@ -154,6 +162,7 @@ class AdapterConfig:
         residual: bool = False,
         feedforward: bool = False,
         wearer_share: bool = False,
+        base_inputs: bool = False,
     ) -> AdapterConfig:
         """The options the safe task trains with: the bound of each episode's wearer in the
         simulator's loop, 20 % margin, the 3 Hz low-pass scale filter; the policy's output the
@@ -173,6 +182,7 @@ class AdapterConfig:
             residual=residual,
             feedforward=feedforward,
             wearer_share=wearer_share,
+            base_inputs=base_inputs,
         )
 
     def __post_init__(self) -> None:
@@ -197,6 +207,8 @@ class AdapterConfig:
             )
         if self.wearer_share and not self.feedforward:
             raise ParameterError("wearer_share=True needs feedforward=True")
+        if self.base_inputs and not self.wearer_share:
+            raise ParameterError("base_inputs=True needs wearer_share=True (the share estimator)")
         if self.scale_relative and not self.stability_bound:
             raise ParameterError("scale_relative=True needs stability_bound=True")
         if self.residual and (
@@ -424,9 +436,11 @@ class PDAdapter(Controller):
             self._prev_decision = self._decision
             # the policy reads the layout's observation (what it was trained on), not the
             # values after it (the cuff force sensor's, when the env has one)
-            self._decision = self._decide(
-                arr[: arr.size - self._extra_obs] if self._extra_obs else arr
-            )
+            seen = arr[: arr.size - self._extra_obs] if self._extra_obs else arr
+            if self.config.base_inputs:  # the base's estimator state after the observation
+                share = cast("WearerShareCT", self._feedforward)
+                seen = np.concatenate([seen, share.estimator_inputs()])
+            self._decision = self._decide(seen)
         mode = self.config.scale_interpolation
         if self.config.residual:
             if self._smoother is None or self._calls == 0:
@@ -552,6 +566,7 @@ def scale_policy_from_checkpoint(path: str | Path) -> tuple[ScalePolicy, dict[st
             kp=tuple(arch["kp"]),
             kd=tuple(arch["kd"]),
             torque_limit=tuple(arch["torque_limit"]),
+            extra_inputs=int(arch.get("extra_inputs", 0)),
         )
     except (KeyError, TypeError, ValueError) as exc:
         raise CheckpointError(

@@ -72,6 +72,8 @@ LEADER_PERIOD_STEPS = int(round(CONTROL_RATE / IMU_RATE))
 WINDOW_STEPS = LEADER_PERIOD_STEPS
 #: Where the command's smooth limit starts bending, as a fraction of the torque limit.
 SOFT_LIMIT_KNEE = 0.3
+#: Clip of the bias input of :meth:`WearerShareCT.estimator_inputs` [torque limits].
+BIAS_INPUT_RANGE = 2.0
 #: ``ctw_cuffs``'s default :attr:`WearerShareCT.strap_compliance`.
 STRAP_COMPLIANCE = 0.15
 #: Initial covariance of the least squares (a diffuse prior: the first strides decide).
@@ -244,6 +246,14 @@ class WearerShareCT(ComputedTorque):
                 rnea = np.asarray(pin.rnea(self._pin_model, self._pin_data, q_des, v_des, a_des))
         self._rnea_cmd, self._a_cmd = np.array(rnea), a_des
         return (1.0 - self.share) * rnea + self.joint_friction(v_des)
+
+    def estimator_inputs(self) -> np.ndarray:
+        """What the estimator knows of the wearer, for a learned residual over this base to read
+        (``task.base="ctw_est"``): the share :attr:`share` (hip, knee, in [0, 1]) and the fit's
+        bias ``c`` over the torque limit, clipped to [-2, 2] (hip, knee): the part of the
+        wearer's torque the share does not explain, on average over the forgetting time."""
+        bias = np.clip(self._theta[:, 1] / self._limit, -BIAS_INPUT_RANGE, BIAS_INPUT_RANGE)
+        return np.concatenate([self.share, bias])
 
     def strap_lead(self, q_des: np.ndarray, v_des: np.ndarray) -> np.ndarray:
         """The exo's lead over the person [rad] that stretches the straps by what the person's

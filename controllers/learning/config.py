@@ -78,7 +78,15 @@ CONDITION_SETS = ("", "train", "train_cuffs", "cuffs")
 #: ``task.base`` values: the torque the scale multiplies (``"pdg"`` adds the model's gravity,
 #: ``"ct"`` the model's whole feed-forward on the desired trajectory, as computed torque's,
 #: ``"ctw"`` that less the wearer's share estimated online, as ``ctw``'s).
-BASES = ("pd", "pdg", "ct", "ctw")
+BASES = ("pd", "pdg", "ct", "ctw", "ctw_est")
+#: How many values a base adds to the policy's observation: ``"ctw_est"`` is ``"ctw"`` with its
+#: estimator's state after the observation (:meth:`controllers.wearer_share.WearerShareCT.
+#: estimator_inputs`: the wearer's estimated share and the fit's bias, per joint).
+BASE_INPUTS = {"ctw_est": 4}
+#: The bases over computed torque's feed-forward, and those of them that estimate the wearer's
+#: share of it.
+FEEDFORWARD_BASES = ("ct", "ctw", "ctw_est")
+SHARE_BASES = ("ctw", "ctw_est")
 
 
 def check_ints(group: Any, names: tuple[str, ...]) -> None:
@@ -133,8 +141,9 @@ class TaskConfig:
             17) or ``"ct"`` (``tau = a tau_PD + tau_ff``, ``tau_ff`` computed torque's
             feed-forward on the desired trajectory, ``RNEA(q_d, v_d, a_d)`` plus the device's
             friction, from the same identified model, unscaled) or ``"ctw"`` (the same less the
-            share of it the wearer is estimated to give, :mod:`controllers.wearer_share`); a
-            model-aware base needs a safe task.
+            share of it the wearer is estimated to give, :mod:`controllers.wearer_share`) or
+            ``"ctw_est"`` (``"ctw"`` whose policy also reads the share estimator's state,
+            :data:`BASE_INPUTS`; TD3 only); a model-aware base needs a safe task.
         tracking_joints: Whose joints the reward tracks (:attr:`EnvConfig.tracking_joints
             <exo_pin.sim.config.EnvConfig.tracking_joints>`): ``"device"`` (the shipped
             adapters' until 2026-12-21) or ``"person"`` (in cuffs, the person's own joints; the

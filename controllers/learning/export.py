@@ -27,6 +27,7 @@ import torch
 
 from controllers.adapter import RESIDUAL_CUTOFF_HZ, AdapterConfig, scale_policy_from_checkpoint
 from controllers.learning.checkpoint import sidecar_path
+from controllers.learning.config import FEEDFORWARD_BASES
 from controllers.learning.networks import (
     ACCELERATION_SCALE,
     ANGLE_ERROR_SCALE,
@@ -166,7 +167,7 @@ def export_policy(spec: str, out: str | Path) -> dict[str, Any]:
     ckpt = checkpoint_of(spec)
     policy, meta = scale_policy_from_checkpoint(ckpt)
     base = meta["config"].get("base", "pd")
-    if base in ("ct", "ctw"):  # checked before anything is written
+    if base in FEEDFORWARD_BASES:  # checked before anything is written
         raise ParameterError(
             f"checkpoint {str(ckpt)!r} was trained over computed torque's feed-forward "
             f"(task.base={base!r}), which needs the desired acceleration and the nominal "

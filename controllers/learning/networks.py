@@ -13,6 +13,10 @@ cannot use as they are. :class:`ObservationFeatures` maps it to
 | preview angle error | 2P | ``(q_des[i] - q) / 0.05 rad`` for each preview sample ``i`` |
 | preview velocity error | 2P | ``(v_des[i] - v) / 1 rad/s`` |
 | PD torque | 2 | ``tau_PD / tau_max`` (eq. 7 with the adapter's gains, over the device limit) |
+| base inputs | ``extra_inputs`` | the values after the observation, as they are |
+
+The base inputs are the model-aware base's estimator state (``task.base="ctw_est"``), already
+normalised; no other adapter has them.
 
 The scales are buffers of the module, so they travel inside every checkpoint's state dict and a
 checkpoint trained with other scales or another preview layout is rejected on load.
@@ -55,6 +59,7 @@ class ObservationFeatures(nn.Module):
         kp: PD gains of the adapter (hip, knee) [N m/rad] (for the PD-torque feature).
         kd: PD gains (hip, knee) [N m s/rad].
         torque_limit: Device torque limits (hip, knee) [N m].
+        extra_inputs: Values after the observation, passed through as the last features.
     """
 
     kp: torch.Tensor
@@ -68,10 +73,14 @@ class ObservationFeatures(nn.Module):
         kp: Sequence[float] = PAPER_KP,
         kd: Sequence[float] = PAPER_KD,
         torque_limit: Sequence[float] | None = None,
+        extra_inputs: int = 0,
     ) -> None:
         super().__init__()
         if not isinstance(preview_points, int) or preview_points < 1:
             raise ParameterError(f"preview_points={preview_points!r} must be an integer >= 1")
+        if isinstance(extra_inputs, bool) or not isinstance(extra_inputs, int) or extra_inputs < 0:
+            raise ParameterError(f"extra_inputs={extra_inputs!r} must be an integer >= 0")
+        self.extra_inputs = extra_inputs
         self.preview_points = preview_points
         self.layout = ObservationLayout.of(preview_points)
         limit = DeviceParameters().torque_limit if torque_limit is None else torque_limit
@@ -81,7 +90,7 @@ class ObservationFeatures(nn.Module):
         scales = [ANGLE_SCALE, VELOCITY_SCALE, ACCELERATION_SCALE]
         scales += [ANGLE_ERROR_SCALE, VELOCITY_ERROR_SCALE]
         self.register_buffer("scales", torch.tensor(scales, dtype=torch.float32))
-        self.out_features = feature_size(preview_points)
+        self.out_features = feature_size(preview_points) + extra_inputs
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         p, sl = self.preview_points, self.layout.slices
@@ -101,6 +110,7 @@ class ObservationFeatures(nn.Module):
                 angle_err.flatten(-2),
                 vel_err.flatten(-2),
                 tau_pd / self.torque_limit,
+                obs[..., self.layout.size : self.layout.size + self.extra_inputs],
             ],
             dim=-1,
         )
@@ -130,6 +140,8 @@ class ScalePolicy(nn.Module):
         kp: PD gains the scale multiplies (for the PD-torque feature) [N m/rad].
         kd: PD gains [N m s/rad].
         torque_limit: Device torque limits [N m].
+        extra_inputs: Values after the observation the policy reads too
+            (:class:`ObservationFeatures`).
     """
 
     low: torch.Tensor
@@ -144,12 +156,13 @@ class ScalePolicy(nn.Module):
         kp: Sequence[float] = PAPER_KP,
         kd: Sequence[float] = PAPER_KD,
         torque_limit: Sequence[float] | None = None,
+        extra_inputs: int = 0,
     ) -> None:
         super().__init__()
         lo, hi = float(bounds[0]), float(bounds[1])
         if not lo < hi:
             raise ParameterError(f"bounds={bounds!r} must satisfy low < high")
-        self.features = ObservationFeatures(preview_points, kp, kd, torque_limit)
+        self.features = ObservationFeatures(preview_points, kp, kd, torque_limit, extra_inputs)
         self.net = mlp(self.features.out_features, hidden, 2)
         self.register_buffer("low", torch.full((2,), lo))
         self.register_buffer("high", torch.full((2,), hi))

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from controllers.learning.config import (
+    BASE_INPUTS,
     RESIDUAL_FIELDS,
     SAFE_TASK_FIELDS,
     EvaluationConfig,
@@ -165,6 +166,12 @@ class PPOConfig(TrainingConfig):
                 f"conditions={task.conditions!r}, action_repeat={repeat}: the paper's PPO task "
                 "decides every control step on one env configuration; a condition set or a "
                 "decision every action_repeat steps is the safe task's (exo train ppo --safe)"
+            )
+        if task.base in BASE_INPUTS:
+            raise ParameterError(
+                f"base={task.base!r} adds the share estimator's state to the policy's "
+                "observation, which only TD3's policy reads; PPO trains on 'pd', 'pdg', 'ct' "
+                "or 'ctw'"
             )
         super().__post_init__()
         if not 0 <= self.seed < 1000:

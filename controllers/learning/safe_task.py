@@ -39,7 +39,7 @@ adapter as :class:`~controllers.adapter.PDAdapter` runs it with
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import gymnasium as gym
 import numpy as np
@@ -54,7 +54,13 @@ from controllers.adapter import (
     feedforward_model,
     gravity_torque,
 )
-from controllers.learning.config import CONDITION_SETS, SAFETY_MODES
+from controllers.learning.config import (
+    BASE_INPUTS,
+    CONDITION_SETS,
+    FEEDFORWARD_BASES,
+    SAFETY_MODES,
+    SHARE_BASES,
+)
 from controllers.stability import episode_bound
 from exo_pin.conventions import CONTROL_RATE
 from exo_pin.exceptions import ParameterError, ShapeError
@@ -65,6 +71,7 @@ if TYPE_CHECKING:
     from controllers.base import Controller
     from controllers.computed_torque import ComputedTorque
     from controllers.learning.config import TaskConfig
+    from controllers.wearer_share import WearerShareCT
     from exo_pin.sim.config import EnvConfig
 
 __all__ = [
@@ -131,6 +138,7 @@ class SafeAdapterWrapper(ScaledPD, gym.Wrapper[np.ndarray, np.ndarray, np.ndarra
         residual: bool = False,
         feedforward: bool = False,
         wearer_share: bool = False,
+        base_inputs: bool = False,
     ) -> None:
         super().__init__(env)
         from controllers.smoothness import HF_CUTOFF_HZ
@@ -159,6 +167,9 @@ class SafeAdapterWrapper(ScaledPD, gym.Wrapper[np.ndarray, np.ndarray, np.ndarra
         if wearer_share and not feedforward:
             raise ParameterError("wearer_share needs feedforward")
         self.wearer_share = bool(wearer_share)
+        if base_inputs and not wearer_share:
+            raise ParameterError("base_inputs needs wearer_share (the share estimator's state)")
+        self.base_inputs = bool(base_inputs)
         self._feedforward: ComputedTorque | None = None
         self._info: dict[str, Any] = {}
         if not (np.isfinite(smoothness_weight) and smoothness_weight >= 0.0):
@@ -166,6 +177,18 @@ class SafeAdapterWrapper(ScaledPD, gym.Wrapper[np.ndarray, np.ndarray, np.ndarra
         self.repeat = int(repeat)
         self.smoothness_weight = float(smoothness_weight)
         self.action_space = spaces.Box(lo, hi, (2,), dtype=np.float32)
+        if self.base_inputs:  # the estimator's state after the observation
+            from controllers.wearer_share import BIAS_INPUT_RANGE
+
+            inner = env.observation_space
+            assert isinstance(inner, spaces.Box)
+            extra_low = [0.0, 0.0, -BIAS_INPUT_RANGE, -BIAS_INPUT_RANGE]
+            extra_high = [1.0, 1.0, BIAS_INPUT_RANGE, BIAS_INPUT_RANGE]
+            self.observation_space = spaces.Box(
+                np.concatenate([inner.low, np.array(extra_low, dtype=np.float32)]),
+                np.concatenate([inner.high, np.array(extra_high, dtype=np.float32)]),
+                dtype=np.float32,
+            )
         self._highpass = HighPass(HF_CUTOFF_HZ, float(config.control_dt))
         cutoff = RESIDUAL_CUTOFF_HZ if residual else SCALE_CUTOFF_HZ
         self._smoother = ScaleSmoother(cutoff, float(config.control_dt))
@@ -197,7 +220,16 @@ class SafeAdapterWrapper(ScaledPD, gym.Wrapper[np.ndarray, np.ndarray, np.ndarra
         self._info = info
         self._highpass.reset()
         info["bound"] = self._bound.copy()
-        return obs, info
+        return self._seen(obs), info
+
+    def _seen(self, obs: np.ndarray) -> np.ndarray:
+        """What the policy reads: the observation, and with :attr:`base_inputs` the share
+        estimator's state after it (as :class:`~controllers.adapter.PDAdapter` gives it)."""
+        if not self.base_inputs:
+            return obs
+        share = cast("WearerShareCT", self._feedforward)
+        extra = share.estimator_inputs().astype(np.float32)
+        return np.concatenate([np.asarray(obs, dtype=np.float32), extra])
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         u = np.asarray(action, dtype=np.float64)
@@ -244,7 +276,7 @@ class SafeAdapterWrapper(ScaledPD, gym.Wrapper[np.ndarray, np.ndarray, np.ndarra
         self._info = info
         info["scale"] = scale
         info["smoothness_penalty"] = penalty
-        return obs, total, terminated, truncated, info
+        return self._seen(obs), total, terminated, truncated, info
 
 
 def task_env(task: TaskConfig) -> gym.Env[np.ndarray, np.ndarray]:
@@ -271,8 +303,9 @@ def safe_env(task: TaskConfig, repeat: int) -> SafeAdapterWrapper:
         relative=task.safety == "fraction",
         gravity=task.base == "pdg",
         residual=task.safety == "residual",
-        feedforward=task.base in ("ct", "ctw"),
-        wearer_share=task.base == "ctw",
+        feedforward=task.base in FEEDFORWARD_BASES,
+        wearer_share=task.base in SHARE_BASES,
+        base_inputs=task.base in BASE_INPUTS,
     )
 
 

@@ -38,6 +38,7 @@ from torchrl.modules import AdditiveGaussianModule, ValueOperator
 from torchrl.objectives import SoftUpdate, TD3Loss, ValueEstimators
 
 from controllers.adapter import AdapterConfig, PDAdapter
+from controllers.learning.config import BASE_INPUTS
 from controllers.learning.networks import ObservationFeatures, QNetwork, ScalePolicy
 from controllers.learning.run import (
     Metrics,
@@ -102,8 +103,15 @@ def _torque_limit(config: TD3Config) -> tuple[float, float]:
 
 
 def _pd_features(config: TD3Config) -> dict[str, Any]:
-    """The PD-torque feature's gains and limit, for the networks' ``ObservationFeatures``."""
-    return {"kp": config.task.kp, "kd": config.task.kd, "torque_limit": _torque_limit(config)}
+    """The PD-torque feature's gains and limit and the base's extra inputs
+    (:data:`~controllers.learning.config.BASE_INPUTS`), for the networks'
+    ``ObservationFeatures``."""
+    return {
+        "kp": config.task.kp,
+        "kd": config.task.kd,
+        "torque_limit": _torque_limit(config),
+        "extra_inputs": BASE_INPUTS.get(config.task.base, 0),
+    }
 
 
 def policy_architecture(config: TD3Config) -> dict[str, Any]:
@@ -116,6 +124,7 @@ def policy_architecture(config: TD3Config) -> dict[str, Any]:
         "kd": list(config.task.kd),
         "torque_limit": list(_torque_limit(config)),
         "hold_steps": config.collector.action_repeat,
+        "extra_inputs": BASE_INPUTS.get(config.task.base, 0),
     }
 
 

@@ -80,14 +80,18 @@ class MlpScalePolicy:
         # column i of the linear part is the features of the i-th unit observation; the
         # acceleration's columns are left zero (it enters through arcsinh only, as the features
         # 2 * N_JOINTS onwards: after the angles and the velocities)
-        basis = np.eye(ObservationLayout.of(self.preview_points).size)
+        size = ObservationLayout.of(self.preview_points).size
+        basis = np.eye(size)
         basis[:, a_slice] = 0.0
         linear = np.stack([self.features(column) for column in basis], axis=1)
         weight, bias = self._layers[0]
         first = 2 * N_JOINTS
-        # the one matrix of the first layer: A, whose (zero) acceleration columns hold W_a
-        folded = weight @ linear
+        # the one matrix of the first layer: A, whose (zero) acceleration columns hold W_a;
+        # inputs after the observation (extra_inputs) pass through to their own columns
+        features = linear.shape[0]
+        folded = np.hstack([weight[:, :features] @ linear, weight[:, features:]])
         folded[:, a_slice] = weight[:, first : first + N_JOINTS]
+        self.extra_inputs = weight.shape[1] - features
         # each layer with its bias as a last column, on inputs that end with a constant 1
         # (buffers reused across decisions: three products and two ReLUs, nothing else)
         self._augmented = [np.hstack([folded, bias[:, None]])] + [
@@ -101,7 +105,8 @@ class MlpScalePolicy:
         ]
 
     def features(self, obs: np.ndarray) -> np.ndarray:
-        """The normalised features of one flat observation."""
+        """The normalised features of one flat observation (and the values after it, as they
+        are: the policy's extra inputs)."""
         p, s, sl = self.preview_points, self._scales, self._slices
         q, v, a = obs[sl["q"]], obs[sl["v"]], obs[sl["a"]]
         q_des = obs[sl["q_des"]].reshape(p, N_JOINTS)
@@ -115,6 +120,7 @@ class MlpScalePolicy:
                 ((q_des - q) / s[3]).ravel(),
                 ((v_des - v) / s[4]).ravel(),
                 tau_pd / self._limit,
+                obs[sl["v_des"].stop :],
             ]
         )
 

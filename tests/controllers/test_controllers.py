@@ -196,6 +196,17 @@ def test_numpy_snapshot_equals_the_torch_policy() -> None:
     assert_close(got, expected, atol=1e-5, what="NumPy vs torch scale")
     adapter = PDAdapter(policy)
     assert_close(adapter.scale(obs[0].numpy()), expected[0], atol=1e-5, what="adapter scale")
+    # inputs after the observation (the ctw_est base's) pass through to the network in both
+    wider = ScalePolicy(6, (-0.2, 0.2), (16, 16), extra_inputs=4)
+    extra = torch.cat([obs, torch.rand(50, 4) * 2.0 - 1.0], dim=-1)
+    with torch.no_grad():
+        expected = wider(extra).double().numpy()
+        moved = wider(torch.cat([obs, torch.zeros(50, 4)], dim=-1)).double().numpy()
+    got = np.array([NumpyScalePolicy(wider)(o) for o in extra.double().numpy()[:5]])
+    assert_close(got, expected[:5], atol=1e-5, what="NumPy vs torch with extra inputs")
+    assert np.abs(moved - expected).max() > 1e-3  # the extra inputs are read
+    with pytest.raises(ParameterError, match=r"extra_inputs=-1 must be an integer >= 0"):
+        ScalePolicy(6, (-0.2, 0.2), extra_inputs=-1)
 
 
 def test_computed_torque_compensates_the_device_friction() -> None:

@@ -616,3 +616,50 @@ def test_the_ctw_base_is_ctw_at_zero_residual_and_its_total_is_bent_below_the_li
     peak = np.abs(pushed.tau_applied).max(axis=0)
     assert np.all(peak > 0.5 * limit)  # the bend is where the command is
     assert np.all(peak < limit)
+
+
+def test_the_ctw_est_base_gives_the_policy_the_share_estimators_state_in_training_and_use() -> None:
+    """``task.base="ctw_est"``: the wrapper's observation and the deployed adapter's policy
+    input both end with the estimator's share and bias, and a policy reading them applies the
+    same torque in both."""
+    from controllers.learning.td3_config import RESIDUAL_TASK
+
+    config = EnvConfig(subject=LIGHT, episode_duration=0.6)
+    n = 6 + 4 * config.preview_points
+
+    def decide(obs: np.ndarray) -> np.ndarray:  # a residual from the share and bias inputs
+        extra = np.asarray(obs[n:], dtype=np.float64)
+        assert extra.shape == (4,)
+        return np.clip(0.3 * extra[0:2] - 0.2 * extra[2:4] - 0.05, -0.2, 0.2)
+
+    env = gym.wrappers.TimeLimit(ExoLeaderFollowerEnv(config), config.max_episode_steps)
+    recorder = _Recorder(env)
+    wrapper = SafeAdapterWrapper(
+        recorder, (-0.2, 0.2), (100.0, 100.0), (50.0, 50.0), 10, 0.0, residual=True,
+        feedforward=True, wearer_share=True, base_inputs=True,
+    )  # fmt: skip
+    assert wrapper.observation_space.shape == (n + 4,)
+    obs, _ = wrapper.reset(seed=11)
+    assert obs.shape == (n + 4,) and np.all(obs[n:] == 0.0)  # a fresh estimator
+    shares = []
+    for _ in range(30):
+        obs, _, term, trunc, _ = wrapper.step(decide(obs).astype(np.float32))
+        assert wrapper.observation_space.contains(obs)
+        shares.append(obs[n : n + 2])
+        if term or trunc:
+            break
+    assert np.ptp(np.array(shares), axis=0).min() > 0.01  # the share moves: the inputs live
+    safe = AdapterConfig.for_task("residual", "ctw_est")
+    assert safe.base_inputs and safe.wearer_share
+    adapter = PDAdapter(decide, (-0.2, 0.2), hold_steps=10, config=safe)
+    ro = run_episode(ExoLeaderFollowerEnv(config), adapter, 11)
+    k = len(recorder.taus)
+    # (the wrapper hands the inputs as float32, the adapter as float64: 1e-4 N m apart)
+    np.testing.assert_allclose(ro.tau_applied[:k], np.array(recorder.taus), rtol=0.0, atol=2e-4)
+    # the preset trains it; PPO's policy does not read the inputs and refuses the base
+    preset = TD3Config(**{**RESIDUAL_TASK, "task.base": "ctw_est"})
+    assert preset.task.base == "ctw_est"
+    with pytest.raises(ParameterError, match=r"base='ctw_est' adds the share estimator's state"):
+        PPOConfig(**{**SAFE_PPO, "task.base": "ctw_est"})
+    with pytest.raises(ParameterError, match=r"base_inputs=True needs wearer_share=True"):
+        AdapterConfig.safe(residual=True, feedforward=True, base_inputs=True)
