@@ -32,10 +32,11 @@ SHIPPED_SAFE = {
 #: ``docs/safe_adaptation.md``).
 SHIPPED_RESIDUAL = Path(__file__).resolve().parent / "checkpoints" / "td3_residual_sparse.pt"
 #: The shipped model-aware residual adapter (``td3_ctw``: ``ctw``'s feed-forward and PD plus a
-#: bounded, filtered residual torque, the whole command bent below the limit; issue 17,
+#: bounded, filtered residual torque decided from the observation and ``ctw``'s estimate of the
+#: wearer, the whole command bent below the limit; ``task.base="ctw_est"``, issue 17,
 #: ``docs/controllers.md``).
 SHIPPED_RESIDUAL_CTW = (
-    Path(__file__).resolve().parent / "checkpoints" / "td3_residual_ctw_sparse.pt"
+    Path(__file__).resolve().parent / "checkpoints" / "td3_residual_ctw_est_sparse.pt"
 )
 
 

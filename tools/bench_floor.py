@@ -13,7 +13,7 @@ all episodes: ``max_torque_step_nm``, ``roughness`` (RMS of the second differenc
 the first version's figure) and ``at_limit_fraction`` (``|tau| >= 0.999 limit``).
 
 Controllers: ``pd``, ``ct`` (true model), ``ctw`` (computed torque leaving the wearer their
-estimated share), ``td3``, ``td3_residual`` and ``ppo`` (shipped), ``mpc`` (as shipped,
+estimated share), ``td3``, ``td3_residual``, ``td3_ctw`` and ``ppo`` (shipped), ``mpc`` (as shipped,
 20 ms deadline timed on this machine: a late plan is discarded), ``mpc_unbounded`` (the same
 with no deadline: what it tracks given the compute), ``mpc_observer`` (the wearer estimate held
 constant), ``mpc_v1`` (the first version, the baseline: zero-order-hold knots, observer, effort
@@ -147,6 +147,7 @@ KEYS = (
     "ctw",
     "td3",
     "td3_residual",
+    "td3_ctw",
     "ppo",
     "mpc",
     "mpc_unbounded",
@@ -159,7 +160,7 @@ KEYS = (
 
 def make(key: str, cache: Path | None) -> Controller:
     """The benchmark's controller ``key`` (module docstring)."""
-    if key in ("pd", "ct", "ctw", "td3", "td3_residual", "ppo"):
+    if key in ("pd", "ct", "ctw", "td3", "td3_residual", "td3_ctw", "ppo"):
         return make_controller(key)
     return {
         "mpc": lambda: PreviewMPC(),

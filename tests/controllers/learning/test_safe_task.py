@@ -500,14 +500,14 @@ def test_the_shipped_model_aware_residual_adapter() -> None:
             "seed": 0,
             "collector.total_frames": record["config"]["total_frames"],
             "collector.pipelined": True,
-            "task.base": "ctw",
+            "task.base": "ctw_est",
             "task.bounds": (-0.2, 0.2),
         }
     )
     assert preset.differing_fields(record["config"]) == []
     adapter = make_controller("td3_ctw")
     assert isinstance(adapter, PDAdapter) and adapter.name == "td3_ctw"
-    assert adapter.config == AdapterConfig.for_task("residual", "ctw")
+    assert adapter.config == AdapterConfig.for_task("residual", "ctw_est")
     heavy = subject_from_anthropometry(110.0, 1.9)
     config = EnvConfig(subject=heavy, episode_duration=0.6)
     env = ExoLeaderFollowerEnv(config)
