@@ -40,6 +40,15 @@ suite's conditions), a command clipped by the driver has corners that put 3-20x 
 the torque above 25 Hz; bent, issue 16's HF rule (2x PD's) holds on 16 of the 17 completed
 conditions, for -5 % to +26 % tracking error (``docs/controllers.md``).
 
+Where the gait needs far more than the device has, the bend alone is not enough: a feed-forward
+at four times the hip's limit, bent, is nearly a square wave, its corners where the need crosses
+the limit (on the suite's 120 kg, 1.95 m wearer 4.1x PD's torque power above 25 Hz). So the
+feed-forward is first scaled by ``g = min(1, FEASIBLE_PEAK L / p)``, ``p`` its own recent peak per
+joint (the running maximum of ``|ff|``, decaying with a :data:`PEAK_TIME_S` time constant): a
+need within :data:`FEASIBLE_PEAK` times the limit passes unchanged, a larger one is shrunk to
+that peak, smoothly and slowly, before the bend (:meth:`WearerShareCT.step_feedforward`;
+``feasible_peak=None`` turns it off).
+
 The feedback is the paper's PD, unscaled; the share only scales a feed-forward that depends on the
 reference, so the certified bound of the PD loop (:mod:`controllers.stability`) is the loop's while
 the share is constant. The estimator closes a slow second loop (through the measured acceleration),
@@ -72,6 +81,11 @@ LEADER_PERIOD_STEPS = int(round(CONTROL_RATE / IMU_RATE))
 WINDOW_STEPS = LEADER_PERIOD_STEPS
 #: Where the command's smooth limit starts bending, as a fraction of the torque limit.
 SOFT_LIMIT_KNEE = 0.3
+#: The feed-forward's recent peak is scaled to at most this many torque limits before the bend
+#: (module docstring).
+FEASIBLE_PEAK = 1.5
+#: Decay time constant of the feed-forward's running peak [s] (a few strides).
+PEAK_TIME_S = 3.0
 #: Clip of the bias input of :meth:`WearerShareCT.estimator_inputs` [torque limits].
 BIAS_INPUT_RANGE = 2.0
 #: ``ctw_cuffs``'s default :attr:`WearerShareCT.strap_compliance`.
@@ -92,6 +106,8 @@ class WearerShareCT(ComputedTorque):
             motor driver.
         strap_compliance: With a cuffed wearer, lead the PD's reference by this share of the
             strap stretch the person's motion needs (:meth:`strap_lead`), in [0, 1]; 0: off.
+        feasible_peak: Scale the feed-forward so its recent peak is at most this many torque
+            limits (module docstring), > 0; ``None``: off.
         nominal, kp, kd, model_error: As :class:`~controllers.computed_torque.ComputedTorque`
             (the estimator uses the same nominal model as the feed-forward).
         name: Label; default ``"ctw"`` or ``"ctw:<e>"``.
@@ -107,6 +123,7 @@ class WearerShareCT(ComputedTorque):
         cutoff_hz: float = SHARE_CUTOFF_HZ,
         soft_limit: float | None = SOFT_LIMIT_KNEE,
         strap_compliance: float = 0.0,
+        feasible_peak: float | None = FEASIBLE_PEAK,
         nominal: Any = None,
         kp: tuple[float, float] | None = None,
         kd: tuple[float, float] | None = None,
@@ -137,6 +154,15 @@ class WearerShareCT(ComputedTorque):
                 f"strap_compliance={strap_compliance!r} must be a gain in [0, 1] (0: off)"
             )
         self.strap_compliance = float(strap_compliance)
+        if feasible_peak is not None and (
+            isinstance(feasible_peak, bool)
+            or not isinstance(feasible_peak, int | float)
+            or not (np.isfinite(feasible_peak) and feasible_peak > 0.0)
+        ):
+            raise ParameterError(
+                f"feasible_peak={feasible_peak!r} must be a number of torque limits > 0, or None"
+            )
+        self.feasible_peak = None if feasible_peak is None else float(feasible_peak)
         gains: dict[str, Any] = {}
         if kp is not None:
             gains["kp"] = kp
@@ -167,6 +193,8 @@ class WearerShareCT(ComputedTorque):
         self._limit = np.asarray(env.config.device.torque_limit, dtype=np.float64)
         self._last_u: np.ndarray | None = None
         self._last_ff = np.zeros(2)
+        self._peak = np.zeros(2)
+        self._peak_decay = float(np.exp(-dt / PEAK_TIME_S))
         self.share = np.zeros(2)
         self.raw_share = np.zeros(2)
         offsets = env.config.preview_offsets
@@ -217,8 +245,9 @@ class WearerShareCT(ComputedTorque):
         self.raw_share = self._theta[:, 0].copy()
 
     def step_feedforward(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
-        """One step's feed-forward [N m], ``(1 - s) RNEA(q_d, v_d, a_s) + D v_d + F tanh(v_d / s)``,
-        after the estimator has taken the last step (the torque :meth:`command` last recorded).
+        """One step's feed-forward [N m], ``(1 - s) RNEA(q_d, v_d, a_s) + D v_d + F tanh(v_d / s)``
+        scaled to a feasible peak (:attr:`feasible_peak`, module docstring), after the estimator
+        has taken the last step (the torque :meth:`command` last recorded).
         The base of a learned residual (``task.base="ctw"``) calls this, adds its own terms and
         reports the total with :meth:`command`."""
         if self._model is None:
@@ -245,7 +274,12 @@ class WearerShareCT(ComputedTorque):
                 a_des = (v_next - self._past_v.pop(0)) / (2 * WINDOW_STEPS * self._dt)
                 rnea = np.asarray(pin.rnea(self._pin_model, self._pin_data, q_des, v_des, a_des))
         self._rnea_cmd, self._a_cmd = np.array(rnea), a_des
-        return (1.0 - self.share) * rnea + self.joint_friction(v_des)
+        ff = (1.0 - self.share) * rnea + self.joint_friction(v_des)
+        if self.feasible_peak is None:
+            return ff
+        # the need's recent peak scaled to a feasible one before the bend (module docstring)
+        self._peak = np.maximum(np.abs(ff), self._peak * self._peak_decay)
+        return ff * np.minimum(1.0, self.feasible_peak * self._limit / np.maximum(self._peak, 1e-9))
 
     def estimator_inputs(self) -> np.ndarray:
         """What the estimator knows of the wearer, for a learned residual over this base to read

@@ -55,7 +55,8 @@ def test_the_share_converges_to_the_oracle_wearers_fraction(fraction: float) -> 
 def test_the_first_step_is_computed_torque_and_later_ones_leave_the_share() -> None:
     env = ExoLeaderFollowerEnv(EnvConfig(episode_duration=0.4))
     obs, info = env.reset(seed=5)
-    ctw, ct, bent = WearerShareCT(soft_limit=None), ComputedTorque(), WearerShareCT()
+    ctw, ct = WearerShareCT(soft_limit=None, feasible_peak=None), ComputedTorque()
+    bent = WearerShareCT()
     for c in (ctw, ct, bent):
         c.reset(env)
     np.testing.assert_allclose(ctw(obs, info), ct(obs, info), rtol=1e-12)
@@ -183,3 +184,36 @@ def test_the_strap_lead_stretches_the_straps_by_what_the_person_needs() -> None:
     with pytest.raises(ParameterError, match=r"'ctw_cuffs:high': expected ctw_cuffs:<gain"):
         make_controller("ctw_cuffs:high")
     assert make_controller("ctw_cuffs:0.3").name == "ctw_cuffs:0.3"
+
+
+def test_the_feed_forward_is_scaled_to_a_feasible_peak_only_where_the_need_exceeds_it() -> None:
+    from controllers.evaluation import run_episode
+    from controllers.wearer_share import FEASIBLE_PEAK
+    from exo_pin.model.parameters import subject_from_anthropometry
+
+    heavy = EnvConfig(subject=subject_from_anthropometry(120.0, 1.95), episode_duration=2.2)
+    env = ExoLeaderFollowerEnv(heavy)
+    obs, info = env.reset(seed=0)
+    ctw = WearerShareCT()
+    ctw.reset(env)
+    limit = np.asarray(heavy.device.torque_limit)
+    peak = np.zeros(2)
+    for _ in range(heavy.max_episode_steps):
+        ff = ctw.step_feedforward(obs, info)
+        peak = np.maximum(peak, np.abs(ff))
+        tau = ctw.command(
+            ff + ctw.kp * (info["q_des"] - obs[0:2]) + ctw.kd * (info["v_des"] - obs[2:4])
+        )
+        obs, _, term, trunc, info = env.step(tau)
+        if term or trunc:
+            break
+    assert np.all(peak <= FEASIBLE_PEAK * limit + 1e-9)
+    assert peak[0] > 0.99 * FEASIBLE_PEAK * limit[0]  # the hip's need is above it: scaled
+    # a light wearer's need is below it: the command is the unscaled one, step for step
+    light = EnvConfig(subject=subject_from_anthropometry(48.0, 1.52), episode_duration=1.1)
+    ours = run_episode(ExoLeaderFollowerEnv(light), WearerShareCT(), 3)
+    bare = run_episode(ExoLeaderFollowerEnv(light), WearerShareCT(feasible_peak=None), 3)
+    np.testing.assert_array_equal(ours.tau_applied, bare.tau_applied)
+    for bad in (0.0, -1.0, float("nan"), True, "2"):
+        with pytest.raises(ParameterError, match=r"feasible_peak=.* must be a number of torque"):
+            WearerShareCT(feasible_peak=bad)  # type: ignore[arg-type]
