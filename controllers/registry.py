@@ -207,8 +207,7 @@ def _td3_ctw(arg: str | None) -> Controller:
             "another checkpoint runs as td3:PATH"
         )
     nominal = _nominal("td3_ctw", arg)
-    adapter = td3_adapter(SHIPPED_RESIDUAL_CTW, name=nominal["name"], nominal=nominal["nominal"])
-    return adapter
+    return td3_adapter(SHIPPED_RESIDUAL_CTW, name=nominal["name"], nominal=nominal["nominal"])
 
 
 def _td3_safe(arg: str | None) -> Controller:

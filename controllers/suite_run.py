@@ -201,6 +201,29 @@ def pd_like_smoothness(row: dict[str, Any], pd: dict[str, Any]) -> tuple[bool, b
     return flips, hf
 
 
+def _rmse_rule(
+    row: dict[str, Any], pd: dict[str, Any], ct: dict[str, Any], of_pd: float, of_ct: float
+) -> tuple[str, bool]:
+    """The summed-RMSE target of ``row``: ``<= of_pd`` PD's where ct reaches that, else
+    ``<= of_ct`` ct's (the rule's name, and whether the row meets it; a failed row does not)."""
+    pd_sum, ct_sum = pd.get("rmse_sum_deg"), ct.get("rmse_sum_deg")
+    row_sum = row.get("rmse_sum_deg") if row.get("rmse_deg") is not None else None
+    if ct_sum is not None and pd_sum is not None and ct_sum <= of_pd * pd_sum:
+        return f"sum <= {of_pd:g} PD", row_sum is not None and row_sum <= of_pd * pd_sum
+    met = row_sum is not None and ct_sum is not None and row_sum <= of_ct * ct_sum
+    return f"sum <= {of_ct:g} ct", met
+
+
+def _smoothness_checks(row: dict[str, Any], pd: dict[str, Any]) -> dict[str, bool]:
+    """Issue 16's torque rules of ``row`` against PD's: sign flips, HF fraction, no chatter."""
+    flips, hf = pd_like_smoothness(row, pd)
+    return {
+        "flip_rate": bool(flips),
+        "hf_fraction": bool(hf),
+        "no_chatter": row.get("chatter_events") == 0,
+    }
+
+
 def target_checks(row: dict[str, Any], pd: dict[str, Any], ct: dict[str, Any]) -> dict[str, Any]:
     """Issue 16's per-condition targets of one controller's ``row`` against PD's and ct's.
 
@@ -213,21 +236,10 @@ def target_checks(row: dict[str, Any], pd: dict[str, Any], ct: dict[str, Any]) -
     """
     ok = row.get("rmse_deg") is not None
     not_worse = ok and all(row["rmse_deg"][j] <= pd["rmse_deg"][j] for j in JOINTS)
-    flips, hf = pd_like_smoothness(row, pd)
-    ct_reaches = (
-        ct.get("rmse_sum_deg") is not None and ct["rmse_sum_deg"] <= 0.7 * pd["rmse_sum_deg"]
-    )
-    if ct_reaches:
-        rule, rmse = "sum <= 0.7 PD", ok and row["rmse_sum_deg"] <= 0.7 * pd["rmse_sum_deg"]
-    else:
-        rule = "sum <= 1.2 ct"
-        rmse = ok and ct.get("rmse_sum_deg") is not None
-        rmse = rmse and row["rmse_sum_deg"] <= 1.2 * ct["rmse_sum_deg"]
+    rule, rmse = _rmse_rule(row, pd, ct, 0.7, 1.2)
     checks = {
         "no_joint_worse_than_pd": bool(not_worse),
-        "flip_rate": bool(flips),
-        "hf_fraction": bool(hf),
-        "no_chatter": row["chatter_events"] == 0,
+        **_smoothness_checks(row, pd),
         "no_rom_exit": row["rom_violations"] == 0,
         "rmse_sum": bool(rmse),
     }
@@ -245,20 +257,8 @@ def model_aware_checks(
     Returns:
         ``{check: bool}``, ``"all"`` and ``"rmse_rule"`` (the RMSE target applied).
     """
-    ok = row.get("rmse_deg") is not None and pd.get("rmse_sum_deg") is not None
-    ct_sum = ct.get("rmse_sum_deg")
-    if ok and ct_sum is not None and ct_sum <= 0.5 * pd["rmse_sum_deg"]:
-        rule, rmse = "sum <= 0.5 PD", row["rmse_sum_deg"] <= 0.5 * pd["rmse_sum_deg"]
-    else:
-        rule = "sum <= 1.1 ct"
-        rmse = ok and ct_sum is not None and row["rmse_sum_deg"] <= 1.1 * ct_sum
-    flips, hf = pd_like_smoothness(row, pd) if ok else (False, False)
-    checks = {
-        "rmse_sum": bool(rmse),
-        "flip_rate": bool(flips),
-        "hf_fraction": bool(hf),
-        "no_chatter": row.get("chatter_events") == 0,
-    }
+    rule, rmse = _rmse_rule(row, pd, ct, 0.5, 1.1)
+    checks = {"rmse_sum": bool(rmse), **_smoothness_checks(row, pd)}
     return {**checks, "all": all(checks.values()), "rmse_rule": rule}
 
 

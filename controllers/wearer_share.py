@@ -88,6 +88,11 @@ FEASIBLE_PEAK = 1.5
 PEAK_TIME_S = 3.0
 #: Clip of the bias input of :meth:`WearerShareCT.estimator_inputs` [torque limits].
 BIAS_INPUT_RANGE = 2.0
+#: ``(low, high)`` of :meth:`WearerShareCT.estimator_inputs` (share hip, knee; bias hip, knee).
+ESTIMATOR_INPUT_BOUNDS = (
+    (0.0, 0.0, -BIAS_INPUT_RANGE, -BIAS_INPUT_RANGE),
+    (1.0, 1.0, BIAS_INPUT_RANGE, BIAS_INPUT_RANGE),
+)
 #: ``ctw_cuffs``'s default :attr:`WearerShareCT.strap_compliance`.
 STRAP_COMPLIANCE = 0.15
 #: Initial covariance of the least squares (a diffuse prior: the first strides decide).

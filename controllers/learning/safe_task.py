@@ -49,18 +49,13 @@ from scipy.signal import butter
 from controllers.adapter import (
     RESIDUAL_CUTOFF_HZ,
     SCALE_CUTOFF_HZ,
+    AdapterConfig,
     ScaleSmoother,
     desired_feedforward,
     feedforward_model,
     gravity_torque,
 )
-from controllers.learning.config import (
-    BASE_INPUTS,
-    CONDITION_SETS,
-    FEEDFORWARD_BASES,
-    SAFETY_MODES,
-    SHARE_BASES,
-)
+from controllers.learning.config import CONDITION_SETS, SAFETY_MODES
 from controllers.stability import episode_bound
 from exo_pin.conventions import CONTROL_RATE
 from exo_pin.exceptions import ParameterError, ShapeError
@@ -178,15 +173,14 @@ class SafeAdapterWrapper(ScaledPD, gym.Wrapper[np.ndarray, np.ndarray, np.ndarra
         self.smoothness_weight = float(smoothness_weight)
         self.action_space = spaces.Box(lo, hi, (2,), dtype=np.float32)
         if self.base_inputs:  # the estimator's state after the observation
-            from controllers.wearer_share import BIAS_INPUT_RANGE
+            from controllers.wearer_share import ESTIMATOR_INPUT_BOUNDS
 
             inner = env.observation_space
             assert isinstance(inner, spaces.Box)
-            extra_low = [0.0, 0.0, -BIAS_INPUT_RANGE, -BIAS_INPUT_RANGE]
-            extra_high = [1.0, 1.0, BIAS_INPUT_RANGE, BIAS_INPUT_RANGE]
+            extra_low, extra_high = (np.array(b, dtype=np.float32) for b in ESTIMATOR_INPUT_BOUNDS)
             self.observation_space = spaces.Box(
-                np.concatenate([inner.low, np.array(extra_low, dtype=np.float32)]),
-                np.concatenate([inner.high, np.array(extra_high, dtype=np.float32)]),
+                np.concatenate([inner.low, extra_low]),
+                np.concatenate([inner.high, extra_high]),
                 dtype=np.float32,
             )
         self._highpass = HighPass(HF_CUTOFF_HZ, float(config.control_dt))
@@ -292,7 +286,11 @@ def task_env(task: TaskConfig) -> gym.Env[np.ndarray, np.ndarray]:
 
 def safe_env(task: TaskConfig, repeat: int) -> SafeAdapterWrapper:
     """The safe task on one env (:func:`task_env` in :class:`SafeAdapterWrapper`), a decision
-    every ``repeat`` control steps: what TD3 and PPO train on."""
+    every ``repeat`` control steps: what TD3 and PPO train on; the torque structure the
+    deployed adapter runs (:meth:`~controllers.adapter.AdapterConfig.for_task`)."""
+    options = AdapterConfig.for_task(task.safety, task.base)
+    if options is None:
+        raise ParameterError(f"safety={task.safety!r}: the paper's task is not a safe task")
     return SafeAdapterWrapper(
         task_env(task),
         task.bounds,
@@ -300,12 +298,12 @@ def safe_env(task: TaskConfig, repeat: int) -> SafeAdapterWrapper:
         task.kd,
         repeat,
         task.smoothness_weight,
-        relative=task.safety == "fraction",
-        gravity=task.base == "pdg",
-        residual=task.safety == "residual",
-        feedforward=task.base in FEEDFORWARD_BASES,
-        wearer_share=task.base in SHARE_BASES,
-        base_inputs=task.base in BASE_INPUTS,
+        relative=options.scale_relative,
+        gravity=options.gravity,
+        residual=options.residual,
+        feedforward=options.feedforward,
+        wearer_share=options.wearer_share,
+        base_inputs=options.base_inputs,
     )
 
 
