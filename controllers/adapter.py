@@ -104,6 +104,10 @@ class AdapterConfig:
         base_inputs: With ``wearer_share``, the policy reads the share estimator's state
             after the observation (``task.base="ctw_est"``,
             :meth:`controllers.wearer_share.WearerShareCT.estimator_inputs`).
+        strap_lead: With ``wearer_share`` and a cuffed wearer, the feed-forward also leads the
+            PD's reference by ``ctw_cuffs``'s share of the straps' stretch
+            (``task.base="ctw_cuffs_est"``,
+            :meth:`controllers.wearer_share.WearerShareCT.strap_lead`); nothing without cuffs.
         scale_relative: The policy's output is a fraction of the bound, not the scale: the
             scale is ``u * b_j`` (the safe task, :mod:`controllers.learning.safe_task`); needs
             ``stability_bound``.
@@ -135,13 +139,19 @@ class AdapterConfig:
     feedforward: bool = False
     wearer_share: bool = False
     base_inputs: bool = False
+    strap_lead: bool = False
 
     @classmethod
     def for_task(cls, safety: str, base: str = "pd") -> AdapterConfig | None:
         """The options a run with ``task.safety = safety`` and ``task.base = base`` trains
         with (``None``: the paper's task); what every loader of a checkpoint or an export
         runs it with."""
-        from controllers.learning.config import BASE_INPUTS, FEEDFORWARD_BASES, SHARE_BASES
+        from controllers.learning.config import (
+            BASE_INPUTS,
+            FEEDFORWARD_BASES,
+            SHARE_BASES,
+            STRAP_BASES,
+        )
 
         if safety == "none":
             return None
@@ -152,6 +162,7 @@ class AdapterConfig:
             feedforward=base in FEEDFORWARD_BASES,
             wearer_share=base in SHARE_BASES,
             base_inputs=base in BASE_INPUTS,
+            strap_lead=base in STRAP_BASES,
         )
 
     @classmethod
@@ -163,6 +174,7 @@ class AdapterConfig:
         feedforward: bool = False,
         wearer_share: bool = False,
         base_inputs: bool = False,
+        strap_lead: bool = False,
     ) -> AdapterConfig:
         """The options the safe task trains with: the bound of each episode's wearer in the
         simulator's loop, 20 % margin, the 3 Hz low-pass scale filter; the policy's output the
@@ -170,7 +182,8 @@ class AdapterConfig:
         of the bound (``task.safety="fraction"``), or with ``residual`` a residual torque over
         PD (``task.safety="residual"``); with ``gravity`` plus ``G(q)`` (``task.base="pdg"``),
         with ``feedforward`` plus computed torque's feed-forward (``task.base="ct"``), with
-        ``wearer_share`` less the wearer's estimated share of it (``task.base="ctw"``)."""
+        ``wearer_share`` less the wearer's estimated share of it (``task.base="ctw"``), with
+        ``strap_lead`` leading a cuffed wearer's straps (``task.base="ctw_cuffs_est"``)."""
         return cls(
             stability_bound=True,
             stability_margin=0.2,
@@ -183,6 +196,7 @@ class AdapterConfig:
             feedforward=feedforward,
             wearer_share=wearer_share,
             base_inputs=base_inputs,
+            strap_lead=strap_lead,
         )
 
     def __post_init__(self) -> None:
@@ -209,6 +223,10 @@ class AdapterConfig:
             raise ParameterError("wearer_share=True needs feedforward=True")
         if self.base_inputs and not self.wearer_share:
             raise ParameterError("base_inputs=True needs wearer_share=True (the share estimator)")
+        if self.strap_lead and not self.wearer_share:
+            raise ParameterError(
+                "strap_lead=True needs wearer_share=True (the lead leaves the wearer's share)"
+            )
         if self.scale_relative and not self.stability_bound:
             raise ParameterError("scale_relative=True needs stability_bound=True")
         if self.residual and (
@@ -345,7 +363,9 @@ class PDAdapter(Controller):
             model = (env.episode.model if self.nominal is None else self.nominal).model
             self._gravity = (model, model.createData())
         self._feedforward = (
-            feedforward_model(env, self.config.wearer_share, self.nominal)
+            feedforward_model(
+                env, self.config.wearer_share, self.nominal, self.config.strap_lead, self.kp
+            )
             if self.config.feedforward
             else None
         )
@@ -473,17 +493,28 @@ class PDAdapter(Controller):
 
 
 def feedforward_model(
-    env: ExoLeaderFollowerEnv, wearer_share: bool = False, nominal: ExoLegModel | None = None
+    env: ExoLeaderFollowerEnv,
+    wearer_share: bool = False,
+    nominal: ExoLegModel | None = None,
+    strap_lead: bool = False,
+    kp: Any = None,
 ) -> ComputedTorque:
     """Computed torque on the episode's wearer as identified (``env.episode.model``, or the fixed
     ``nominal``), reset on ``env``: the model-aware base's feed-forward
     (:attr:`AdapterConfig.feedforward`); with ``wearer_share`` the share-estimating one
-    (:class:`~controllers.wearer_share.WearerShareCT`)."""
+    (:class:`~controllers.wearer_share.WearerShareCT`), with ``strap_lead`` on a cuffed wearer
+    leading the straps as ``ctw_cuffs`` (its feed-forward then holds the lead's ``Kp dq``, at
+    the adapter's gains ``kp``)."""
     from controllers.computed_torque import ComputedTorque
-    from controllers.wearer_share import WearerShareCT
+    from controllers.wearer_share import STRAP_COMPLIANCE, WearerShareCT
 
-    kind = WearerShareCT if wearer_share else ComputedTorque
-    ct = kind(nominal=env.episode.model if nominal is None else nominal, name="feedforward")
+    model = env.episode.model if nominal is None else nominal
+    if not wearer_share:
+        ct = ComputedTorque(nominal=model, name="feedforward")
+    else:
+        lead = STRAP_COMPLIANCE if strap_lead and env.config.cuffs is not None else 0.0
+        gains = None if kp is None else (float(kp[0]), float(kp[1]))
+        ct = WearerShareCT(nominal=model, strap_compliance=lead, kp=gains, name="feedforward")
     ct.reset(env)
     return ct
 

@@ -252,7 +252,9 @@ class WearerShareCT(ComputedTorque):
     def step_feedforward(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
         """One step's feed-forward [N m], ``(1 - s) RNEA(q_d, v_d, a_s) + D v_d + F tanh(v_d / s)``
         scaled to a feasible peak (:attr:`feasible_peak`, module docstring), after the estimator
-        has taken the last step (the torque :meth:`command` last recorded).
+        has taken the last step (the torque :meth:`command` last recorded); with
+        :attr:`strap_compliance` on a cuffed wearer plus ``Kp dq``, the PD's reference led by
+        :meth:`strap_lead` (the same torque as the PD on ``q_d + dq``).
         The base of a learned residual (``task.base="ctw"``) calls this, adds its own terms and
         reports the total with :meth:`command`."""
         if self._model is None:
@@ -280,11 +282,15 @@ class WearerShareCT(ComputedTorque):
                 rnea = np.asarray(pin.rnea(self._pin_model, self._pin_data, q_des, v_des, a_des))
         self._rnea_cmd, self._a_cmd = np.array(rnea), a_des
         ff = (1.0 - self.share) * rnea + self.joint_friction(v_des)
-        if self.feasible_peak is None:
-            return ff
-        # the need's recent peak scaled to a feasible one before the bend (module docstring)
-        self._peak = np.maximum(np.abs(ff), self._peak * self._peak_decay)
-        return ff * np.minimum(1.0, self.feasible_peak * self._limit / np.maximum(self._peak, 1e-9))
+        if self.feasible_peak is not None:
+            # the need's recent peak scaled to a feasible one before the bend (module docstring)
+            self._peak = np.maximum(np.abs(ff), self._peak * self._peak_decay)
+            ff = ff * np.minimum(
+                1.0, self.feasible_peak * self._limit / np.maximum(self._peak, 1e-9)
+            )
+        if self._straps is not None:  # the PD's reference led by the straps' stretch
+            ff = ff + self.kp * self.strap_lead(q_des, v_des)
+        return ff
 
     def estimator_inputs(self) -> np.ndarray:
         """What the estimator knows of the wearer, for a learned residual over this base to read
@@ -330,11 +336,10 @@ class WearerShareCT(ComputedTorque):
 
     def __call__(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
         obs = self._check_obs(obs)
-        ff = self.step_feedforward(obs, info)
+        ff = self.step_feedforward(obs, info)  # with cuffs, the strap lead's Kp dq in it
         q_des = np.asarray(info["q_des"], dtype=np.float64)
         v_des = np.asarray(info["v_des"], dtype=np.float64)
-        q_ref = q_des if self._straps is None else q_des + self.strap_lead(q_des, v_des)
-        return self.command(ff + self.kp * (q_ref - obs[0:2]) + self.kd * (v_des - obs[2:4]))
+        return self.command(ff + self.kp * (q_des - obs[0:2]) + self.kd * (v_des - obs[2:4]))
 
 
 def soft_limit(tau: np.ndarray, limit: np.ndarray, knee: float) -> np.ndarray:

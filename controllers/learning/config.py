@@ -16,6 +16,7 @@ it back into the groups, and also reads a nested ``{"optim": {...}, ...}`` form.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import MISSING, Field, asdict, dataclass, fields, is_dataclass, replace
 from functools import cache
@@ -52,6 +53,7 @@ OMITTED_AT_DEFAULT: dict[str, Any] = {
     "conditions": "",
     "base": "pd",
     "tracking_joints": "device",
+    "interaction_weight": 0.0,
 }
 
 
@@ -77,16 +79,20 @@ SAFETY_MODES = ("none", "bound", "fraction", "residual")
 CONDITION_SETS = ("", "train", "train_cuffs", "cuffs")
 #: ``task.base`` values: the torque the scale multiplies (``"pdg"`` adds the model's gravity,
 #: ``"ct"`` the model's whole feed-forward on the desired trajectory, as computed torque's,
-#: ``"ctw"`` that less the wearer's share estimated online, as ``ctw``'s).
-BASES = ("pd", "pdg", "ct", "ctw", "ctw_est")
+#: ``"ctw"`` that less the wearer's share estimated online, as ``ctw``'s; ``"ctw_cuffs_est"``
+#: ``ctw_cuffs``'s with a cuffed wearer, ``ctw``'s without).
+BASES = ("pd", "pdg", "ct", "ctw", "ctw_est", "ctw_cuffs_est")
 #: How many values a base adds to the policy's observation: ``"ctw_est"`` is ``"ctw"`` with its
 #: estimator's state after the observation (:meth:`controllers.wearer_share.WearerShareCT.
-#: estimator_inputs`: the wearer's estimated share and the fit's bias, per joint).
-BASE_INPUTS = {"ctw_est": 4}
-#: The bases over computed torque's feed-forward, and those of them that estimate the wearer's
-#: share of it.
-FEEDFORWARD_BASES = ("ct", "ctw", "ctw_est")
-SHARE_BASES = ("ctw", "ctw_est")
+#: estimator_inputs`: the wearer's estimated share and the fit's bias, per joint), and
+#: ``"ctw_cuffs_est"`` the same base leading the straps.
+BASE_INPUTS = {"ctw_est": 4, "ctw_cuffs_est": 4}
+#: The bases over computed torque's feed-forward, those of them that estimate the wearer's
+#: share of it, and those that also lead a cuffed wearer's straps
+#: (:meth:`controllers.wearer_share.WearerShareCT.strap_lead`, ``ctw_cuffs``'s default gain).
+FEEDFORWARD_BASES = ("ct", "ctw", "ctw_est", "ctw_cuffs_est")
+SHARE_BASES = ("ctw", "ctw_est", "ctw_cuffs_est")
+STRAP_BASES = ("ctw_cuffs_est",)
 
 
 def check_ints(group: Any, names: tuple[str, ...]) -> None:
@@ -143,11 +149,17 @@ class TaskConfig:
             friction, from the same identified model, unscaled) or ``"ctw"`` (the same less the
             share of it the wearer is estimated to give, :mod:`controllers.wearer_share`) or
             ``"ctw_est"`` (``"ctw"`` whose policy also reads the share estimator's state,
-            :data:`BASE_INPUTS`; TD3 only); a model-aware base needs a safe task.
+            :data:`BASE_INPUTS`; TD3 only) or ``"ctw_cuffs_est"`` (``"ctw_est"`` that, with a
+            cuffed wearer, also leads the straps as ``ctw_cuffs`` does, :data:`STRAP_BASES`);
+            a model-aware base needs a safe task.
         tracking_joints: Whose joints the reward tracks (:attr:`EnvConfig.tracking_joints
             <exo_pin.sim.config.EnvConfig.tracking_joints>`): ``"device"`` (the shipped
             adapters' until 2026-12-21) or ``"person"`` (in cuffs, the person's own joints; the
             same joints elsewhere). Left out of the JSON record while ``"device"``.
+        interaction_weight: The reward's cuff-force weight per newton
+            (:attr:`EnvConfig.interaction_weight <exo_pin.sim.config.EnvConfig.
+            interaction_weight>`: tracking traded against interaction force; nothing without
+            cuffs). Left out of the JSON record while 0.
     """
 
     bounds: tuple[float, float]
@@ -168,11 +180,18 @@ class TaskConfig:
     conditions: str = ""
     base: str = "pd"
     tracking_joints: str = "device"
+    interaction_weight: float = 0.0
 
     def __post_init__(self) -> None:
         if self.tracking_joints not in TRACKING_JOINTS:
             raise ParameterError(
                 f"tracking_joints={self.tracking_joints!r} must be one of {TRACKING_JOINTS}"
+            )
+        w = self.interaction_weight
+        number = isinstance(w, int | float) and not isinstance(w, bool)
+        if not (number and math.isfinite(w) and w >= 0.0):
+            raise ParameterError(
+                f"interaction_weight={w!r} must be a finite number >= 0 [1/N of cuff force]"
             )
         if self.safety not in SAFETY_MODES:
             raise ParameterError(f"safety={self.safety!r} must be one of {SAFETY_MODES}")
@@ -235,6 +254,7 @@ class TaskConfig:
             reward_scale=self.reward_scale,
             episode_duration=self.episode_duration,
             tracking_joints=self.tracking_joints,
+            interaction_weight=self.interaction_weight,
         )
         return apply_scenario(config, self.scenario)
 

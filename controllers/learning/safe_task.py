@@ -134,6 +134,7 @@ class SafeAdapterWrapper(ScaledPD, gym.Wrapper[np.ndarray, np.ndarray, np.ndarra
         feedforward: bool = False,
         wearer_share: bool = False,
         base_inputs: bool = False,
+        strap_lead: bool = False,
     ) -> None:
         super().__init__(env)
         from controllers.smoothness import HF_CUTOFF_HZ
@@ -165,6 +166,9 @@ class SafeAdapterWrapper(ScaledPD, gym.Wrapper[np.ndarray, np.ndarray, np.ndarra
         if base_inputs and not wearer_share:
             raise ParameterError("base_inputs needs wearer_share (the share estimator's state)")
         self.base_inputs = bool(base_inputs)
+        if strap_lead and not wearer_share:
+            raise ParameterError("strap_lead needs wearer_share (the share estimator)")
+        self.strap_lead = bool(strap_lead)
         self._feedforward: ComputedTorque | None = None
         self._info: dict[str, Any] = {}
         if not (np.isfinite(smoothness_weight) and smoothness_weight >= 0.0):
@@ -208,7 +212,9 @@ class SafeAdapterWrapper(ScaledPD, gym.Wrapper[np.ndarray, np.ndarray, np.ndarra
             model = base.episode.model.model
             self._gravity = (model, model.createData())
         if self.feedforward:
-            self._feedforward = feedforward_model(base, self.wearer_share)
+            self._feedforward = feedforward_model(
+                base, self.wearer_share, strap_lead=self.strap_lead, kp=self.kp
+            )
         self._prev = None
         self._obs = obs
         self._info = info
@@ -304,6 +310,7 @@ def safe_env(task: TaskConfig, repeat: int) -> SafeAdapterWrapper:
         feedforward=options.feedforward,
         wearer_share=options.wearer_share,
         base_inputs=options.base_inputs,
+        strap_lead=options.strap_lead,
     )
 
 
@@ -322,6 +329,7 @@ def mixture_configs(task: TaskConfig) -> list[tuple[str, EnvConfig]]:
             reward_scale=task.reward_scale,
             episode_duration=task.episode_duration,
             tracking_joints=task.tracking_joints,
+            interaction_weight=task.interaction_weight,
         )
         out.append((name, cfg))
     return out

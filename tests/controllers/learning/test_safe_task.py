@@ -296,6 +296,23 @@ def test_the_mixture_tracks_the_persons_joints_when_told() -> None:
         TaskConfig(bounds=(0.0, 2.0), tracking_joints="exo")
 
 
+def test_the_interaction_weight_reaches_every_conditions_reward_and_is_left_out_at_zero() -> None:
+    """``task.interaction_weight``: the cuff-force term of every condition's reward (and of the
+    task's own env); a run without it keeps its record, and a bad weight is refused."""
+    task = TD3Config(**SAFE_TASK).task
+    assert {cfg.interaction_weight for _, cfg in mixture_configs(task)} == {0.0}
+    assert "interaction_weight" not in TD3Config(**SAFE_TASK).as_dict()
+    weighted = replace(task, conditions="cuffs", interaction_weight=0.005)
+    assert {cfg.interaction_weight for _, cfg in mixture_configs(weighted)} == {0.005}
+    own = replace(task, conditions="", interaction_weight=0.005)
+    assert own.env_config().interaction_weight == 0.005
+    record = TD3Config(**{**SAFE_TASK, "task.interaction_weight": 0.005}).as_dict()
+    assert record["interaction_weight"] == 0.005
+    for bad in (-0.1, float("nan"), True):
+        with pytest.raises(ParameterError, match=r"interaction_weight=.* must be a finite number"):
+            TaskConfig(bounds=(0.0, 2.0), interaction_weight=bad)
+
+
 def test_bad_safe_task_settings_are_refused() -> None:
     with pytest.raises(ParameterError, match=r"safety='maybe' must be one of"):
         TaskConfig(bounds=(0.3, 1.0), safety="maybe")
@@ -616,6 +633,52 @@ def test_the_ctw_base_is_ctw_at_zero_residual_and_its_total_is_bent_below_the_li
     peak = np.abs(pushed.tau_applied).max(axis=0)
     assert np.all(peak > 0.5 * limit)  # the bend is where the command is
     assert np.all(peak < limit)
+
+
+def test_the_ctw_cuffs_est_base_leads_the_straps_in_cuffs_and_is_ctw_est_without() -> None:
+    """``task.base="ctw_cuffs_est"``: at zero residual the adapter is ``ctw_cuffs`` on a cuffed
+    wearer and ``ctw`` on the rigid leg, and the training wrapper applies the same torque."""
+    from controllers.registry import make_controller
+    from controllers.wearer_share import WearerShareCT
+    from exo_pin.sim.cuffs import CuffConfig
+
+    base = AdapterConfig.for_task("residual", "ctw_cuffs_est")
+    assert base.strap_lead and base.base_inputs and base.wearer_share
+    assert not AdapterConfig.for_task("residual", "ctw_est").strap_lead
+    heavy = subject_from_anthropometry(110.0, 1.9)  # certified bound above 1: PD unscaled
+    cuffed = EnvConfig(
+        subject=heavy, episode_duration=0.6, cuffs=CuffConfig(misalignment_m=(0.02, 0.0))
+    )
+    rigid = EnvConfig(subject=heavy, episode_duration=0.6)
+
+    def zero() -> PDAdapter:
+        return PDAdapter(lambda o: np.zeros(2), (-0.2, 0.2), hold_steps=10, config=base)
+
+    lead = run_episode(ExoLeaderFollowerEnv(cuffed), make_controller("ctw_cuffs"), 3)
+    plain = run_episode(ExoLeaderFollowerEnv(cuffed), WearerShareCT(), 3)
+    ro = run_episode(ExoLeaderFollowerEnv(cuffed), zero(), 3)
+    # (the adapter's PD reads its reference from the float32 preview: 1e-4 N m apart)
+    np.testing.assert_allclose(ro.tau_applied, lead.tau_applied, rtol=0.0, atol=2e-4)
+    assert np.abs(lead.tau_applied - plain.tau_applied).max() > 0.5  # the lead is there
+    ro = run_episode(ExoLeaderFollowerEnv(rigid), zero(), 3)
+    ctw = run_episode(ExoLeaderFollowerEnv(rigid), WearerShareCT(), 3)
+    np.testing.assert_allclose(ro.tau_applied, ctw.tau_applied, rtol=0.0, atol=2e-4)
+    # the wrapper trains on the torque the adapter applies
+    env = gym.wrappers.TimeLimit(ExoLeaderFollowerEnv(cuffed), cuffed.max_episode_steps)
+    recorder = _Recorder(env)
+    wrapper = SafeAdapterWrapper(
+        recorder, (-0.2, 0.2), (100.0, 100.0), (50.0, 50.0), 10, 0.0, residual=True,
+        feedforward=True, wearer_share=True, base_inputs=True, strap_lead=True,
+    )  # fmt: skip
+    wrapper.reset(seed=3)
+    for _ in range(30):
+        *_, term, trunc, _ = wrapper.step(np.zeros(2, dtype=np.float32))
+        if term or trunc:
+            break
+    k = len(recorder.taus)
+    np.testing.assert_allclose(np.array(recorder.taus), lead.tau_applied[:k], rtol=0.0, atol=2e-4)
+    with pytest.raises(ParameterError, match=r"strap_lead=True needs wearer_share=True"):
+        AdapterConfig.safe(residual=True, feedforward=True, strap_lead=True)
 
 
 def test_the_ctw_est_base_gives_the_policy_the_share_estimators_state_in_training_and_use() -> None:
