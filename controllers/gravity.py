@@ -30,6 +30,7 @@ from exo_pin.sim.wrappers import pd_torque
 if TYPE_CHECKING:
     from exo_pin.model.leg import ExoLegModel
     from exo_pin.model.parameters import LegParameters
+    from exo_pin.sim.env import ExoLeaderFollowerEnv
 
 
 class PDGravity(ComputedTorque):
@@ -83,3 +84,67 @@ class PDGravity(ComputedTorque):
         if self.friction:
             tau = tau + self._damping * v + self._friction * np.tanh(v / FRICTION_SMOOTHING)
         return tau
+
+
+def feedback_budget(
+    env: ExoLeaderFollowerEnv,
+    kp: tuple[float, float] = PAPER_KP,
+    kd: tuple[float, float] = PAPER_KD,
+) -> dict[str, Any]:
+    """What PD's feedback is left to make, with and without ``G``, on the episode just reset.
+
+    Were the leg on the reference, the device would have to supply
+    ``u = T - tau_w - tau_dist``, ``T = RNEA(q_d, v_d, a_d) + D v_d + F tanh(v_d / s)`` of the
+    episode's true model, ``tau_w`` the oracle wearer's torque there, ``tau_dist`` the episode's
+    disturbances. PD makes all of ``u`` from its error; ``pdg`` adds ``G(q_d)`` and leaves
+    ``u - G``. Through the PD loop, linearised per joint at the leg's mean inertia along the
+    reference (``m e'' + Kd e' + Kp e = d``), each leftover gives the error it costs; the ratio
+    of their summed RMS predicts ``pdg``'s error against PD's before either is run.
+
+    Returns:
+        ``left_rms_nm`` and ``predicted_rmse_deg`` per controller (``"pd"``, ``"pdg"``; hip,
+        knee), ``predicted_ratio`` (``pdg`` / ``pd``, summed RMSE) and ``gravity_rms_nm``.
+
+    Raises:
+        ParameterError: the episode's wearer is a person or cuffed (no torque along the
+            reference to evaluate; the oracle wearer on the rigid leg only).
+    """
+    from scipy.signal import lsim
+
+    from exo_pin.exceptions import ParameterError
+
+    episode = env.episode
+    if episode.person is not None or episode.cuffed is not None:
+        raise ParameterError(
+            "feedback_budget needs the oracle wearer on the rigid leg; this episode's wearer "
+            "is a person or cuffed"
+        )
+    ct = ComputedTorque()  # the episode's true model
+    ct.reset(env)
+    model = episode.model.model
+    data = model.createData()
+    ref = episode.reference
+    n = int(episode.tau_dist.shape[0])
+    q, v, a = ref.q[:n], ref.v[:n], ref.a[:n]
+    need = np.array([ct.feedforward(q[k], v[k], a[k]) for k in range(n)])
+    wearer = np.array([episode.human.torque(k, q[k], v[k]) for k in range(n)])
+    gravity = np.array([pin.computeGeneralizedGravity(model, data, q[k]) for k in range(n)])
+    mass = np.mean([np.diag(pin.crba(model, data, q[k])) for k in range(n)], axis=0)
+    left = {"pd": need - wearer - episode.tau_dist, "pdg": need - wearer - episode.tau_dist}
+    left["pdg"] = left["pdg"] - gravity
+    dt = float(env.config.control_dt)
+    t = np.arange(n) * dt
+    predicted: dict[str, list[float]] = {}
+    for key, d in left.items():
+        errors = []
+        for j in range(2):
+            loop = ([1.0], [float(mass[j]), float(kd[j]), float(kp[j])])
+            _, e, _ = lsim(loop, d[:, j], t)
+            errors.append(float(np.degrees(np.sqrt(np.mean(e**2)))))
+        predicted[key] = errors
+    return {
+        "left_rms_nm": {k: np.sqrt(np.mean(d**2, axis=0)).tolist() for k, d in left.items()},
+        "gravity_rms_nm": np.sqrt(np.mean(gravity**2, axis=0)).tolist(),
+        "predicted_rmse_deg": predicted,
+        "predicted_ratio": sum(predicted["pdg"]) / sum(predicted["pd"]),
+    }

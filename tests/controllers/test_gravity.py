@@ -148,3 +148,41 @@ def test_identified_model_gives_the_true_model_results(tmp_path: Path, capsys) -
     # 0.7 % at the hip)
     wrong = results["td3_ctw:exo_leg"]["rmse_deg"]["hip"] / results["td3_ctw"]["rmse_deg"]["hip"]
     assert abs(wrong - 1.0) > 1e-3, wrong
+
+
+def test_the_feedback_budget_is_gravity_on_a_held_posture_and_predicts_pdg_on_level_walking(
+    hold_env,
+) -> None:
+    """``feedback_budget``: on a held posture without wearer or friction PD's feedback must make
+    exactly ``G`` and ``pdg``'s nothing; on the bundled level walk the torque left with ``G`` is
+    the larger, and the error ratio it predicts is on the side of 1 that the runs show."""
+    from controllers.gravity import feedback_budget
+
+    hold_env.reset(seed=0)
+    held = feedback_budget(hold_env)
+    gravity = np.abs(_gravity(hold_env, np.array(POSTURE)))
+    assert_close(np.array(held["left_rms_nm"]["pd"]), gravity, atol=1e-6, what="PD's leftover")
+    assert np.max(held["left_rms_nm"]["pdg"]) < 1e-6
+    assert np.max(held["predicted_rmse_deg"]["pdg"]) < 1e-6
+    # the linear loop settles to G / Kp from the reference (time constant about Kd / Kp = 0.5 s
+    # of the 4.4 s): its RMS is below that offset and above 85 % of it
+    steady = np.degrees(gravity / np.array(PAPER_KP))
+    predicted = np.array(held["predicted_rmse_deg"]["pd"])
+    assert np.all(predicted < steady) and np.all(predicted > 0.85 * steady)
+    walk = ExoLeaderFollowerEnv(EnvConfig(episode_duration=2.2))
+    walk.reset(seed=0)
+    budget = feedback_budget(walk)
+    assert np.all(np.array(budget["left_rms_nm"]["pdg"]) > np.array(budget["left_rms_nm"]["pd"]))
+    pd = run_episode(walk, PD(), seed=0)
+    pdg = run_episode(walk, PDGravity(), seed=0)
+
+    def summed(ro) -> float:  # type: ignore[no-untyped-def]
+        return float(np.sqrt(np.mean((ro.q_des - ro.q) ** 2, axis=0)).sum())
+
+    assert budget["predicted_ratio"] > 1.1 and summed(pdg) > 1.1 * summed(pd)
+    from exo_pin.sim.scenarios import apply_scenario
+
+    person = ExoLeaderFollowerEnv(apply_scenario(EnvConfig(episode_duration=0.2), "intent_mild"))
+    person.reset(seed=0)
+    with pytest.raises(ParameterError, match=r"feedback_budget needs the oracle wearer"):
+        feedback_budget(person)
