@@ -38,6 +38,12 @@ SHIPPED_RESIDUAL = Path(__file__).resolve().parent / "checkpoints" / "td3_residu
 SHIPPED_RESIDUAL_CTW = (
     Path(__file__).resolve().parent / "checkpoints" / "td3_residual_ctw_est_sparse.pt"
 )
+#: The shipped adapter for cuffed wearers (``td3_cuffs``: the same residual over ``ctw_cuffs``'s
+#: strap-leading command, trained on the training split plus cuffs at 1 and 3 cm with the
+#: person's joints in the reward; ``task.base="ctw_cuffs_est"``, ``docs/cuffs.md``).
+SHIPPED_RESIDUAL_CUFFS = (
+    Path(__file__).resolve().parent / "checkpoints" / "td3_residual_ctw_cuffs_est_sparse.pt"
+)
 
 
 _FACTORIES: dict[str, Callable[[str | None], Controller]] = {}
@@ -186,13 +192,22 @@ def td3_adapter(
     )
 
 
-def _td3_residual(arg: str | None) -> Controller:
-    if arg is not None:
-        raise ParameterError(
-            f"'td3_residual:{arg}': expected td3_residual (the shipped residual adapter); "
-            "another residual checkpoint runs as td3:PATH"
-        )
-    return td3_adapter(SHIPPED_RESIDUAL, name="td3_residual")
+def _shipped(name: str, path: Path, what: str) -> Callable[[str | None], Controller]:
+    """The factory of a shipped checkpoint that takes no argument (``what``: its description
+    for the error message)."""
+
+    def factory(arg: str | None) -> Controller:
+        if arg is not None:
+            raise ParameterError(
+                f"'{name}:{arg}': expected {name} ({what}); another checkpoint runs as td3:PATH"
+            )
+        return td3_adapter(path, name=name)
+
+    return factory
+
+
+_td3_residual = _shipped("td3_residual", SHIPPED_RESIDUAL, "the shipped residual adapter")
+_td3_cuffs = _shipped("td3_cuffs", SHIPPED_RESIDUAL_CUFFS, "the shipped adapter for cuffed wearers")
 
 
 def _td3_ctw(arg: str | None) -> Controller:
@@ -272,6 +287,7 @@ for _prefix, _factory in (
     ("td3_safe", _td3_safe),
     ("td3_residual", _td3_residual),
     ("td3_ctw", _td3_ctw),
+    ("td3_cuffs", _td3_cuffs),
     ("const", _constant),
     ("transparent", _transparent),
     ("guarded", _guarded),
@@ -294,7 +310,8 @@ def make_controller(spec: str) -> Controller:
     bound and smoothness in the loop), ``td3_residual`` (the shipped residual adapter: PD plus a
     bounded, low-passed residual torque), ``td3_ctw`` / ``td3_ctw:FILE`` (the shipped model-aware
     residual adapter: the same residual over ``ctw``'s feed-forward, its model the episode's
-    identified one or a fixed file), ``ppo_safe`` / ``ppo_residual``
+    identified one or a fixed file), ``td3_cuffs`` (the shipped adapter for cuffed wearers:
+    the same over ``ctw_cuffs``'s strap-leading command), ``ppo_safe`` / ``ppo_residual``
     (PPO's), ``const:A`` or ``const:A_HIP/A_KNEE`` (PD with a constant scale),
     ``guarded:SPEC`` (``SPEC`` with the oscillation guard,
     :class:`controllers.guard.GuardedController`), and any prefix added with

@@ -7,18 +7,21 @@ evaluation episodes (the same seeds for every controller): ``pd``; ``best_const`
 (``controllers.suite_run``; it knows the condition: an oracle baseline) and ``best_smooth_const``,
 the best of the same grid whose torque meets the smoothness targets (sign flips, HF fraction, no
 chatter: what a constant can do within the rules); ``ct`` (true model); ``pdg``; ``ctw`` (computed
-torque leaving the wearer the share it estimates online, ``controllers.wearer_share``); the
-adapters ``td3`` (shipped, the paper's task), ``td3_bounded`` (the same policy with the bound and
-linear interpolation, ``controllers.adapter.AdapterConfig``), ``td3_safe`` and ``td3_safe_dense``
-(the safe adapters trained on the training split with the bound and smoothness in the loop,
+torque leaving the wearer the share it estimates online, ``controllers.wearer_share``); the adapters
+``td3`` (shipped, the paper's task), ``td3_bounded`` (the same policy with the bound and linear
+interpolation, ``controllers.adapter.AdapterConfig``), ``td3_safe`` and ``td3_safe_dense`` (the safe
+adapters trained on the training split with the bound and smoothness in the loop,
 ``docs/safe_adaptation.md``), ``td3_residual`` (PD plus a bounded, low-passed residual torque,
-trained the same way), ``ppo`` (shipped), ``ppo_safe`` (PPO on the safe task) and ``ppo_residual``
-(PPO's residual adapter); and, unless ``--no-floor``, the optimal-control ``floor`` on the first
-episode of the ``--floor-conditions`` (cached under ``--cache`` by ``Condition.key``). Metrics per
-controller: RMSE per joint and summed, its ratio to PD's, sign-flip rate, HF fraction, chatter
-events, saturation, ROM exits; issue 16's targets (``controllers.suite_run.target_checks``) for
-every controller but PD; per condition ``limit``: ct's saturation share, the torque need over the
-limit (:data:`LIMITED_SHARE`) and, with the floor, floor / ct on episode 0.
+trained the same way), ``td3_ctw`` and ``td3_cuffs`` (the same residual over ``ctw``'s command, and
+over ``ctw_cuffs``'s strap-leading one, trained with cuffs), ``ppo`` (shipped), ``ppo_safe`` (PPO on
+the safe task) and ``ppo_residual`` (PPO's residual adapter); and, unless ``--no-floor``, the
+optimal-control ``floor`` on the first episode of the ``--floor-conditions`` (cached under
+``--cache`` by ``Condition.key``). Metrics per controller: RMSE per joint and summed, its ratio to
+PD's, sign-flip rate, HF fraction, chatter events, saturation, ROM exits; issue 16's targets
+(``controllers.suite_run.target_checks``) for every controller but PD; per condition ``limit``: ct's
+saturation share, the torque need over the limit (:data:`LIMITED_SHARE`) and, with the floor, floor
+/ ct on episode 0; ``pdg_vs_pd``: whether ``pdg`` beats PD, and the torque left to PD's feedback
+with and without ``G`` with the ratio it predicts (:func:`controllers.gravity.feedback_budget`).
 
     python -m tools.bench_suite [--conditions a,b] [--episodes 2] [--no-floor] [--cache DIR]
         [--quick] [--json FILE] [--docs] [--figure FILE] [--floor-conditions a,b]
@@ -59,16 +62,16 @@ from tools.errors import main_for
 #: Controllers every condition runs (``best_const`` and ``floor`` besides).
 BASE = (
     "pd", "ct", "pdg", "ctw", "td3", "td3_bounded", "td3_safe", "td3_safe_dense", "td3_residual",
-    "td3_ctw", "ppo", "ppo_safe", "ppo_residual",
+    "td3_ctw", "td3_cuffs", "ppo", "ppo_safe", "ppo_residual",
 )  # fmt: skip
 #: Adapters whose targets the report counts.
 ADAPTERS = (
-    "td3", "td3_bounded", "td3_safe", "td3_safe_dense", "td3_residual", "td3_ctw", "ppo",
-    "ppo_safe", "ppo_residual",
+    "td3", "td3_bounded", "td3_safe", "td3_safe_dense", "td3_residual", "td3_ctw", "td3_cuffs",
+    "ppo", "ppo_safe", "ppo_residual",
 )  # fmt: skip
 #: Model-aware controllers whose issue-17 targets the report counts
 #: (:func:`controllers.suite_run.model_aware_checks`).
-MODEL_AWARE = ("pdg", "ctw", "td3_ctw")
+MODEL_AWARE = ("pdg", "ctw", "td3_ctw", "td3_cuffs")
 #: Issue 17 asks ``pdg`` to beat PD where the wearer's residual voluntary torque is at most this.
 PDG_RESIDUAL = 0.3
 #: Column order of the reports.
@@ -181,6 +184,8 @@ def run_condition(
         "scenario": cond.scenario,
         "asked": cond.residual_fraction <= PDG_RESIDUAL,
         "beats_pd": pdg_sum is not None and pd_sum is not None and pdg_sum < pd_sum,
+        "measured_ratio": _ratio(pdg_sum, pd_sum),
+        "budget": pdg_budget(cfg, seeds[0]),
     }
     limit: dict[str, Any] = {"ct_saturation_fraction": ct["saturation_fraction"], "need": need}
     over = None if need is None else max(need["over_limit_fraction"].values())
@@ -203,6 +208,25 @@ def run_condition(
         "pdg_vs_pd": pdg,
         "limit": limit,
         "wall_s": round(time.perf_counter() - t0, 1),
+    }
+
+
+def pdg_budget(cfg: Any, seed: int) -> dict[str, Any] | None:
+    """:func:`controllers.gravity.feedback_budget` on the condition's first episode: the torque
+    PD's feedback is left to make with and without ``G``, and the ``pdg`` / PD error ratio it
+    predicts; ``None`` where the wearer is a person or cuffed (no torque along the reference)."""
+    from controllers.gravity import feedback_budget
+    from exo_pin.sim.env import ExoLeaderFollowerEnv
+
+    env = ExoLeaderFollowerEnv(cfg)
+    env.reset(seed=seed)
+    if env.episode.person is not None or env.episode.cuffed is not None:
+        return None
+    budget = feedback_budget(env)
+    return {
+        "left_rms_nm": {k: [round(x, 2) for x in v] for k, v in budget["left_rms_nm"].items()},
+        "gravity_rms_nm": [round(x, 2) for x in budget["gravity_rms_nm"]],
+        "predicted_ratio": round(budget["predicted_ratio"], 3),
     }
 
 
@@ -336,6 +360,24 @@ def markdown(report: dict[str, Any]) -> str:
         asked = s["pdg_beats_pd"]
         cells.append(f"{asked['met']}/{asked['asked']}")
         lines.append("| " + " | ".join(cells) + " |")
+    lines.append("")
+    lines.append(
+        "| condition | `pdg` / PD, measured | predicted from the torque left to the feedback | "
+        "left hip, PD / `pdg` [N m] | left knee, PD / `pdg` [N m] | G rms hip / knee [N m] |"
+    )
+    lines.append("|---|---|---|---|---|---|")
+    for name, cond in report["conditions"].items():
+        pdg = cond["pdg_vs_pd"]
+        budget = pdg.get("budget")
+        if not pdg["asked"] or budget is None:
+            continue
+        left, g = budget["left_rms_nm"], budget["gravity_rms_nm"]
+        measured = "failed" if pdg["measured_ratio"] is None else f"{pdg['measured_ratio']:.2f}"
+        lines.append(
+            f"| {name} | {measured} | {budget['predicted_ratio']:.2f} | "
+            f"{left['pd'][0]:.1f} / {left['pdg'][0]:.1f} | {left['pd'][1]:.1f} / "
+            f"{left['pdg'][1]:.1f} | {g[0]:.1f} / {g[1]:.1f} |"
+        )
     return "\n".join(lines) + "\n"
 
 

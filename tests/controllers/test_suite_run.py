@@ -211,6 +211,7 @@ def test_quick_run_json_structure(tmp_path: Path, capsys: pytest.CaptureFixture[
         "td3_safe_dense",
         "td3_residual",
         "td3_ctw",
+        "td3_cuffs",
         "ppo",
         "ppo_safe",
         "ppo_residual",
@@ -234,10 +235,13 @@ def test_quick_run_json_structure(tmp_path: Path, capsys: pytest.CaptureFixture[
         assert smooth["flip_rate"] and smooth["hf_fraction"] and smooth["no_chatter"]
         assert rows["best_smooth_const"]["rmse_sum_deg"] >= best["rmse_sum_deg"]
     assert set(cond["targets"]["td3"]) >= {"all", "flip_rate", "hf_fraction", "rmse_sum"}
-    assert set(cond["model_aware_targets"]) == {"pdg", "ctw", "td3_ctw"}
+    assert set(cond["model_aware_targets"]) == {"pdg", "ctw", "td3_ctw", "td3_cuffs"}
     assert cond["pdg_vs_pd"]["asked"] is True  # the oracle wearer's 30 %
     beats = rows["pdg"]["rmse_sum_deg"] < rows["pd"]["rmse_sum_deg"]
     assert cond["pdg_vs_pd"]["beats_pd"] is beats
+    budget = cond["pdg_vs_pd"]["budget"]  # the torque left to the feedback, and its prediction
+    assert (budget["predicted_ratio"] > 1.0) is (not beats)
+    assert f"| 45kg_1.50m | {cond['pdg_vs_pd']['measured_ratio']:.2f} |" in report["table_md"]
     assert report["splits"]["heldout_wearers"]["pdg_beats_pd"] == {"asked": 1, "met": int(beats)}
     assert "td3_ctw: issue 17" in report["table_md"]
     assert report["splits"]["heldout_wearers"]["conditions"] == ["45kg_1.50m"]

@@ -556,6 +556,51 @@ def test_the_shipped_model_aware_residual_adapter() -> None:
         fixed.reset(cuffed)
 
 
+def test_the_shipped_adapter_for_cuffed_wearers() -> None:
+    from controllers.learning.td3_config import RESIDUAL_TASK
+    from controllers.registry import SHIPPED_RESIDUAL_CUFFS, make_controller
+    from exo_pin.sim.cuffs import CuffConfig
+
+    record = json.loads(SHIPPED_RESIDUAL_CUFFS.with_suffix(".json").read_text())
+    # td3_ctw's recipe over the strap-leading base, on the training split plus cuffs at 1 and
+    # 3 cm, the person's joints in the reward
+    preset = TD3Config(
+        **{
+            **RESIDUAL_TASK,
+            "seed": 0,
+            "collector.total_frames": record["config"]["total_frames"],
+            "collector.pipelined": True,
+            "collector.exploration_sigma": 0.06,
+            "optim.policy_noise": 0.12,
+            "optim.noise_clip": 0.3,
+            "evaluation.eval_episodes": 12,
+            "task.base": "ctw_cuffs_est",
+            "task.bounds": (-0.2, 0.2),
+            "task.conditions": "train_cuffs",
+            "task.tracking_joints": "person",
+        }
+    )
+    assert preset.differing_fields(record["config"]) == []
+    adapter = make_controller("td3_cuffs")
+    assert isinstance(adapter, PDAdapter) and adapter.name == "td3_cuffs"
+    assert adapter.config == AdapterConfig.for_task("residual", "ctw_cuffs_est")
+    for cuffs in (CuffConfig(misalignment_m=(0.02, 0.0)), None):
+        env = ExoLeaderFollowerEnv(EnvConfig(episode_duration=0.6, cuffs=cuffs))
+        obs, info = env.reset(seed=2)
+        adapter.reset(env)
+        limit = np.asarray(env.config.device.torque_limit)
+        residuals = []
+        for _ in range(300):
+            tau = adapter(obs, info)
+            assert np.all(np.abs(tau) < limit)  # bent below the limit, never clipped
+            residuals.append(adapter.last_residual)
+            obs, _, _, _, info = env.step(tau)
+        assert np.all(np.abs(residuals) <= 0.2 * limit + 1e-9)
+        assert np.abs(residuals).max() > 0.5  # the policy's residual is there
+    with pytest.raises(ParameterError, match=r"'td3_cuffs:x': expected td3_cuffs \(the shipped"):
+        make_controller("td3_cuffs:x")
+
+
 def test_exo_train_td3_residual_starts_from_the_residual_preset(tmp_path, capsys) -> None:
     from tools.train import main
 
