@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import replace
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -505,28 +506,30 @@ def test_the_shipped_residual_adapter_is_the_residual_preset_and_runs_as_trained
         make_controller("td3_residual:x")
 
 
-def test_the_shipped_model_aware_residual_adapter() -> None:
+def _check_recipe(checkpoint: Path, fields: dict[str, object]) -> None:
+    """The shipped checkpoint's record is the residual preset with ``fields`` (seed 0, pipelined,
+    its length, the noises scaled to a 20 % range)."""
     from controllers.learning.td3_config import RESIDUAL_TASK
-    from controllers.registry import SHIPPED_RESIDUAL_CTW, make_controller
 
-    record = json.loads(SHIPPED_RESIDUAL_CTW.with_suffix(".json").read_text())
-    # the residual adapter's recipe over ctw's base, within 20 % of the limit
+    record = json.loads(checkpoint.with_suffix(".json").read_text())
     preset = TD3Config(
         **{
             **RESIDUAL_TASK,
             "seed": 0,
             "collector.total_frames": record["config"]["total_frames"],
             "collector.pipelined": True,
-            "task.base": "ctw_est",
-            "task.bounds": (-0.2, 0.2),
+            "collector.exploration_sigma": 0.06,
+            "optim.policy_noise": 0.12,
+            "optim.noise_clip": 0.3,
+            **fields,
         }
     )
     assert preset.differing_fields(record["config"]) == []
-    adapter = make_controller("td3_ctw")
-    assert isinstance(adapter, PDAdapter) and adapter.name == "td3_ctw"
-    assert adapter.config == AdapterConfig.for_task("residual", "ctw_est")
-    heavy = subject_from_anthropometry(110.0, 1.9)
-    config = EnvConfig(subject=heavy, episode_duration=0.6)
+
+
+def _check_bent_within(adapter: PDAdapter, config: EnvConfig, fraction: float) -> None:
+    """300 steps: the command stays below the limit (bent, never clipped) and the residual within
+    ``fraction`` of it, and the policy's residual is there."""
     env = ExoLeaderFollowerEnv(config)
     obs, info = env.reset(seed=2)
     adapter.reset(env)
@@ -534,11 +537,23 @@ def test_the_shipped_model_aware_residual_adapter() -> None:
     residuals = []
     for _ in range(300):
         tau = adapter(obs, info)
-        assert np.all(np.abs(tau) < limit)  # bent below the limit, never clipped
+        assert np.all(np.abs(tau) < limit)
         residuals.append(adapter.last_residual)
         obs, _, _, _, info = env.step(tau)
-    assert np.all(np.abs(residuals) <= 0.2 * limit + 1e-9)
-    assert np.abs(residuals).max() > 0.5  # the policy's residual is there
+    assert np.all(np.abs(residuals) <= fraction * limit + 1e-9)
+    assert np.abs(residuals).max() > 0.5
+
+
+def test_the_shipped_model_aware_residual_adapter() -> None:
+    from controllers.registry import SHIPPED_RESIDUAL_CTW, make_controller
+
+    # the residual adapter's recipe over ctw's base, within 20 % of the limit
+    _check_recipe(SHIPPED_RESIDUAL_CTW, {"task.base": "ctw_est", "task.bounds": (-0.2, 0.2)})
+    adapter = make_controller("td3_ctw")
+    assert isinstance(adapter, PDAdapter) and adapter.name == "td3_ctw"
+    assert adapter.config == AdapterConfig.for_task("residual", "ctw_est")
+    heavy = subject_from_anthropometry(110.0, 1.9)
+    _check_bent_within(adapter, EnvConfig(subject=heavy, episode_duration=0.6), 0.2)
     with pytest.raises(ParameterError, match=r"'td3_ctw:x': expected td3_ctw .* or td3_ctw:<model"):
         make_controller("td3_ctw:x")
     with pytest.raises(ParameterError, match=r"nominal model file 'no.urdf' does not exist"):
@@ -557,46 +572,24 @@ def test_the_shipped_model_aware_residual_adapter() -> None:
 
 
 def test_the_shipped_adapter_for_cuffed_wearers() -> None:
-    from controllers.learning.td3_config import RESIDUAL_TASK
     from controllers.registry import SHIPPED_RESIDUAL_CUFFS, make_controller
     from exo_pin.sim.cuffs import CuffConfig
 
-    record = json.loads(SHIPPED_RESIDUAL_CUFFS.with_suffix(".json").read_text())
     # td3_ctw's recipe over the strap-leading base, on the training split plus cuffs at 1 and
     # 3 cm, the person's joints in the reward
-    preset = TD3Config(
-        **{
-            **RESIDUAL_TASK,
-            "seed": 0,
-            "collector.total_frames": record["config"]["total_frames"],
-            "collector.pipelined": True,
-            "collector.exploration_sigma": 0.06,
-            "optim.policy_noise": 0.12,
-            "optim.noise_clip": 0.3,
-            "evaluation.eval_episodes": 12,
-            "task.base": "ctw_cuffs_est",
-            "task.bounds": (-0.2, 0.2),
-            "task.conditions": "train_cuffs",
-            "task.tracking_joints": "person",
-        }
-    )
-    assert preset.differing_fields(record["config"]) == []
+    fields = {
+        "evaluation.eval_episodes": 12,
+        "task.base": "ctw_cuffs_est",
+        "task.bounds": (-0.2, 0.2),
+        "task.conditions": "train_cuffs",
+        "task.tracking_joints": "person",
+    }
+    _check_recipe(SHIPPED_RESIDUAL_CUFFS, fields)
     adapter = make_controller("td3_cuffs")
     assert isinstance(adapter, PDAdapter) and adapter.name == "td3_cuffs"
     assert adapter.config == AdapterConfig.for_task("residual", "ctw_cuffs_est")
     for cuffs in (CuffConfig(misalignment_m=(0.02, 0.0)), None):
-        env = ExoLeaderFollowerEnv(EnvConfig(episode_duration=0.6, cuffs=cuffs))
-        obs, info = env.reset(seed=2)
-        adapter.reset(env)
-        limit = np.asarray(env.config.device.torque_limit)
-        residuals = []
-        for _ in range(300):
-            tau = adapter(obs, info)
-            assert np.all(np.abs(tau) < limit)  # bent below the limit, never clipped
-            residuals.append(adapter.last_residual)
-            obs, _, _, _, info = env.step(tau)
-        assert np.all(np.abs(residuals) <= 0.2 * limit + 1e-9)
-        assert np.abs(residuals).max() > 0.5  # the policy's residual is there
+        _check_bent_within(adapter, EnvConfig(episode_duration=0.6, cuffs=cuffs), 0.2)
     with pytest.raises(ParameterError, match=r"'td3_cuffs:x': expected td3_cuffs \(the shipped"):
         make_controller("td3_cuffs:x")
 
