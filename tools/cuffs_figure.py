@@ -1,5 +1,6 @@
-"""The figure of ``docs/cuffs.md``: cuff interaction force over a stride, PD and the shipped TD3
-adapter, on the cuffed wearer with 2 cm of knee-axis misalignment.
+"""The figure of ``docs/cuffs.md``: cuff interaction force over a stride, PD, the paper's TD3
+adapter and the shipped adapter for cuffed wearers (``td3_cuffs``), on the cuffed wearer with
+2 cm of knee-axis misalignment.
 
     python -m tools.cuffs_figure [--misalignment 0.02] [--out docs/figures/cuffs/interaction.png]
 
@@ -33,9 +34,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
     args = parser.parse_args(argv)
     cuffs = CuffConfig(misalignment_m=(args.misalignment, 0.0))
-    result = evaluate(["pd", "td3"], n_subjects=1, cuffs=cuffs)
+    styles = {"pd": "-", "td3": "--", "td3_cuffs": ":"}
+    result = evaluate(list(styles), n_subjects=1, cuffs=cuffs)
     fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
-    for name, style in (("pd", "-"), ("td3", "--")):
+    for name, style in styles.items():
         ro = result["rollouts"][name][0]
         window = (ro.time >= 2 * CYCLE_DURATION) & (ro.time < 3 * CYCLE_DURATION)
         phase = 100.0 * (ro.time[window] - 2 * CYCLE_DURATION) / CYCLE_DURATION
