@@ -54,6 +54,7 @@ OMITTED_AT_DEFAULT: dict[str, Any] = {
     "base": "pd",
     "tracking_joints": "device",
     "interaction_weight": 0.0,
+    "cuff_force_budget": 0.0,
 }
 
 
@@ -267,13 +268,24 @@ class EvaluationConfig:
         eval_every: Validate every this many batches (TD3: episodes; PPO: iterations), and
             after the last one.
         eval_episodes: Validation episodes per validation (randomised, unseen subjects).
+        cuff_force_budget: Keep as the best policy only a validation whose cuff force RMS (the
+            two cuffs' summed over the cuffed validation episodes) is at most this many times
+            PD's on the same episodes (issue 13's 1.1); 0: no force rule. Left out of the
+            record at 0.
     """
 
     eval_every: int = 10
     eval_episodes: int = 4
+    cuff_force_budget: float = 0.0
 
     def __post_init__(self) -> None:
         check_ints(self, ("eval_every", "eval_episodes"))
+        b = self.cuff_force_budget
+        number = isinstance(b, int | float) and not isinstance(b, bool)
+        if not (number and math.isfinite(b) and b >= 0.0):
+            raise ParameterError(
+                f"cuff_force_budget={b!r} must be a finite number >= 0 (times PD's; 0: off)"
+            )
 
 
 def _tupled(value: Any) -> Any:

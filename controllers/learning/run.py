@@ -329,7 +329,8 @@ class TrainingRun:
         with atomic_path(self.out / LAST_POLICY_FILE) as tmp:
             torch.save(policy.module.state_dict(), tmp)
         best = self.counters["best_rmse_sum_deg"]
-        kept = val["rom_violations"] == 0 and admissible(val, self.pd_validation)
+        budget = self.config.evaluation.cuff_force_budget
+        kept = val["rom_violations"] == 0 and admissible(val, self.pd_validation, budget)
         if kept and (best is None or val["rmse_sum_deg"] < best):
             self.counters["best_rmse_sum_deg"] = val["rmse_sum_deg"]
             self.counters[f"best_{self.unit.singular}"] = self.batches

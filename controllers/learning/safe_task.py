@@ -391,7 +391,8 @@ def mixture_validation(controller: Controller, task: TaskConfig, episodes: int) 
     errors on the joints the task's reward tracks (``tracking_joints``: in cuffs, the person's).
 
     The figures of :func:`controllers.evaluation.validation_metrics` pooled over the episodes,
-    plus ``torque_hf_fraction`` per joint (pooled) and ``chatter_events``.
+    plus ``torque_hf_fraction`` per joint (pooled) and ``chatter_events``; with cuffed episodes
+    ``cuff_force_rms_n``, each cuff's force magnitude RMS over them, summed over the two cuffs.
     """
     from controllers.evaluation import evaluate_controller, validation_seed
     from controllers.smoothness import chatter_events, hf_power
@@ -401,6 +402,7 @@ def mixture_validation(controller: Controller, task: TaskConfig, episodes: int) 
     high = np.zeros(2)
     power = np.zeros(2)
     chatter = 0
+    forces = []
     for i in range(episodes):
         _, cfg = configs[i % len(configs)]
         res = evaluate_controller(controller, cfg, [validation_seed(i)])
@@ -413,10 +415,17 @@ def mixture_validation(controller: Controller, task: TaskConfig, episodes: int) 
         high += np.asarray(h)
         power += np.asarray(t)
         chatter += int(np.sum(chatter_events(r.tau_applied, cfg.control_dt)))
+        if "cuff_force_magnitude" in r.extras:
+            forces.append(np.asarray(r.extras["cuff_force_magnitude"]))
     err = np.concatenate(errors)
     hip, knee = np.degrees(np.sqrt(np.mean(err**2, axis=0)))
     hf = np.divide(high, power, out=np.zeros(2), where=power > 0)
+    cuffs = {}
+    if forces:
+        rms = np.sqrt(np.mean(np.concatenate(forces) ** 2, axis=0))
+        cuffs["cuff_force_rms_n"] = float(rms.sum())
     return {
+        **cuffs,
         "rmse_hip_deg": float(hip),
         "rmse_knee_deg": float(knee),
         "rmse_sum_deg": float(hip + knee),
@@ -438,18 +447,30 @@ def task_validation(controller: Controller, task: TaskConfig, episodes: int) -> 
     return mixture_validation(controller, task, episodes)
 
 
-def admissible(val: dict[str, Any], pd: dict[str, Any]) -> bool:
+def admissible(val: dict[str, Any], pd: dict[str, Any], force_budget: float = 0.0) -> bool:
     """Whether a validation may be kept as the best policy.
 
     The paper's task (no HF figures in the validation): always. The safe task: its torque is
     PD-like (no chatter, HF fraction <= 2x PD's on each joint) and it tracks better than PD on
     the same episodes: an early, near-PD-gain policy is smooth but no adapter worth keeping
     (one such validation was the only admissible one of a short run, and was kept, at 1.5x
-    PD's error, over later ones at 0.75-0.82x a little above the HF rule). With none admissible
+    PD's error, over later ones at 0.75-0.82x a little above the HF rule). With
+    ``force_budget`` > 0 and cuffed validation episodes, also its cuff force RMS at most that
+    many times PD's (:attr:`EvaluationConfig.cuff_force_budget
+    <controllers.learning.config.EvaluationConfig.cuff_force_budget>`). With none admissible
     the run keeps its last validated policy (:class:`~controllers.learning.run.TrainingRun`).
     """
     if "hf_fraction_hip" not in val:
         return True
+    force, pd_force = val.get("cuff_force_rms_n"), pd.get("cuff_force_rms_n")
+    over_budget = (
+        force_budget > 0.0
+        and force is not None
+        and pd_force is not None
+        and force > force_budget * pd_force
+    )
+    if over_budget:  # the cuffs' force budget (issue 13's box)
+        return False
     if int(val.get("chatter_events", 0)) > 0:
         return False
     if "rmse_sum_deg" in pd and not val["rmse_sum_deg"] < pd["rmse_sum_deg"]:

@@ -376,6 +376,40 @@ def test_a_safe_validation_is_kept_only_if_pd_like_and_better_than_pd() -> None:
     assert admissible({"rmse_sum_deg": 3.0}, {"rmse_sum_deg": 2.0})
 
 
+def test_with_a_cuff_force_budget_a_validation_over_it_is_not_kept() -> None:
+    """``evaluation.cuff_force_budget``: a validation whose cuff force exceeds the budget times
+    PD's is not kept; without the budget, or without cuffed episodes, the force is not asked."""
+    pd = {"hf_fraction_hip": 1e-4, "hf_fraction_knee": 4e-4, "chatter_events": 0}
+    pd = {**pd, "rmse_sum_deg": 4.0, "cuff_force_rms_n": 80.0}
+    ok = {**pd, "rmse_sum_deg": 3.0, "cuff_force_rms_n": 88.0}  # 1.1x PD's
+    assert admissible(ok, pd, 1.1)
+    assert not admissible({**ok, "cuff_force_rms_n": 88.5}, pd, 1.1)
+    assert admissible({**ok, "cuff_force_rms_n": 200.0}, pd)  # no budget asked
+    rigid = {k: v for k, v in ok.items() if k != "cuff_force_rms_n"}
+    assert admissible(rigid, {k: v for k, v in pd.items() if k != "cuff_force_rms_n"}, 1.1)
+    # the validation reports the force on its cuffed episodes only, as each cuff's RMS summed
+    from controllers import PD
+    from controllers.evaluation import evaluate_controller, validation_seed
+    from controllers.learning.safe_task import mixture_validation
+
+    task = replace(TD3Config(**SAFE_TASK).task, conditions="cuffs", episode_duration=0.4)
+    val = mixture_validation(PD(), task, 2)
+    forces = [
+        evaluate_controller(PD(), cfg, [validation_seed(i)])["rollouts"][0].extras
+        for i, (_, cfg) in enumerate(mixture_configs(task))
+    ]
+    pooled = np.concatenate([f["cuff_force_magnitude"] for f in forces])
+    expected = np.sqrt(np.mean(pooled**2, axis=0)).sum()
+    assert val["cuff_force_rms_n"] == pytest.approx(expected, rel=1e-12)
+    assert expected > 10.0  # the straps carry tens of newtons
+    assert "cuff_force_rms_n" not in mixture_validation(PD(), replace(task, conditions="train"), 1)
+    with pytest.raises(ParameterError, match=r"cuff_force_budget=-1.0 must be a finite number"):
+        TD3Config(**{"evaluation.cuff_force_budget": -1.0})
+    assert "cuff_force_budget" not in TD3Config().as_dict()
+    kept = TD3Config(**{"evaluation.cuff_force_budget": 1.1}).as_dict()
+    assert kept["cuff_force_budget"] == 1.1
+
+
 def test_the_shipped_safe_adapters_run_as_trained() -> None:
     from controllers.registry import SHIPPED_SAFE, make_controller, td3_adapter
 
