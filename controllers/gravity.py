@@ -130,8 +130,8 @@ def feedback_budget(
     wearer = np.array([episode.human.torque(k, q[k], v[k]) for k in range(n)])
     gravity = np.array([pin.computeGeneralizedGravity(model, data, q[k]) for k in range(n)])
     mass = np.mean([np.diag(pin.crba(model, data, q[k])) for k in range(n)], axis=0)
-    left = {"pd": need - wearer - episode.tau_dist, "pdg": need - wearer - episode.tau_dist}
-    left["pdg"] = left["pdg"] - gravity
+    left_pd = need - wearer - episode.tau_dist
+    left = {"pd": left_pd, "pdg": left_pd - gravity}
     dt = float(env.config.control_dt)
     t = np.arange(n) * dt
     predicted: dict[str, list[float]] = {}

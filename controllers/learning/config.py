@@ -40,6 +40,7 @@ __all__ = [
     "TaskConfig",
     "TrainingConfig",
     "check_ints",
+    "check_nonnegative",
 ]
 
 #: Fields added after the shipped adapters were trained -> the value every older record means.
@@ -94,6 +95,14 @@ BASE_INPUTS = {"ctw_est": 4, "ctw_cuffs_est": 4}
 FEEDFORWARD_BASES = ("ct", "ctw", "ctw_est", "ctw_cuffs_est")
 SHARE_BASES = ("ctw", "ctw_est", "ctw_cuffs_est")
 STRAP_BASES = ("ctw_cuffs_est",)
+
+
+def check_nonnegative(name: str, value: Any, unit: str) -> None:
+    """Raise :class:`ParameterError` naming ``name`` unless ``value`` is a finite number >= 0
+    (``unit``: what it counts, for the message)."""
+    number = isinstance(value, int | float) and not isinstance(value, bool)
+    if not (number and math.isfinite(value) and value >= 0.0):
+        raise ParameterError(f"{name}={value!r} must be a finite number >= 0 {unit}")
 
 
 def check_ints(group: Any, names: tuple[str, ...]) -> None:
@@ -188,12 +197,7 @@ class TaskConfig:
             raise ParameterError(
                 f"tracking_joints={self.tracking_joints!r} must be one of {TRACKING_JOINTS}"
             )
-        w = self.interaction_weight
-        number = isinstance(w, int | float) and not isinstance(w, bool)
-        if not (number and math.isfinite(w) and w >= 0.0):
-            raise ParameterError(
-                f"interaction_weight={w!r} must be a finite number >= 0 [1/N of cuff force]"
-            )
+        check_nonnegative("interaction_weight", self.interaction_weight, "[1/N of cuff force]")
         if self.safety not in SAFETY_MODES:
             raise ParameterError(f"safety={self.safety!r} must be one of {SAFETY_MODES}")
         if self.conditions not in CONDITION_SETS:
@@ -280,12 +284,7 @@ class EvaluationConfig:
 
     def __post_init__(self) -> None:
         check_ints(self, ("eval_every", "eval_episodes"))
-        b = self.cuff_force_budget
-        number = isinstance(b, int | float) and not isinstance(b, bool)
-        if not (number and math.isfinite(b) and b >= 0.0):
-            raise ParameterError(
-                f"cuff_force_budget={b!r} must be a finite number >= 0 (times PD's; 0: off)"
-            )
+        check_nonnegative("cuff_force_budget", self.cuff_force_budget, "(times PD's; 0: off)")
 
 
 def _tupled(value: Any) -> Any:

@@ -142,8 +142,16 @@ class SafeAdapterWrapper(ScaledPD, gym.Wrapper[np.ndarray, np.ndarray, np.ndarra
         config = env.unwrapped.config  # type: ignore[attr-defined]
         self._configure(config, bounds, kp, kd)  # action mode, finite bounds, gains
         lo, hi = self.bounds
-        if relative and residual:
-            raise ParameterError("relative and residual exclude each other")
+        # the torque structure's rules are the deployed adapter's (one place: AdapterConfig)
+        AdapterConfig.safe(
+            relative,
+            gravity=gravity,
+            residual=residual,
+            feedforward=feedforward,
+            wearer_share=wearer_share,
+            base_inputs=base_inputs,
+            strap_lead=strap_lead,
+        )
         if residual:
             ok, expected = -1.0 <= lo < hi <= 1.0, "-1 <= low < high <= 1 (a fraction of the limit)"
         else:
@@ -156,18 +164,9 @@ class SafeAdapterWrapper(ScaledPD, gym.Wrapper[np.ndarray, np.ndarray, np.ndarra
         self._limit = np.asarray(config.device.torque_limit, dtype=np.float64)
         self.gravity = bool(gravity)
         self._gravity: tuple[Any, Any] | None = None
-        if feedforward and gravity:
-            raise ParameterError("feedforward and gravity exclude each other (the feed-forward "
-                                 "already holds G)")  # fmt: skip
         self.feedforward = bool(feedforward)
-        if wearer_share and not feedforward:
-            raise ParameterError("wearer_share needs feedforward")
         self.wearer_share = bool(wearer_share)
-        if base_inputs and not wearer_share:
-            raise ParameterError("base_inputs needs wearer_share (the share estimator's state)")
         self.base_inputs = bool(base_inputs)
-        if strap_lead and not wearer_share:
-            raise ParameterError("strap_lead needs wearer_share (the share estimator)")
         self.strap_lead = bool(strap_lead)
         self._feedforward: ComputedTorque | None = None
         self._info: dict[str, Any] = {}

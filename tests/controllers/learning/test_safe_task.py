@@ -751,6 +751,11 @@ def test_the_ctw_cuffs_est_base_leads_the_straps_in_cuffs_and_is_ctw_est_without
     np.testing.assert_allclose(np.array(recorder.taus), lead.tau_applied[:k], rtol=0.0, atol=2e-4)
     with pytest.raises(ParameterError, match=r"strap_lead=True needs wearer_share=True"):
         AdapterConfig.safe(residual=True, feedforward=True, strap_lead=True)
+    with pytest.raises(ParameterError, match=r"strap_lead=True needs wearer_share=True"):
+        SafeAdapterWrapper(
+            env, (-0.2, 0.2), (100.0, 100.0), (50.0, 50.0), 10, 0.0, residual=True,
+            feedforward=True, strap_lead=True,
+        )  # fmt: skip
 
 
 def test_the_ctw_est_base_gives_the_policy_the_share_estimators_state_in_training_and_use() -> None:
