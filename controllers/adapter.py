@@ -105,8 +105,8 @@ class AdapterConfig:
             after the observation (``task.base="ctw_est"``,
             :meth:`controllers.wearer_share.WearerShareCT.estimator_inputs`).
         strap_lead: With ``wearer_share`` and a cuffed wearer, the feed-forward also leads the
-            PD's reference by ``ctw_cuffs``'s share of the straps' stretch
-            (``task.base="ctw_cuffs_est"``,
+            PD's reference by this share of the straps' stretch, in ``[0, 1]``, 0 off
+            (``task.base="ctw_cuffs_est"`` with ``task.strap_lead``,
             :meth:`controllers.wearer_share.WearerShareCT.strap_lead`); nothing without cuffs.
         scale_relative: The policy's output is a fraction of the bound, not the scale: the
             scale is ``u * b_j`` (the safe task, :mod:`controllers.learning.safe_task`); needs
@@ -139,19 +139,23 @@ class AdapterConfig:
     feedforward: bool = False
     wearer_share: bool = False
     base_inputs: bool = False
-    strap_lead: bool = False
+    strap_lead: float = 0.0
 
     @classmethod
-    def for_task(cls, safety: str, base: str = "pd") -> AdapterConfig | None:
-        """The options a run with ``task.safety = safety`` and ``task.base = base`` trains
-        with (``None``: the paper's task); what every loader of a checkpoint or an export
-        runs it with."""
+    def for_task(
+        cls, safety: str, base: str = "pd", strap_lead: float | None = None
+    ) -> AdapterConfig | None:
+        """The options a run with ``task.safety = safety``, ``task.base = base`` and
+        ``task.strap_lead = strap_lead`` (``None``: its default, ``ctw_cuffs``'s) trains with
+        (``None``: the paper's task); what every loader of a checkpoint or an export runs it
+        with."""
         from controllers.learning.config import (
             BASE_INPUTS,
             FEEDFORWARD_BASES,
             SHARE_BASES,
             STRAP_BASES,
         )
+        from controllers.wearer_share import STRAP_COMPLIANCE
 
         if safety == "none":
             return None
@@ -162,7 +166,9 @@ class AdapterConfig:
             feedforward=base in FEEDFORWARD_BASES,
             wearer_share=base in SHARE_BASES,
             base_inputs=base in BASE_INPUTS,
-            strap_lead=base in STRAP_BASES,
+            strap_lead=(STRAP_COMPLIANCE if strap_lead is None else strap_lead)
+            if base in STRAP_BASES
+            else 0.0,
         )
 
     @classmethod
@@ -174,7 +180,7 @@ class AdapterConfig:
         feedforward: bool = False,
         wearer_share: bool = False,
         base_inputs: bool = False,
-        strap_lead: bool = False,
+        strap_lead: float = 0.0,
     ) -> AdapterConfig:
         """The options the safe task trains with: the bound of each episode's wearer in the
         simulator's loop, 20 % margin, the 3 Hz low-pass scale filter; the policy's output the
@@ -223,9 +229,15 @@ class AdapterConfig:
             raise ParameterError("wearer_share=True needs feedforward=True")
         if self.base_inputs and not self.wearer_share:
             raise ParameterError("base_inputs=True needs wearer_share=True (the share estimator)")
-        if self.strap_lead and not self.wearer_share:
+        lead = self.strap_lead
+        number = isinstance(lead, int | float) and not isinstance(lead, bool)
+        if not (number and np.isfinite(lead) and 0.0 <= lead <= 1.0):
             raise ParameterError(
-                "strap_lead=True needs wearer_share=True (the lead leaves the wearer's share)"
+                f"strap_lead={lead!r} must be a share of the straps' stretch in [0, 1] (0: off)"
+            )
+        if lead and not self.wearer_share:
+            raise ParameterError(
+                f"strap_lead={lead!r} needs wearer_share=True (the lead leaves the wearer's share)"
             )
         if self.scale_relative and not self.stability_bound:
             raise ParameterError("scale_relative=True needs stability_bound=True")
@@ -496,23 +508,23 @@ def feedforward_model(
     env: ExoLeaderFollowerEnv,
     wearer_share: bool = False,
     nominal: ExoLegModel | None = None,
-    strap_lead: bool = False,
+    strap_lead: float = 0.0,
     kp: Any = None,
 ) -> ComputedTorque:
     """Computed torque on the episode's wearer as identified (``env.episode.model``, or the fixed
     ``nominal``), reset on ``env``: the model-aware base's feed-forward
     (:attr:`AdapterConfig.feedforward`); with ``wearer_share`` the share-estimating one
-    (:class:`~controllers.wearer_share.WearerShareCT`), with ``strap_lead`` on a cuffed wearer
-    leading the straps as ``ctw_cuffs`` (its feed-forward then holds the lead's ``Kp dq``, at
-    the adapter's gains ``kp``)."""
+    (:class:`~controllers.wearer_share.WearerShareCT`), with ``strap_lead`` > 0 on a cuffed
+    wearer leading the straps by that share as ``ctw_cuffs`` (its feed-forward then holds the
+    lead's ``Kp dq``, at the adapter's gains ``kp``)."""
     from controllers.computed_torque import ComputedTorque
-    from controllers.wearer_share import STRAP_COMPLIANCE, WearerShareCT
+    from controllers.wearer_share import WearerShareCT
 
     model = env.episode.model if nominal is None else nominal
     if not wearer_share:
         ct = ComputedTorque(nominal=model, name="feedforward")
     else:
-        lead = STRAP_COMPLIANCE if strap_lead and env.config.cuffs is not None else 0.0
+        lead = float(strap_lead) if env.config.cuffs is not None else 0.0
         gains = None if kp is None else (float(kp[0]), float(kp[1]))
         ct = WearerShareCT(nominal=model, strap_compliance=lead, kp=gains, name="feedforward")
     ct.reset(env)

@@ -39,8 +39,9 @@ SHIPPED_RESIDUAL_CTW = (
     Path(__file__).resolve().parent / "checkpoints" / "td3_residual_ctw_est_sparse.pt"
 )
 #: The shipped adapter for cuffed wearers (``td3_cuffs``: the same residual over ``ctw_cuffs``'s
-#: strap-leading command, trained on the training split plus cuffs at 1 and 3 cm with the
-#: person's joints in the reward; ``task.base="ctw_cuffs_est"``, ``docs/cuffs.md``).
+#: strap-leading command at a lead of 0.4 of the straps' stretch, trained on the training split
+#: plus cuffs at 1 and 3 cm with the person's joints in the reward; ``task.base="ctw_cuffs_est"``,
+#: ``task.strap_lead=0.4``, ``docs/cuffs.md``).
 SHIPPED_RESIDUAL_CUFFS = (
     Path(__file__).resolve().parent / "checkpoints" / "td3_residual_ctw_cuffs_est_sparse.pt"
 )
@@ -173,7 +174,7 @@ def td3_adapter(
     cfg = meta["config"]
     safety = cfg.get("safety", "none")
     if safety != "none":
-        safe = AdapterConfig.for_task(safety, cfg.get("base", "pd"))
+        safe = AdapterConfig.for_task(safety, cfg.get("base", "pd"), cfg.get("strap_lead"))
         if config is not None and config != safe:
             raise ParameterError(
                 f"checkpoint {str(path)!r} was trained on the safe task (safety={safety!r}); "

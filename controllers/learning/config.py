@@ -22,6 +22,7 @@ from dataclasses import MISSING, Field, asdict, dataclass, fields, is_dataclass,
 from functools import cache
 from typing import TYPE_CHECKING, Any, Self
 
+from controllers.wearer_share import STRAP_COMPLIANCE
 from exo_pin.conventions import CYCLE_DURATION, EPISODE_DURATION, PAPER_KD, PAPER_KP
 from exo_pin.exceptions import ParameterError
 from exo_pin.gait.reference import ReferenceConfig
@@ -55,6 +56,7 @@ OMITTED_AT_DEFAULT: dict[str, Any] = {
     "base": "pd",
     "tracking_joints": "device",
     "interaction_weight": 0.0,
+    "strap_lead": STRAP_COMPLIANCE,
     "cuff_force_budget": 0.0,
 }
 
@@ -91,7 +93,7 @@ BASES = ("pd", "pdg", "ct", "ctw", "ctw_est", "ctw_cuffs_est")
 BASE_INPUTS = {"ctw_est": 4, "ctw_cuffs_est": 4}
 #: The bases over computed torque's feed-forward, those of them that estimate the wearer's
 #: share of it, and those that also lead a cuffed wearer's straps
-#: (:meth:`controllers.wearer_share.WearerShareCT.strap_lead`, ``ctw_cuffs``'s default gain).
+#: (:meth:`controllers.wearer_share.WearerShareCT.strap_lead`, by ``task.strap_lead``).
 FEEDFORWARD_BASES = ("ct", "ctw", "ctw_est", "ctw_cuffs_est")
 SHARE_BASES = ("ctw", "ctw_est", "ctw_cuffs_est")
 STRAP_BASES = ("ctw_cuffs_est",)
@@ -170,6 +172,11 @@ class TaskConfig:
             (:attr:`EnvConfig.interaction_weight <exo_pin.sim.config.EnvConfig.
             interaction_weight>`: tracking traded against interaction force; nothing without
             cuffs). Left out of the JSON record while 0.
+        strap_lead: With a base of :data:`STRAP_BASES`, the share of the straps' stretch the
+            base leads a cuffed wearer by (:attr:`controllers.wearer_share.WearerShareCT.
+            strap_compliance`), in ``(0, 1]``; ``ctw_cuffs``'s default
+            (:data:`~controllers.wearer_share.STRAP_COMPLIANCE`, ``td3_cuffs``'s) is left out
+            of the JSON record, and no other base takes another value.
     """
 
     bounds: tuple[float, float]
@@ -191,6 +198,7 @@ class TaskConfig:
     base: str = "pd"
     tracking_joints: str = "device"
     interaction_weight: float = 0.0
+    strap_lead: float = STRAP_COMPLIANCE
 
     def __post_init__(self) -> None:
         if self.tracking_joints not in TRACKING_JOINTS:
@@ -227,6 +235,17 @@ class TaskConfig:
             )
         if self.base not in BASES:
             raise ParameterError(f"base={self.base!r} must be one of {BASES}")
+        lead = self.strap_lead
+        number = isinstance(lead, int | float) and not isinstance(lead, bool)
+        if not (number and math.isfinite(lead) and 0.0 < lead <= 1.0):
+            raise ParameterError(
+                f"strap_lead={lead!r} must be a share of the straps' stretch in (0, 1]"
+            )
+        if lead != STRAP_COMPLIANCE and self.base not in STRAP_BASES:
+            raise ParameterError(
+                f"strap_lead={lead!r} needs a base that leads the straps, one of {STRAP_BASES} "
+                f"(base={self.base!r})"
+            )
         if self.base != "pd" and self.safety == "none":
             raise ParameterError(
                 f"base={self.base!r} needs safety='bound', 'fraction' or 'residual' (the "

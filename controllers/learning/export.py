@@ -233,7 +233,7 @@ def export_policy(spec: str, out: str | Path) -> dict[str, Any]:
     }
     safety = config.get("safety", "none")
     if safety != "none":  # the safe task's adapter (docs/safe_adaptation.md)
-        safe = AdapterConfig.for_task(safety, config.get("base", "pd"))
+        safe = AdapterConfig.for_task(safety, config.get("base", "pd"), config.get("strap_lead"))
         assert safe is not None
         if safe.residual:
             scale = (

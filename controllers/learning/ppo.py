@@ -189,7 +189,7 @@ def validate(actor: ProbabilisticActor, config: PPOConfig, episodes: int) -> dic
         StackedMeanPolicy(net, config.network.frames),
         name="ppo",
         hold_steps=config.collector.action_repeat,
-        config=AdapterConfig.for_task(config.task.safety, config.task.base),
+        config=AdapterConfig.for_task(config.task.safety, config.task.base, config.task.strap_lead),
     )
     metrics = task_validation(controller, config.task, episodes)
     net.train()

@@ -282,7 +282,7 @@ def load_ppo_adapter(path: str | Path, name: str = "ppo") -> PPOAdapter:
     policy, meta = ppo_policy_from_checkpoint(path)
     cfg = meta["config"]
     safety = cfg.get("safety", "none")
-    config = AdapterConfig.for_task(safety, cfg.get("base", "pd"))
+    config = AdapterConfig.for_task(safety, cfg.get("base", "pd"), cfg.get("strap_lead"))
     hold = int(policy.actor.arch.get("hold_steps", 1))
     return PPOAdapter(policy, name=name, hold_steps=hold, config=config)
 

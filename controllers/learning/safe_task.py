@@ -134,7 +134,7 @@ class SafeAdapterWrapper(ScaledPD, gym.Wrapper[np.ndarray, np.ndarray, np.ndarra
         feedforward: bool = False,
         wearer_share: bool = False,
         base_inputs: bool = False,
-        strap_lead: bool = False,
+        strap_lead: float = 0.0,
     ) -> None:
         super().__init__(env)
         from controllers.smoothness import HF_CUTOFF_HZ
@@ -167,7 +167,7 @@ class SafeAdapterWrapper(ScaledPD, gym.Wrapper[np.ndarray, np.ndarray, np.ndarra
         self.feedforward = bool(feedforward)
         self.wearer_share = bool(wearer_share)
         self.base_inputs = bool(base_inputs)
-        self.strap_lead = bool(strap_lead)
+        self.strap_lead = float(strap_lead)
         self._feedforward: ComputedTorque | None = None
         self._info: dict[str, Any] = {}
         if not (np.isfinite(smoothness_weight) and smoothness_weight >= 0.0):
@@ -293,7 +293,7 @@ def safe_env(task: TaskConfig, repeat: int) -> SafeAdapterWrapper:
     """The safe task on one env (:func:`task_env` in :class:`SafeAdapterWrapper`), a decision
     every ``repeat`` control steps: what TD3 and PPO train on; the torque structure the
     deployed adapter runs (:meth:`~controllers.adapter.AdapterConfig.for_task`)."""
-    options = AdapterConfig.for_task(task.safety, task.base)
+    options = AdapterConfig.for_task(task.safety, task.base, task.strap_lead)
     if options is None:
         raise ParameterError(f"safety={task.safety!r}: the paper's task is not a safe task")
     return SafeAdapterWrapper(

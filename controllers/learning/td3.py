@@ -212,7 +212,7 @@ def validate(policy: ScalePolicy, config: TD3Config, episodes: int) -> dict[str,
         task.kd,
         name="td3",
         hold_steps=config.collector.action_repeat,
-        config=AdapterConfig.for_task(task.safety, task.base),
+        config=AdapterConfig.for_task(task.safety, task.base, task.strap_lead),
     )
     return task_validation(controller, task, episodes)
 

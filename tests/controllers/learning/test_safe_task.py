@@ -21,10 +21,12 @@ from controllers.learning.safe_task import (
     SafeAdapterWrapper,
     admissible,
     mixture_configs,
+    safe_env,
 )
 from controllers.learning.td3_config import SAFE_TASK, TD3Config
 from controllers.stability import LoopModel, episode_bound, stability_bound
 from controllers.suite import SPLITS
+from controllers.wearer_share import STRAP_COMPLIANCE
 from exo_pin.exceptions import ParameterError
 from exo_pin.model.leg import load_model
 from exo_pin.model.parameters import subject_from_anthropometry
@@ -715,8 +717,8 @@ def test_the_ctw_cuffs_est_base_leads_the_straps_in_cuffs_and_is_ctw_est_without
     from exo_pin.sim.cuffs import CuffConfig
 
     base = AdapterConfig.for_task("residual", "ctw_cuffs_est")
-    assert base.strap_lead and base.base_inputs and base.wearer_share
-    assert not AdapterConfig.for_task("residual", "ctw_est").strap_lead
+    assert base.strap_lead == STRAP_COMPLIANCE and base.base_inputs and base.wearer_share
+    assert AdapterConfig.for_task("residual", "ctw_est").strap_lead == 0.0
     heavy = subject_from_anthropometry(110.0, 1.9)  # certified bound above 1: PD unscaled
     cuffed = EnvConfig(
         subject=heavy, episode_duration=0.6, cuffs=CuffConfig(misalignment_m=(0.02, 0.0))
@@ -740,7 +742,7 @@ def test_the_ctw_cuffs_est_base_leads_the_straps_in_cuffs_and_is_ctw_est_without
     recorder = _Recorder(env)
     wrapper = SafeAdapterWrapper(
         recorder, (-0.2, 0.2), (100.0, 100.0), (50.0, 50.0), 10, 0.0, residual=True,
-        feedforward=True, wearer_share=True, base_inputs=True, strap_lead=True,
+        feedforward=True, wearer_share=True, base_inputs=True, strap_lead=STRAP_COMPLIANCE,
     )  # fmt: skip
     wrapper.reset(seed=3)
     for _ in range(30):
@@ -749,13 +751,49 @@ def test_the_ctw_cuffs_est_base_leads_the_straps_in_cuffs_and_is_ctw_est_without
             break
     k = len(recorder.taus)
     np.testing.assert_allclose(np.array(recorder.taus), lead.tau_applied[:k], rtol=0.0, atol=2e-4)
-    with pytest.raises(ParameterError, match=r"strap_lead=True needs wearer_share=True"):
-        AdapterConfig.safe(residual=True, feedforward=True, strap_lead=True)
-    with pytest.raises(ParameterError, match=r"strap_lead=True needs wearer_share=True"):
+    with pytest.raises(ParameterError, match=r"strap_lead=0.15 needs wearer_share=True"):
+        AdapterConfig.safe(residual=True, feedforward=True, strap_lead=STRAP_COMPLIANCE)
+    with pytest.raises(ParameterError, match=r"strap_lead=0.15 needs wearer_share=True"):
         SafeAdapterWrapper(
             env, (-0.2, 0.2), (100.0, 100.0), (50.0, 50.0), 10, 0.0, residual=True,
-            feedforward=True, strap_lead=True,
+            feedforward=True, strap_lead=STRAP_COMPLIANCE,
         )  # fmt: skip
+
+
+def test_task_strap_lead_sets_the_bases_lead_and_is_recorded_only_off_its_default() -> None:
+    """``task.strap_lead``: the share of the straps' stretch ``ctw_cuffs_est`` leads by. At zero
+    residual the adapter is ``ctw_cuffs`` at that gain; the record keeps it only when it is not
+    ``ctw_cuffs``'s default, and every loader runs the gain the record names."""
+    from controllers.registry import make_controller
+    from exo_pin.sim.cuffs import CuffConfig
+
+    cuffs = {"base": "ctw_cuffs_est", "safety": "residual", "bounds": (-0.2, 0.2)}
+    default, led = TD3Config(**cuffs), TD3Config(**cuffs, strap_lead=0.3)
+    assert "strap_lead" not in default.as_dict()  # td3_cuffs's record reads unchanged
+    assert led.as_dict()["strap_lead"] == 0.3 and TD3Config.from_dict(led.as_dict()) == led
+    assert led.differing_fields(default.as_dict()) == ["strap_lead"]
+    base = AdapterConfig.for_task("residual", "ctw_cuffs_est", 0.3)
+    assert base.strap_lead == 0.3
+    assert AdapterConfig.for_task("residual", "ctw_cuffs_est", None).strap_lead == STRAP_COMPLIANCE
+    assert AdapterConfig.for_task("residual", "ctw_est", 0.3).strap_lead == 0.0
+    assert safe_env(led.task, 10).strap_lead == 0.3
+    heavy = subject_from_anthropometry(110.0, 1.9)  # certified bound above 1: PD unscaled
+    cuffed = EnvConfig(
+        subject=heavy, episode_duration=0.6, cuffs=CuffConfig(misalignment_m=(0.02, 0.0))
+    )
+    zero = PDAdapter(lambda o: np.zeros(2), (-0.2, 0.2), hold_steps=10, config=base)
+    ro = run_episode(ExoLeaderFollowerEnv(cuffed), zero, 3)
+    at = run_episode(ExoLeaderFollowerEnv(cuffed), make_controller("ctw_cuffs:0.3"), 3)
+    usual = run_episode(ExoLeaderFollowerEnv(cuffed), make_controller("ctw_cuffs"), 3)
+    np.testing.assert_allclose(ro.tau_applied, at.tau_applied, rtol=0.0, atol=2e-4)
+    assert np.abs(at.tau_applied - usual.tau_applied).max() > 0.5  # the gain is the one asked
+    for bad in (0.0, 1.5, float("nan"), True):
+        with pytest.raises(ParameterError, match=r"strap_lead=.* must be a share of the straps"):
+            TD3Config(**cuffs, strap_lead=bad)
+    with pytest.raises(ParameterError, match=r"strap_lead=0.3 needs a base that leads the straps"):
+        TD3Config(base="ctw_est", safety="residual", bounds=(-0.2, 0.2), strap_lead=0.3)
+    with pytest.raises(ParameterError, match=r"strap_lead=1.5 must be a share of the straps"):
+        AdapterConfig.safe(residual=True, feedforward=True, wearer_share=True, strap_lead=1.5)
 
 
 def test_the_ctw_est_base_gives_the_policy_the_share_estimators_state_in_training_and_use() -> None:
