@@ -40,8 +40,8 @@ SHIPPED_RESIDUAL_CTW = (
 )
 #: The shipped adapter for cuffed wearers (``td3_cuffs``: the same residual over ``ctw_cuffs``'s
 #: strap-leading command at a lead of 0.4 of the straps' stretch, trained on the training split
-#: plus cuffs at 1 and 3 cm with the person's joints in the reward; ``task.base="ctw_cuffs_est"``,
-#: ``task.strap_lead=0.4``, ``docs/cuffs.md``).
+#: plus cuffs at 1 and 3 cm with the person's joints in the reward, seed 2 of three by its
+#: validation; ``task.base="ctw_cuffs_est"``, ``task.strap_lead=0.4``, ``docs/cuffs.md``).
 SHIPPED_RESIDUAL_CUFFS = (
     Path(__file__).resolve().parent / "checkpoints" / "td3_residual_ctw_cuffs_est_sparse.pt"
 )

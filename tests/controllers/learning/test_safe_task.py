@@ -543,8 +543,8 @@ def test_the_shipped_residual_adapter_is_the_residual_preset_and_runs_as_trained
 
 
 def _check_recipe(checkpoint: Path, fields: dict[str, object]) -> None:
-    """The shipped checkpoint's record is the residual preset with ``fields`` (seed 0, pipelined,
-    its length, the noises scaled to a 20 % range)."""
+    """The shipped checkpoint's record is the residual preset with ``fields`` (seed 0 unless
+    ``fields`` says, pipelined, its length, the noises scaled to a 20 % range)."""
     from controllers.learning.td3_config import RESIDUAL_TASK
 
     record = json.loads(checkpoint.with_suffix(".json").read_text())
@@ -611,19 +611,23 @@ def test_the_shipped_adapter_for_cuffed_wearers() -> None:
     from controllers.registry import SHIPPED_RESIDUAL_CUFFS, make_controller
     from exo_pin.sim.cuffs import CuffConfig
 
-    # td3_ctw's recipe over the strap-leading base, on the training split plus cuffs at 1 and
-    # 3 cm, the person's joints in the reward
+    # td3_ctw's recipe over the strap-leading base at a lead of 0.4, on the training split plus
+    # cuffs at 1 and 3 cm, the person's joints in the reward; seed 2, the best validation of
+    # seeds 0-2
     fields = {
+        "seed": 2,
         "evaluation.eval_episodes": 12,
         "task.base": "ctw_cuffs_est",
         "task.bounds": (-0.2, 0.2),
         "task.conditions": "train_cuffs",
         "task.tracking_joints": "person",
+        "task.strap_lead": 0.4,
     }
     _check_recipe(SHIPPED_RESIDUAL_CUFFS, fields)
     adapter = make_controller("td3_cuffs")
     assert isinstance(adapter, PDAdapter) and adapter.name == "td3_cuffs"
-    assert adapter.config == AdapterConfig.for_task("residual", "ctw_cuffs_est")
+    assert adapter.config == AdapterConfig.for_task("residual", "ctw_cuffs_est", 0.4)
+    assert adapter.config.strap_lead == 0.4  # the loader runs the record's lead
     for cuffs in (CuffConfig(misalignment_m=(0.02, 0.0)), None):
         _check_bent_within(adapter, EnvConfig(episode_duration=0.6, cuffs=cuffs), 0.2)
     with pytest.raises(ParameterError, match=r"'td3_cuffs:x': expected td3_cuffs \(the shipped"):
