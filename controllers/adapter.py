@@ -229,15 +229,13 @@ class AdapterConfig:
             raise ParameterError("wearer_share=True needs feedforward=True")
         if self.base_inputs and not self.wearer_share:
             raise ParameterError("base_inputs=True needs wearer_share=True (the share estimator)")
-        lead = self.strap_lead
-        number = isinstance(lead, int | float) and not isinstance(lead, bool)
-        if not (number and np.isfinite(lead) and 0.0 <= lead <= 1.0):
+        from controllers.wearer_share import check_strap_gain
+
+        check_strap_gain("strap_lead", self.strap_lead)
+        if self.strap_lead and not self.wearer_share:
             raise ParameterError(
-                f"strap_lead={lead!r} must be a share of the straps' stretch in [0, 1] (0: off)"
-            )
-        if lead and not self.wearer_share:
-            raise ParameterError(
-                f"strap_lead={lead!r} needs wearer_share=True (the lead leaves the wearer's share)"
+                f"strap_lead={self.strap_lead!r} needs wearer_share=True (the lead leaves the "
+                "wearer's share)"
             )
         if self.scale_relative and not self.stability_bound:
             raise ParameterError("scale_relative=True needs stability_bound=True")

@@ -95,6 +95,18 @@ ESTIMATOR_INPUT_BOUNDS = (
 )
 #: ``ctw_cuffs``'s default :attr:`WearerShareCT.strap_compliance`.
 STRAP_COMPLIANCE = 0.15
+
+
+def check_strap_gain(name: str, value: Any) -> None:
+    """Raise :class:`ParameterError` naming ``name`` unless ``value`` is a share of the straps'
+    stretch to lead by, a finite number in [0, 1] (0: off; :meth:`WearerShareCT.strap_lead`)."""
+    number = isinstance(value, int | float) and not isinstance(value, bool)
+    if not (number and np.isfinite(value) and 0.0 <= value <= 1.0):
+        raise ParameterError(
+            f"{name}={value!r} must be a share of the straps' stretch in [0, 1] (0: off)"
+        )
+
+
 #: Initial covariance of the least squares (a diffuse prior: the first strides decide).
 PRIOR_COVARIANCE = 1.0e2
 
@@ -150,14 +162,7 @@ class WearerShareCT(ComputedTorque):
                 "or None (the driver clips)"
             )
         self.soft_limit = None if soft_limit is None else float(soft_limit)
-        if (
-            isinstance(strap_compliance, bool)
-            or not isinstance(strap_compliance, int | float)
-            or not (np.isfinite(strap_compliance) and 0.0 <= strap_compliance <= 1.0)
-        ):
-            raise ParameterError(
-                f"strap_compliance={strap_compliance!r} must be a gain in [0, 1] (0: off)"
-            )
+        check_strap_gain("strap_compliance", strap_compliance)
         self.strap_compliance = float(strap_compliance)
         if feasible_peak is not None and (
             isinstance(feasible_peak, bool)

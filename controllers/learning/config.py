@@ -22,7 +22,7 @@ from dataclasses import MISSING, Field, asdict, dataclass, fields, is_dataclass,
 from functools import cache
 from typing import TYPE_CHECKING, Any, Self
 
-from controllers.wearer_share import STRAP_COMPLIANCE
+from controllers.wearer_share import STRAP_COMPLIANCE, check_strap_gain
 from exo_pin.conventions import CYCLE_DURATION, EPISODE_DURATION, PAPER_KD, PAPER_KP
 from exo_pin.exceptions import ParameterError
 from exo_pin.gait.reference import ReferenceConfig
@@ -235,16 +235,16 @@ class TaskConfig:
             )
         if self.base not in BASES:
             raise ParameterError(f"base={self.base!r} must be one of {BASES}")
-        lead = self.strap_lead
-        number = isinstance(lead, int | float) and not isinstance(lead, bool)
-        if not (number and math.isfinite(lead) and 0.0 < lead <= 1.0):
+        check_strap_gain("strap_lead", self.strap_lead)
+        if self.strap_lead == 0.0:
             raise ParameterError(
-                f"strap_lead={lead!r} must be a share of the straps' stretch in (0, 1]"
+                "strap_lead=0 leads nothing: the base without the lead is 'ctw_est'; expected a "
+                "share in (0, 1]"
             )
-        if lead != STRAP_COMPLIANCE and self.base not in STRAP_BASES:
+        if self.strap_lead != STRAP_COMPLIANCE and self.base not in STRAP_BASES:
             raise ParameterError(
-                f"strap_lead={lead!r} needs a base that leads the straps, one of {STRAP_BASES} "
-                f"(base={self.base!r})"
+                f"strap_lead={self.strap_lead!r} needs a base that leads the straps, one of "
+                f"{STRAP_BASES} (base={self.base!r})"
             )
         if self.base != "pd" and self.safety == "none":
             raise ParameterError(

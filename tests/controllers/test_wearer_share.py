@@ -179,7 +179,10 @@ def test_the_strap_lead_stretches_the_straps_by_what_the_person_needs() -> None:
     rigid.reset(seed=0)
     with pytest.raises(ParameterError, match=r"strap_compliance=0.15 needs a cuffed wearer"):
         make_controller("ctw_cuffs").reset(rigid)
-    with pytest.raises(ParameterError, match=r"strap_compliance=1.5 must be a gain in \[0, 1\]"):
+    with pytest.raises(
+        ParameterError,
+        match=r"strap_compliance=1.5 must be a share of the straps' stretch in \[0, 1\]",
+    ):
         WearerShareCT(strap_compliance=1.5)
     with pytest.raises(ParameterError, match=r"'ctw_cuffs:high': expected ctw_cuffs:<gain"):
         make_controller("ctw_cuffs:high")

@@ -791,9 +791,11 @@ def test_task_strap_lead_sets_the_bases_lead_and_is_recorded_only_off_its_defaul
     usual = run_episode(ExoLeaderFollowerEnv(cuffed), make_controller("ctw_cuffs"), 3)
     np.testing.assert_allclose(ro.tau_applied, at.tau_applied, rtol=0.0, atol=2e-4)
     assert np.abs(at.tau_applied - usual.tau_applied).max() > 0.5  # the gain is the one asked
-    for bad in (0.0, 1.5, float("nan"), True):
+    for bad in (-0.1, 1.5, float("nan"), True):
         with pytest.raises(ParameterError, match=r"strap_lead=.* must be a share of the straps"):
             TD3Config(**cuffs, strap_lead=bad)
+    with pytest.raises(ParameterError, match=r"strap_lead=0 leads nothing: .* 'ctw_est'"):
+        TD3Config(**cuffs, strap_lead=0.0)
     with pytest.raises(ParameterError, match=r"strap_lead=0.3 needs a base that leads the straps"):
         TD3Config(base="ctw_est", safety="residual", bounds=(-0.2, 0.2), strap_lead=0.3)
     with pytest.raises(ParameterError, match=r"strap_lead=1.5 must be a share of the straps"):
